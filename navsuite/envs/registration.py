@@ -1,0 +1,75 @@
+"""The registry of navsuite tasks: one slug, three spellings (``follow_line``, ``FollowLineEnv``,
+``navsuite/FollowLine-v0``).
+
+Time limits live here, at registration, as Gymnasium's ``max_episode_steps``; the paper sweeps
+them (its Fig. 11), so ``gymnasium.make(id, max_episode_steps=...)`` or
+:func:`make_env` with ``time_limit_scale`` changes them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """How one task is registered."""
+
+    slug: str
+    """Module / ``TASK=`` / data-folder name, e.g. ``follow_line``."""
+    env_id: str
+    """Gymnasium id, e.g. ``navsuite/FollowLine-v0``."""
+    entry_point: str
+    """``module:Class`` of the environment."""
+    max_episode_steps: int
+    """Default time limit in agent steps (actions)."""
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+_MUJOCO = "navsuite.envs.nav_env:"
+TASKS: dict[str, TaskSpec] = {
+    spec.slug: spec
+    for spec in (
+        TaskSpec("reach_flag", "navsuite/ReachFlag-v0", _MUJOCO + "ReachFlagEnv", 400),
+        TaskSpec("follow_line", "navsuite/FollowLine-v0", _MUJOCO + "FollowLineEnv", 800),
+        TaskSpec("reach_correct_object", "navsuite/ReachCorrectObject-v0", _MUJOCO + "ReachCorrectObjectEnv", 400),
+        TaskSpec("eat_all_disks", "navsuite/EatAllDisks-v0", _MUJOCO + "EatAllDisksEnv", 500),
+        TaskSpec("grid5", "navsuite/Grid5-v0", "navsuite.envs.grid:GridNavEnv", 100, {"size": 5}),
+        TaskSpec("grid15", "navsuite/Grid15-v0", "navsuite.envs.grid:GridNavEnv", 300, {"size": 15}),
+        TaskSpec("grid30", "navsuite/Grid30-v0", "navsuite.envs.grid:GridNavEnv", 600, {"size": 30}),
+    )
+}
+MUJOCO_TASKS: tuple[str, ...] = ("reach_flag", "follow_line", "reach_correct_object", "eat_all_disks")
+GRID_TASKS: tuple[str, ...] = ("grid5", "grid15", "grid30")
+
+
+def register_envs() -> None:
+    """Register every task with Gymnasium (idempotent)."""
+    for spec in TASKS.values():
+        if spec.env_id not in gymnasium.registry:
+            gymnasium.register(
+                id=spec.env_id,
+                entry_point=spec.entry_point,
+                max_episode_steps=spec.max_episode_steps,
+                kwargs=dict(spec.kwargs),
+            )
+
+
+def task_spec(task: str) -> TaskSpec:
+    """The spec of ``task`` (a slug or a Gymnasium id); the error lists the valid names."""
+    for spec in TASKS.values():
+        if task in (spec.slug, spec.env_id):
+            return spec
+    valid = ", ".join(TASKS)
+    raise ValueError(f"unknown task {task!r}; valid tasks: {valid}")
+
+
+def make_env(task: str, *, time_limit_scale: float = 1.0, **kwargs: Any) -> gymnasium.Env:
+    """``gymnasium.make`` for a task slug or id, with the time limit scaled by ``time_limit_scale``."""
+    spec = task_spec(task)
+    if not time_limit_scale > 0:
+        raise ValueError(f"time_limit_scale must be > 0, got {time_limit_scale}")
+    steps = max(1, round(spec.max_episode_steps * time_limit_scale))
+    return gymnasium.make(spec.env_id, max_episode_steps=steps, **kwargs)
