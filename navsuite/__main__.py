@@ -1,0 +1,3 @@
+from navsuite.cli import main
+
+raise SystemExit(main())

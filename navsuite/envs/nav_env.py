@@ -1,0 +1,181 @@
+"""Gymnasium environments for the four MuJoCo navigation tasks.
+
+One base class, :class:`NavEnv`, owns the model, the robot, the cameras and the step loop; each
+task class (``navsuite.tasks``) owns layout, goal and teacher. Subclasses only pick the task.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from navsuite.sim.camera import LazyRenderer, luminance, top_down_camera, top_down_option
+from navsuite.sim.model import load_model
+from navsuite.sim.robot import Action, DiffDriveRobot, RobotConfig
+from navsuite.tasks.base import Task, TeacherView
+from navsuite.tasks.eat_all_disks import EatAllDisksTask
+from navsuite.tasks.follow_line import FollowLineTask
+from navsuite.tasks.reach_correct_object import ReachCorrectObjectTask
+from navsuite.tasks.reach_flag import ReachFlagTask
+
+OBSERVATIONS = ("luminance", "rgb")
+VIEW_MARGIN_DEG = 3.0
+"""A teacher counts a target as in view only this far inside the image's edge."""
+VIDEO_HEIGHT = 360
+
+
+class NavEnv(gym.Env):
+    """A differential-drive robot in a MuJoCo room, seen through its egocentric camera.
+
+    **Actions** — ``Discrete(3)``: 0 GO_FORWARD, 1 TURN_LEFT, 2 TURN_RIGHT (the paper's three
+    network outputs); ``backward=True`` adds 3 GO_BACKWARD (MASH's fourth). Each action holds wheel
+    velocities for ``control_period`` simulated seconds; the nominal motion is ``step_length``
+    metres or ``turn_angle`` degrees, the real one follows from the physics.
+
+    **Observation** — ``Box(0, 255, (height, width, 1), uint8)``: BT.601 luminance of the 120x90
+    egocentric frame (the paper's input); ``observation="rgb"`` gives ``(height, width, 3)``.
+
+    **Rewards** — the task's goal reward plus -1 for each new wall contact;
+    ``info["reward_terms"]`` has both terms.
+
+    **Info** — ``is_success``, ``reward_terms``, ``teacher_action`` (the teacher's action for the
+    returned state) and task extras (``disks_eaten``). The privileged state (robot pose and the
+    layout) comes from :meth:`privileged_state`.
+
+    **Arguments** — ``render_mode`` (``None`` or ``"rgb_array"``: egocentric and top-down views
+    side by side, 360 px high), ``observation``, ``width``, ``height``, ``backward``,
+    ``step_length``, ``turn_angle``, ``control_period`` and task options (``teacher`` for
+    reach_correct_object). Time limits are set at registration (``max_episode_steps``).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    task_class: ClassVar[type[Task]]
+
+    def __init__(
+        self,
+        *,
+        render_mode: str | None = None,
+        observation: str = "luminance",
+        width: int = 120,
+        height: int = 90,
+        backward: bool = False,
+        step_length: float = RobotConfig.step_length,
+        turn_angle: float = RobotConfig.turn_angle,
+        control_period: float = RobotConfig.control_period,
+        **task_options: Any,
+    ) -> None:
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {observation!r}")
+        for name, value in (("width", width), ("height", height)):
+            if not isinstance(value, (int, np.integer)) or not 16 <= value <= 480:
+                raise ValueError(f"{name} must be an integer in [16, 480], got {value!r}")
+        self.render_mode = render_mode
+        self.observation_kind = observation
+        self.model = load_model(self.task_class.arena)
+        self.data = mujoco.MjData(self.model)
+        self.robot = DiffDriveRobot(self.model, RobotConfig(step_length, turn_angle, control_period))
+        fovy = math.radians(float(self.model.cam_fovy[self.robot.camera_id]))
+        half_fov = math.atan(math.tan(fovy / 2) * width / height)
+        view = TeacherView(half_fov, math.radians(VIEW_MARGIN_DEG), math.radians(turn_angle) / 2)
+        self.task = self.task_class(self.model, self.robot, view, **task_options)
+        self.actions = tuple(Action)[: 4 if backward else 3]
+        self.action_names = tuple(action.name for action in self.actions)
+        self.action_space = spaces.Discrete(len(self.actions))
+        channels = 1 if observation == "luminance" else 3
+        self.observation_space = spaces.Box(0, 255, (height, width, channels), np.uint8)
+        self._ego = LazyRenderer(self.model, height, width)
+        video_width = round(VIDEO_HEIGHT * width / height)
+        self._video_ego = LazyRenderer(self.model, VIDEO_HEIGHT, video_width)
+        self._video_top = LazyRenderer(self.model, VIDEO_HEIGHT, VIDEO_HEIGHT)
+        self._top_option = top_down_option()
+
+    # -- Gymnasium API -------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if options:
+            raise ValueError(f"{type(self).__name__}.reset takes no options, got {sorted(options)}")
+        mujoco.mj_resetData(self.model, self.data)
+        self.task.reset(self.data, self.np_random)
+        mujoco.mj_forward(self.model, self.data)
+        return self._observation(), self._info(success=False, terms={"goal": 0.0, "wall": 0.0})
+
+    def step(self, action: Any):
+        self.robot.command(self.data, self._decode(action))
+        mujoco.mj_step(self.model, self.data, nstep=self.robot.substeps)
+        terms, outcome = self.task.evaluate(self.data)
+        reward = float(sum(terms.values()))
+        return self._observation(), reward, outcome.terminated, False, self._info(outcome.success, terms)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        ego = self._video_ego.render(self.data, self.robot.camera_id)
+        width, height = self.task.room
+        camera = top_down_camera((0.0, 0.0), max(width, height) + 1.0)
+        top = self._video_top.render(self.data, camera, self._top_option)
+        return np.concatenate([ego, top], axis=1)
+
+    def close(self) -> None:
+        for renderer in (self._ego, self._video_ego, self._video_top):
+            renderer.close()
+
+    # -- privileged access (teachers, tests, datasets) -------------------------------------------
+    def teacher_action(self) -> int:
+        """The teacher's action for the current state, as an index into this env's actions."""
+        return self.actions.index(self.task.teacher_action(self.data))
+
+    def privileged_state(self) -> dict[str, Any]:
+        """Robot pose (x, y, yaw) and the episode's layout: what the teachers read."""
+        x, y, yaw = self.robot.pose(self.data)
+        return {"robot": {"x": x, "y": y, "yaw": yaw}, **self.task.layout()}
+
+    # -- internals -------------------------------------------------------------------------------
+    def _decode(self, action: Any) -> Action:
+        if isinstance(action, np.ndarray) and action.shape == ():
+            action = action.item()
+        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)) or not (
+            0 <= action < len(self.actions)
+        ):
+            choices = ", ".join(f"{i}={name}" for i, name in enumerate(self.action_names))
+            raise ValueError(f"invalid action {action!r}; valid actions: {choices}")
+        return self.actions[int(action)]
+
+    def _observation(self) -> np.ndarray:
+        rgb = self._ego.render(self.data, self.robot.camera_id)
+        return luminance(rgb) if self.observation_kind == "luminance" else rgb
+
+    def _info(self, success: bool, terms: dict[str, float]) -> dict[str, Any]:
+        return {
+            "is_success": success,
+            "reward_terms": terms,
+            "teacher_action": self.teacher_action(),
+            **self.task.info(),
+        }
+
+
+class ReachFlagEnv(NavEnv):
+    task_class = ReachFlagTask
+
+
+class FollowLineEnv(NavEnv):
+    task_class = FollowLineTask
+
+
+class ReachCorrectObjectEnv(NavEnv):
+    task_class = ReachCorrectObjectTask
+
+
+class EatAllDisksEnv(NavEnv):
+    task_class = EatAllDisksTask
+
+
+# Each env's card: its task module's description, then what all the envs share.
+for _env in (ReachFlagEnv, FollowLineEnv, ReachCorrectObjectEnv, EatAllDisksEnv):
+    _env.__doc__ = f"{sys.modules[_env.task_class.__module__].__doc__}\n{NavEnv.__doc__}"

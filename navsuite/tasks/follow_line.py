@@ -1,0 +1,136 @@
+"""Follow the line (MASH ``follow_the_line`` in ``Line``).
+
+A large room (30-40 m by 22-32 m) with a yellow/black striped band, 5.8 m wide, of three straight
+legs: along the room's long axis, across it, and along it again, with a new first-leg length every
+episode (MASH's ``createSimpleLine``). The robot starts at the band's dead end facing along the
+first leg; a flag (red or blue) stands at the far end. +10 and success at the flag; -10 and failure
+as soon as the robot's centre leaves the band; -1 per new wall contact.
+
+Teacher: pure pursuit on the band's centre line. It projects the robot onto the centre line, aims
+at the point ``LOOKAHEAD`` metres further along it (clipped at the flag) and steers there; when that
+point is out of view it turns toward it by the shorter way. MASH's teacher is a state machine over
+two waypoints; pursuit needs no state, so it can label any state a student reaches, and from the
+band's centre it drives the same path.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from navsuite.sim.robot import Action
+from navsuite.tasks.base import GoalOutcome, Task
+from navsuite.tasks.steering import Pose, bearing, distance, steer
+
+LONG_SIDE = (30.0, 40.0)
+SHORT_SIDE = (22.0, 32.0)
+BAND_HALF_WIDTH = 2.9
+END_INSET = 4.0
+"""Start and flag sit this far from the two nearest walls (MASH: 20 cells)."""
+MIN_LEG = 8.0
+"""Shortest first and last leg (MASH: 40 cells)."""
+START_SLACK = 0.4
+"""Band behind the start position (MASH: 1-2 cells)."""
+REACH_RADIUS = 0.6
+LOOKAHEAD = 2.0
+FLAG_COLOURS = {"red": (0.83, 0.39, 0.29, 1.0), "blue": (0.35, 0.42, 0.62, 1.0)}
+BAND_HEIGHT = 0.003
+
+
+class FollowLineTask(Task):
+    arena = "follow_line"
+
+    def __init__(self, model: mujoco.MjModel, robot, view) -> None:
+        super().__init__(model, robot, view)
+        self._flag_mocap = int(model.body("flag").mocapid[0])
+        self._cloth = model.geom("flag_cloth").id
+        self._band_geoms = [model.geom(f"band_{i}").id for i in range(3)]
+        self.path = np.zeros((4, 2))
+        self.rects = np.zeros((3, 4))
+        self.flag_colour = "red"
+
+    def sample_layout(self, data: mujoco.MjData, rng: np.random.Generator) -> None:
+        along_x = bool(rng.integers(2))
+        long_side, short_side = rng.uniform(*LONG_SIDE), rng.uniform(*SHORT_SIDE)
+        width, height = (long_side, short_side) if along_x else (short_side, long_side)
+        self.set_room(data, width, height)
+        start = np.array([-width / 2 + END_INSET, -height / 2 + END_INSET])
+        end = -start
+        span = (end - start)[0 if along_x else 1]
+        first = rng.uniform(MIN_LEG, span - MIN_LEG)
+        corner1 = start + (np.array([first, 0.0]) if along_x else np.array([0.0, first]))
+        corner2 = np.array([corner1[0], end[1]]) if along_x else np.array([end[0], corner1[1]])
+        self.path = np.array([start, corner1, corner2, end])
+        self.rects = self._band_rectangles(self.path)
+        for geom, (x0, x1, y0, y1) in zip(self._band_geoms, self.rects):
+            self.model.geom_pos[geom] = ((x0 + x1) / 2, (y0 + y1) / 2, BAND_HEIGHT)
+            self.model.geom_size[geom, :2] = ((x1 - x0) / 2, (y1 - y0) / 2)
+        self.flag_colour = "red" if rng.random() < 0.5 else "blue"
+        self.model.geom_rgba[self._cloth] = FLAG_COLOURS[self.flag_colour]
+        data.mocap_pos[self._flag_mocap] = (*end, 0.0)
+        data.mocap_quat[self._flag_mocap] = self.yaw_quat(rng.uniform(-math.pi, math.pi))
+        heading = corner1 - start
+        self.place_robot(data, start, math.atan2(heading[1], heading[0]))
+
+    @staticmethod
+    def _band_rectangles(path: np.ndarray) -> np.ndarray:
+        """Axis-aligned rectangles (x0, x1, y0, y1) that tile the band without overlap: each leg
+        covers the corner square at its far end, and the next leg starts past it."""
+        rects = []
+        for index in range(3):
+            a, b = path[index], path[index + 1]
+            direction = (b - a) / np.linalg.norm(b - a)
+            back = START_SLACK if index == 0 else -BAND_HALF_WIDTH
+            p, q = a - back * direction, b + BAND_HALF_WIDTH * direction
+            lo, hi = np.minimum(p, q), np.maximum(p, q)
+            side = BAND_HALF_WIDTH * (1 - np.abs(direction))
+            rects.append((lo[0] - side[0], hi[0] + side[0], lo[1] - side[1], hi[1] + side[1]))
+        return np.array(rects)
+
+    def on_band(self, xy: np.ndarray) -> bool:
+        x0, x1, y0, y1 = self.rects.T
+        return bool(np.any((x0 <= xy[0]) & (xy[0] <= x1) & (y0 <= xy[1]) & (xy[1] <= y1)))
+
+    def goal(self, data: mujoco.MjData, pose: Pose) -> GoalOutcome:
+        if distance(pose, self.path[-1]) < REACH_RADIUS:
+            return GoalOutcome(10.0, terminated=True, success=True)
+        if not self.on_band(np.array(pose[:2])):
+            return GoalOutcome(-10.0, terminated=True, success=False)
+        return GoalOutcome()
+
+    def progress(self, xy: np.ndarray) -> float:
+        """Arc length along the centre line of the point closest to ``xy``."""
+        starts, ends = self.path[:-1], self.path[1:]
+        lengths = np.linalg.norm(ends - starts, axis=1)
+        t = np.clip(np.einsum("ij,ij->i", xy - starts, ends - starts) / lengths**2, 0.0, 1.0)
+        gaps = np.linalg.norm(starts + t[:, None] * (ends - starts) - xy, axis=1)
+        leg = int(np.argmin(gaps))
+        return float(lengths[:leg].sum() + t[leg] * lengths[leg])
+
+    def point_at(self, arc: float) -> np.ndarray:
+        """The centre-line point at arc length ``arc`` (clipped to the flag)."""
+        for a, b in zip(self.path[:-1], self.path[1:]):
+            length = float(np.linalg.norm(b - a))
+            if arc <= length:
+                return a + (b - a) * (arc / length)
+            arc -= length
+        return self.path[-1].copy()
+
+    def teacher_action(self, data: mujoco.MjData) -> Action:
+        pose = self.robot.pose(data)
+        aim = self.point_at(self.progress(np.array(pose[:2])) + LOOKAHEAD)
+        angle = bearing(pose, aim)
+        if not self.view.sees(angle):
+            return Action.TURN_LEFT if angle > 0 else Action.TURN_RIGHT
+        return steer(angle, self.view.tolerance)
+
+    def layout(self) -> dict[str, Any]:
+        return {
+            **super().layout(),
+            "path": self.path.tolist(),
+            "band_rectangles": self.rects.tolist(),
+            "flag": self.path[-1].tolist(),
+            "flag_colour": self.flag_colour,
+        }
