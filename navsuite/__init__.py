@@ -10,7 +10,14 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 
+if "mujoco" in sys.modules and "MUJOCO_GL" not in os.environ:
+    warnings.warn(
+        "mujoco was imported before navsuite without MUJOCO_GL set, so it picked its default GL "
+        "backend (GLFW, which needs a display). Import navsuite first or set MUJOCO_GL=egl.",
+        stacklevel=2,
+    )
 if sys.platform.startswith("linux"):
     os.environ.setdefault("MUJOCO_GL", "egl")
     if os.environ["MUJOCO_GL"] == "osmesa":

@@ -4,7 +4,7 @@
      Rendering is tuned for a CPU rasteriser: no shadows, no multisampling, no reflections. -->
 <mujoco>
   <compiler angle="degree" autolimits="true"/>
-  <option timestep="0.01" integrator="implicitfast"/>
+  <option timestep="0.02" integrator="implicitfast"/>
   <statistic extent="10" center="0 0 1"/>
   <visual>
     <global offwidth="640" offheight="480" fovy="45"/>

@@ -94,7 +94,6 @@ class NavEnv(gym.Env):
         video_width = round(VIDEO_HEIGHT * width / height)
         self._video_ego = LazyRenderer(self.model, VIDEO_HEIGHT, video_width)
         self._video_top = LazyRenderer(self.model, VIDEO_HEIGHT, VIDEO_HEIGHT)
-        self._top_option = top_down_option()
 
     # -- Gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -119,7 +118,7 @@ class NavEnv(gym.Env):
         ego = self._video_ego.render(self.data, self.robot.camera_id)
         width, height = self.task.room
         camera = top_down_camera((0.0, 0.0), max(width, height) + 1.0)
-        top = self._video_top.render(self.data, camera, self._top_option)
+        top = self._video_top.render(self.data, camera, top_down_option())
         return np.concatenate([ego, top], axis=1)
 
     def close(self) -> None:

@@ -32,9 +32,9 @@ _MUJOCO = "navsuite.envs.nav_env:"
 TASKS: dict[str, TaskSpec] = {
     spec.slug: spec
     for spec in (
-        TaskSpec("reach_flag", "navsuite/ReachFlag-v0", _MUJOCO + "ReachFlagEnv", 400),
+        TaskSpec("reach_flag", "navsuite/ReachFlag-v0", _MUJOCO + "ReachFlagEnv", 300),
         TaskSpec("follow_line", "navsuite/FollowLine-v0", _MUJOCO + "FollowLineEnv", 800),
-        TaskSpec("reach_correct_object", "navsuite/ReachCorrectObject-v0", _MUJOCO + "ReachCorrectObjectEnv", 400),
+        TaskSpec("reach_correct_object", "navsuite/ReachCorrectObject-v0", _MUJOCO + "ReachCorrectObjectEnv", 300),
         TaskSpec("eat_all_disks", "navsuite/EatAllDisks-v0", _MUJOCO + "EatAllDisksEnv", 500),
         TaskSpec("grid5", "navsuite/Grid5-v0", "navsuite.envs.grid:GridNavEnv", 100, {"size": 5}),
         TaskSpec("grid15", "navsuite/Grid15-v0", "navsuite.envs.grid:GridNavEnv", 300, {"size": 15}),

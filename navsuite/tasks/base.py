@@ -81,7 +81,10 @@ class Task(abc.ABC):
 
     def _walls_touched(self, data: mujoco.MjData) -> frozenset[int]:
         pairs = data.contact.geom[: data.ncon]
-        robot_side, wall_side = self._is_robot_geom[pairs], self._is_wall_geom[pairs]
+        wall_side = self._is_wall_geom[pairs]
+        if not wall_side.any():
+            return frozenset()
+        robot_side = self._is_robot_geom[pairs]
         hits = pairs[(robot_side[:, 0] & wall_side[:, 1]) | (robot_side[:, 1] & wall_side[:, 0])]
         return frozenset(hits[self._is_wall_geom[hits]].tolist())
 

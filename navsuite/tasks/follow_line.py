@@ -49,6 +49,8 @@ class FollowLineTask(Task):
         self._band_geoms = [model.geom(f"band_{i}").id for i in range(3)]
         self.path = np.zeros((4, 2))
         self.rects = np.zeros((3, 4))
+        self._rect_list: list[tuple[float, ...]] = []
+        self._legs: list[tuple[tuple[float, float], tuple[float, float], float]] = []
         self.flag_colour = "red"
 
     def sample_layout(self, data: mujoco.MjData, rng: np.random.Generator) -> None:
@@ -64,6 +66,9 @@ class FollowLineTask(Task):
         corner2 = np.array([corner1[0], end[1]]) if along_x else np.array([end[0], corner1[1]])
         self.path = np.array([start, corner1, corner2, end])
         self.rects = self._band_rectangles(self.path)
+        self._rect_list = [tuple(map(float, rect)) for rect in self.rects]
+        points = [tuple(map(float, point)) for point in self.path]
+        self._legs = [(a, b, math.dist(a, b)) for a, b in zip(points[:-1], points[1:])]
         for geom, (x0, x1, y0, y1) in zip(self._band_geoms, self.rects):
             self.model.geom_pos[geom] = ((x0 + x1) / 2, (y0 + y1) / 2, BAND_HEIGHT)
             self.model.geom_size[geom, :2] = ((x1 - x0) / 2, (y1 - y0) / 2)
@@ -89,38 +94,39 @@ class FollowLineTask(Task):
             rects.append((lo[0] - side[0], hi[0] + side[0], lo[1] - side[1], hi[1] + side[1]))
         return np.array(rects)
 
-    def on_band(self, xy: np.ndarray) -> bool:
-        x0, x1, y0, y1 = self.rects.T
-        return bool(np.any((x0 <= xy[0]) & (xy[0] <= x1) & (y0 <= xy[1]) & (xy[1] <= y1)))
+    def on_band(self, xy) -> bool:
+        return any(x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1 for x0, x1, y0, y1 in self._rect_list)
 
     def goal(self, data: mujoco.MjData, pose: Pose) -> GoalOutcome:
         if distance(pose, self.path[-1]) < REACH_RADIUS:
             return GoalOutcome(10.0, terminated=True, success=True)
-        if not self.on_band(np.array(pose[:2])):
+        if not self.on_band(pose):
             return GoalOutcome(-10.0, terminated=True, success=False)
         return GoalOutcome()
 
-    def progress(self, xy: np.ndarray) -> float:
-        """Arc length along the centre line of the point closest to ``xy``."""
-        starts, ends = self.path[:-1], self.path[1:]
-        lengths = np.linalg.norm(ends - starts, axis=1)
-        t = np.clip(np.einsum("ij,ij->i", xy - starts, ends - starts) / lengths**2, 0.0, 1.0)
-        gaps = np.linalg.norm(starts + t[:, None] * (ends - starts) - xy, axis=1)
-        leg = int(np.argmin(gaps))
-        return float(lengths[:leg].sum() + t[leg] * lengths[leg])
+    def progress(self, xy) -> float:
+        """Arc length along the centre line of the point closest to ``xy``. Plain floats: this
+        runs at every step, and numpy's call overhead on three segments costs more than the maths."""
+        best_gap, best_arc, travelled = math.inf, 0.0, 0.0
+        for (ax, ay), (bx, by), length in self._legs:
+            t = min(1.0, max(0.0, ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / length**2))
+            gap = math.hypot(ax + t * (bx - ax) - xy[0], ay + t * (by - ay) - xy[1])
+            if gap < best_gap:
+                best_gap, best_arc = gap, travelled + t * length
+            travelled += length
+        return best_arc
 
-    def point_at(self, arc: float) -> np.ndarray:
+    def point_at(self, arc: float) -> tuple[float, float]:
         """The centre-line point at arc length ``arc`` (clipped to the flag)."""
-        for a, b in zip(self.path[:-1], self.path[1:]):
-            length = float(np.linalg.norm(b - a))
+        for (ax, ay), (bx, by), length in self._legs:
             if arc <= length:
-                return a + (b - a) * (arc / length)
+                return (ax + (bx - ax) * arc / length, ay + (by - ay) * arc / length)
             arc -= length
-        return self.path[-1].copy()
+        return self._legs[-1][1]
 
     def teacher_action(self, data: mujoco.MjData) -> Action:
         pose = self.robot.pose(data)
-        aim = self.point_at(self.progress(np.array(pose[:2])) + LOOKAHEAD)
+        aim = self.point_at(self.progress(pose) + LOOKAHEAD)
         angle = bearing(pose, aim)
         if not self.view.sees(angle):
             return Action.TURN_LEFT if angle > 0 else Action.TURN_RIGHT

@@ -1,0 +1,19 @@
+"""Shared fixtures. Small frames keep behaviour tests fast where pixels do not matter: the
+teachers read the simulator state, and 40x30 keeps the paper's 4:3 field of view."""
+from __future__ import annotations
+
+import pytest
+
+import navsuite  # noqa: F401  (registers the ids)
+from navsuite.envs.registration import MUJOCO_TASKS, make_env
+
+SMALL = {"width": 40, "height": 30}
+
+
+@pytest.fixture(params=MUJOCO_TASKS)
+def mujoco_task(request) -> str:
+    return request.param
+
+
+def small_env(task: str, **kwargs):
+    return make_env(task, **{**SMALL, **kwargs})

@@ -1,0 +1,52 @@
+"""The command line: teacher summaries to JSON, videos to mp4, clear errors."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import imageio.v2 as imageio
+
+from navsuite.cli import main
+
+
+def test_teacher_command_writes_summary(tmp_path, capsys):
+    out = tmp_path / "teacher.json"
+    assert main(["teacher", "--task", "reach_flag", "--episodes", "3", "--workers", "1", "--json", str(out)]) == 0
+    record = json.loads(out.read_text())
+    for key in ("success_rate", "mean_score", "mean_steps", "success_rate_ci95", "command", "date", "seed"):
+        assert key in record
+    assert record["episodes"] == 3 and record["success_rate"] == 1.0
+    assert "success 100.0%" in capsys.readouterr().out
+
+
+def test_teacher_command_on_the_grid(tmp_path):
+    out = tmp_path / "grid.json"
+    assert main(["teacher", "--task", "grid30", "--episodes", "2", "--workers", "1", "--json", str(out)]) == 0
+    record = json.loads(out.read_text())
+    assert record["success_rate"] == 1.0 and record["mean_steps"] == 57
+
+
+def test_eat_all_disks_reports_disks(tmp_path):
+    out = tmp_path / "disks.json"
+    main(["teacher", "--task", "eat_all_disks", "--episodes", "2", "--workers", "2", "--json", str(out)])
+    record = json.loads(out.read_text())
+    assert record["disks_eaten_total"] >= 4 and "disks_eaten_per_episode" in record
+
+
+def test_unknown_task_lists_the_valid_ones():
+    result = subprocess.run(
+        [sys.executable, "-m", "navsuite", "teacher", "--task", "reach_the_moon"], capture_output=True, text=True
+    )
+    assert result.returncode == 2
+    assert "unknown task 'reach_the_moon'" in result.stderr and "follow_line" in result.stderr
+
+
+def test_video_command_writes_mp4(tmp_path):
+    out = tmp_path / "episode.mp4"
+    assert main(["video", "--task", "reach_flag", "--policy", "teacher", "--seed", "2000001", "--out", str(out)]) == 0
+    reader = imageio.get_reader(out)
+    frames = [frame for frame in reader]
+    assert len(frames) >= 10
+    height, width, _ = frames[0].shape
+    assert width > height  # egocentric and top-down side by side

@@ -1,0 +1,147 @@
+"""Rewards and terminations, tested by teleporting the robot (dm_control style): onto the flag,
+the trophy, the wrong object, a disk, off the band and against a wall."""
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from navsuite.tasks.eat_all_disks import EAT_REWARD, RESPAWN_GAP
+from tests.conftest import small_env
+
+
+def teleport(env, x: float, y: float, yaw: float = 0.0) -> None:
+    """Put the robot at rest at (x, y) — for tests only; episodes never do this."""
+    unwrapped = env.unwrapped
+    unwrapped.robot.set_pose(unwrapped.data, x, y, yaw)
+    mujoco.mj_forward(unwrapped.model, unwrapped.data)
+
+
+def stay(env):
+    """One TURN_LEFT: the robot turns in place, so its position barely changes."""
+    return env.step(1)
+
+
+def test_reaching_the_flag_succeeds():
+    env = small_env("reach_flag")
+    env.reset(seed=4)
+    flag = env.unwrapped.task.flag
+    _, reward, terminated, truncated, info = stay(env)
+    assert reward == 0 and not terminated
+    teleport(env, *flag)
+    _, reward, terminated, truncated, info = stay(env)
+    assert (reward, terminated, truncated, info["is_success"]) == (10.0, True, False, True)
+    assert info["reward_terms"] == {"goal": 10.0, "wall": 0.0}
+
+
+def test_wall_contact_costs_one_per_new_contact():
+    env = small_env("reach_flag")
+    env.reset(seed=4)
+    width, _ = env.unwrapped.task.room
+    teleport(env, width / 2 - 1.0, 0.0, yaw=0.0)  # facing the east wall, 1 m away
+    rewards = [env.step(0)[1] for _ in range(25)]
+    assert rewards.count(-1.0) == 1 and set(rewards) <= {0.0, -1.0}
+    x = env.unwrapped.privileged_state()["robot"]["x"]
+    assert x < width / 2 - 0.2, "the wall must stop the robot"
+    # Pressing on costs nothing more; turning away, leaving and coming back is a new contact.
+    assert all(env.step(0)[1] == 0.0 for _ in range(5))
+    for action, count in ((1, 18), (0, 8), (1, 18)):
+        for _ in range(count):
+            env.step(action)
+    rewards = [env.step(0)[1] for _ in range(30)]
+    assert rewards.count(-1.0) == 1
+
+
+def test_follow_line_flag_and_leaving_the_band():
+    env = small_env("follow_line")
+    env.reset(seed=2)
+    task = env.unwrapped.task
+    teleport(env, *task.path[-1])
+    _, reward, terminated, _, info = stay(env)
+    assert (reward, terminated, info["is_success"]) == (10.0, True, True)
+
+    env.reset(seed=2)
+    start, corner = task.path[0], task.path[1]
+    along = (corner - start) / np.linalg.norm(corner - start)
+    side = np.array([-along[1], along[0]])
+    teleport(env, *(start + 3.0 * along + 2.5 * side))  # inside the band, near its edge
+    _, reward, terminated, _, _ = stay(env)
+    assert (reward, terminated) == (0.0, False)
+    teleport(env, *(start + 3.0 * along + 3.3 * side))  # just outside it
+    _, reward, terminated, _, info = stay(env)
+    assert (reward, terminated, info["is_success"]) == (-10.0, True, False)
+
+
+def test_follow_line_band_geometry_follows_the_layout():
+    env = small_env("follow_line")
+    for seed in range(5):
+        env.reset(seed=seed)
+        task = env.unwrapped.task
+        for a, b in zip(task.path[:-1], task.path[1:]):  # every centre-line point is on the band
+            for t in np.linspace(0, 1, 20):
+                assert task.on_band(a + t * (b - a))
+        model = env.unwrapped.model
+        for i, (x0, x1, y0, y1) in enumerate(task.rects):  # the drawn planes are the rectangles
+            geom = model.geom(f"band_{i}")
+            np.testing.assert_allclose(geom.pos[:2], ((x0 + x1) / 2, (y0 + y1) / 2))
+            np.testing.assert_allclose(geom.size[:2], ((x1 - x0) / 2, (y1 - y0) / 2))
+
+
+def test_correct_and_wrong_object():
+    env = small_env("reach_correct_object")
+    env.reset(seed=9)
+    task = env.unwrapped.task
+    teleport(env, *task.trophy)
+    _, reward, terminated, _, info = stay(env)
+    assert (reward, terminated, info["is_success"]) == (10.0, True, True)
+    env.reset(seed=9)
+    teleport(env, *task.distractor)
+    _, reward, terminated, _, info = stay(env)
+    assert (reward, terminated, info["is_success"]) == (-5.0, True, False)
+
+
+def test_only_the_drawn_distractor_is_visible():
+    env = small_env("reach_correct_object")
+    kinds = set()
+    for seed in range(30):
+        env.reset(seed=seed)
+        task, model = env.unwrapped.task, env.unwrapped.model
+        kinds.add(task.distractor_kind)
+        for name in ("ball", "bottle", "lamp", "weight"):
+            alpha = model.geom_rgba[model.geom_bodyid == model.body(name).id, 3]
+            assert np.all(alpha == (1.0 if name == task.distractor_kind else 0.0))
+    assert kinds == {"ball", "bottle", "lamp", "weight"}
+
+
+def test_eating_a_disk_respawns_it_far_away():
+    env = small_env("eat_all_disks")
+    env.reset(seed=5)
+    task = env.unwrapped.task
+    target = task.disks[0].copy()
+    teleport(env, *target)
+    _, reward, terminated, truncated, info = stay(env)
+    assert (reward, terminated, info["disks_eaten"]) == (EAT_REWARD, False, 1)
+    assert len(task.disks) == 3 and not np.allclose(task.disks[0], target)
+    robot = np.array([info_xy for info_xy in env.unwrapped.privileged_state()["robot"].values()][:2])
+    for other in task.disks[1:]:
+        assert np.linalg.norm(task.disks[0] - other) > RESPAWN_GAP
+    assert np.linalg.norm(task.disks[0] - robot) > RESPAWN_GAP
+    # The moved disk is where the renderer will draw it.
+    body = env.unwrapped.model.body("disk_0").id
+    np.testing.assert_allclose(env.unwrapped.data.xpos[body, :2], task.disks[0])
+    _, reward, *_ = stay(env)
+    assert reward == 0.0
+
+
+def test_start_poses_are_valid(mujoco_task):
+    env = small_env(mujoco_task)
+    for seed in range(10):
+        _, info = env.reset(seed=seed)
+        state = env.unwrapped.privileged_state()
+        width, height = state["room"]
+        x, y = state["robot"]["x"], state["robot"]["y"]
+        assert abs(x) < width / 2 - 0.5 and abs(y) < height / 2 - 0.5
+        _, reward, terminated, *_ = env.step(1)
+        assert reward == 0.0 and not terminated, "no reward or ending on the first step"
+    assert math.isfinite(x)

@@ -1,0 +1,64 @@
+"""Teachers: success on a sample of evaluation seeds, with the thresholds the spec sets for 200
+seeds (``make teacher`` / ``python -m navsuite teacher`` measure the full figure), and the
+property active learning relies on: the action is a function of the current state alone."""
+from __future__ import annotations
+
+import pickle
+
+import pytest
+
+from navsuite.eval.rollout import run_episode, teacher_policy
+from navsuite.seeds import EVAL_SEED_BASE
+from tests.conftest import small_env
+
+EPISODES = 25
+
+
+@pytest.mark.parametrize(
+    "task, kwargs, min_success",
+    [
+        ("reach_flag", {}, 0.96),
+        ("follow_line", {}, 0.96),
+        ("reach_correct_object", {}, 0.96),
+        ("reach_correct_object", {"teacher": "mash"}, 0.80),
+    ],
+)
+def test_teacher_success_rate(task, kwargs, min_success):
+    env = small_env(task, **kwargs)
+    results = [run_episode(env, teacher_policy, EVAL_SEED_BASE + i) for i in range(EPISODES)]
+    rate = sum(r.success for r in results) / EPISODES
+    assert rate >= min_success, f"{task} {kwargs}: teacher success {rate:.0%}"
+
+
+def test_eat_all_disks_teacher_score():
+    env = small_env("eat_all_disks")
+    results = [run_episode(env, teacher_policy, EVAL_SEED_BASE + i) for i in range(10)]
+    mean = sum(r.disks_eaten for r in results) / len(results)
+    assert mean >= 3.5, f"teacher ate {mean:.2f} disks per episode"
+
+
+def test_avoiding_teacher_beats_mash_teacher_when_the_distractor_blocks():
+    """Seeds where the straight line to the trophy passes the distractor: MASH's teacher fails on
+    some of them, the default teacher goes around."""
+    avoid, mash = small_env("reach_correct_object"), small_env("reach_correct_object", teacher="mash")
+    mash_failures = [
+        seed
+        for seed in range(EVAL_SEED_BASE, EVAL_SEED_BASE + 60)
+        if not run_episode(mash, teacher_policy, seed).success
+    ]
+    assert mash_failures, "expected MASH's teacher to hit the distractor on some seeds"
+    assert all(run_episode(avoid, teacher_policy, seed).success for seed in mash_failures)
+
+
+def test_teacher_is_a_function_of_the_current_state(mujoco_task):
+    """Restoring a pickled mid-episode state gives the same teacher action as the original, and
+    the teacher labels states it never drove into (here: after random actions)."""
+    env = small_env(mujoco_task)
+    _, info = env.reset(seed=EVAL_SEED_BASE)
+    for step in range(30):
+        action = (step * 7) % 3  # an arbitrary non-teacher policy
+        _, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+        clone = pickle.loads(pickle.dumps(env.unwrapped))
+        assert clone.teacher_action() == info["teacher_action"] == env.unwrapped.teacher_action()
