@@ -49,5 +49,8 @@ teacher: $(STAMP)
 video: $(STAMP)
 	$(BIN)/python -m navsuite video --task $(TASK) --policy teacher --seed $(SEED) --out runs/videos/$(TASK).mp4
 
+train:
+	@echo "make train: the imitation pipeline (issue 4) has not landed yet; see README.md" >&2; exit 2
+
 clean:
 	rm -rf $(VENV) *.egg-info
