@@ -1,0 +1,31 @@
+"""Teacher demonstration datasets: collection with resume, the on-disk format, loading.
+
+See :mod:`navsuite.data.demos` and ``docs/data.md``.
+"""
+from __future__ import annotations
+
+from navsuite.data.demos import (
+    DatasetError,
+    Demos,
+    SplitWriter,
+    collect_demos,
+    collect_split,
+    episode_filename,
+    load_split,
+    load_splits,
+    record_episode,
+    teacher_episodes,
+)
+
+__all__ = [
+    "DatasetError",
+    "Demos",
+    "SplitWriter",
+    "collect_demos",
+    "collect_split",
+    "episode_filename",
+    "load_split",
+    "load_splits",
+    "record_episode",
+    "teacher_episodes",
+]

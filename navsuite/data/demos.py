@@ -1,0 +1,656 @@
+"""Teacher demonstrations on disk: collecting, resuming and loading (paper §4.1, §5.2).
+
+A demonstration is a (frame, teacher action) pair seen from the agent's point of view while the
+teacher drives. A *split* (``data/follow_line/train/``) is a directory of one compressed ``.npz``
+per episode plus a ``manifest.json`` that lists them in seed order. Every file is written
+atomically and the manifest is rewritten after every episode, so a collection killed at any point
+leaves a readable split that :func:`collect_split` resumes where it stopped. The on-disk schema is
+documented in ``docs/data.md``.
+
+A split depends only on (task, env_kwargs, first seed, sample count): episodes use seeds
+``seed, seed+1, …`` in order and the last one is cut to the exact count, whatever the number of
+workers or their timing.
+"""
+from __future__ import annotations
+
+import contextlib
+import copy
+import itertools
+import json
+import logging
+import multiprocessing as mp
+import os
+import tempfile
+import time
+import zipfile
+import zlib
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+import navsuite
+from navsuite.envs.registration import make_env, task_spec
+from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
+
+logger = logging.getLogger(__name__)
+
+FORMAT = 1
+"""Version of the on-disk layout; bumped on any incompatible change."""
+MANIFEST = "manifest.json"
+EPISODE_KEYS = frozenset({"frames", "actions", "seed"})
+_TEMP_PREFIX = ".tmp-"
+_IDENTITY = ("task", "env_id", "split", "seed_base", "image_shape", "action_names", "env_kwargs")
+"""Manifest fields that define what a split contains; a writer reopening a split must agree on all."""
+_LOOKAHEAD_PER_WORKER = 2
+"""Episodes queued per worker: enough to keep every worker busy, few enough to waste little work
+when the target is reached and the pool is terminated."""
+
+Episode = tuple[int, np.ndarray, np.ndarray]
+"""(seed, frames (T,H,W,C) uint8, actions (T,) int64)."""
+
+
+class DatasetError(ValueError):
+    """A split on disk is missing, corrupt or does not match what was asked for; the message
+    names the offending file."""
+
+
+def episode_filename(seed: int) -> str:
+    """The file of the episode with ``seed`` (zero-padded so names sort in seed order)."""
+    return f"episode_{seed:08d}.npz"
+
+
+@dataclass(frozen=True)
+class Demos:
+    """Demonstration samples in memory, in the order they were stored (seed order)."""
+
+    frames: np.ndarray
+    """(N, H, W, C) uint8 observations."""
+    actions: np.ndarray
+    """(N,) int64: the teacher's action for each frame."""
+    seeds: np.ndarray
+    """(N,) int64: the episode seed of each sample, to group or split samples by episode."""
+    manifest: dict[str, Any]
+    """The split's manifest (for :func:`load_splits`, a summary holding each split's manifest)."""
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+# -- writing ------------------------------------------------------------------------------------
+
+
+class SplitWriter:
+    """Appends episodes to a split directory, keeping the manifest on disk current.
+
+    Opening a directory that already holds a manifest resumes it: its identity (task, env id,
+    split, seed base, image shape, action names, env kwargs) must equal the arguments, otherwise
+    :class:`DatasetError` is raised rather than mixing two datasets. Entries whose files have
+    disappeared are dropped with everything after them, so the stored episodes always form a
+    readable prefix. A different ``target_samples`` is accepted (the split is reopened for
+    growth) unless the split already holds more samples than that.
+
+    ``extra`` is free-form JSON stored under ``manifest["extra"]`` (e.g. an active-learning
+    round); when given it replaces the stored one.
+    """
+
+    def __init__(
+        self,
+        directory: str | os.PathLike[str],
+        *,
+        task: str,
+        split: str,
+        seed_base: int,
+        target_samples: int,
+        env_kwargs: dict[str, Any],
+        image_shape: Sequence[int],
+        action_names: Sequence[str],
+        extra: dict[str, Any] | None = None,
+    ) -> None:
+        _check_count("target_samples", target_samples)
+        spec = task_spec(task)
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.path = self.directory / MANIFEST
+        identity = {
+            "task": spec.slug,
+            "env_id": spec.env_id,
+            "split": split,
+            "seed_base": int(seed_base),
+            "image_shape": [int(n) for n in image_shape],
+            "action_names": [str(name) for name in action_names],
+            "env_kwargs": _json_normalised("env_kwargs", env_kwargs),
+        }
+        if self.path.exists():
+            self._manifest = self._reopen(identity, target_samples)
+        else:
+            self._manifest = _new_manifest(identity, target_samples)
+        if extra is not None:
+            self._manifest["extra"] = _json_normalised("extra", extra)
+        self._remove_temp_files()
+        self._write_manifest()
+
+    # -- state ------------------------------------------------------------------------------
+    @property
+    def manifest(self) -> dict[str, Any]:
+        """A copy of the manifest as it is on disk."""
+        return copy.deepcopy(self._manifest)
+
+    @property
+    def samples(self) -> int:
+        return self._manifest["samples"]
+
+    @property
+    def target_samples(self) -> int:
+        return self._manifest["target_samples"]
+
+    @property
+    def complete(self) -> bool:
+        return self._manifest["complete"]
+
+    @property
+    def episodes(self) -> list[dict[str, Any]]:
+        """A copy of the episode entries, in seed order."""
+        return copy.deepcopy(self._manifest["episodes"])
+
+    # -- changes ----------------------------------------------------------------------------
+    def add_episode(self, seed: int, frames: np.ndarray, actions: np.ndarray, *, partial: bool = False) -> None:
+        """Store one episode's samples; ``partial`` marks an episode cut short of its end, which
+        a later, larger collection must re-record in full."""
+        seed = int(seed)
+        self._check_episode(seed, frames, actions)
+        path = self.directory / episode_filename(seed)
+        arrays = {"frames": frames, "actions": np.asarray(actions, np.int64), "seed": np.int64(seed)}
+        _atomic_write(path, lambda file: np.savez_compressed(file, **arrays))
+        entry = {"file": path.name, "seed": seed, "samples": len(actions), "partial": bool(partial)}
+        self._manifest["episodes"].append(entry)
+        self._manifest["samples"] += len(actions)
+        self._write_manifest()
+
+    def truncate(self, episodes: int) -> None:
+        """Keep only the first ``episodes`` entries, deleting the others' files."""
+        removed = self._manifest["episodes"][episodes:]
+        if not removed:
+            return
+        del self._manifest["episodes"][episodes:]
+        self._manifest["samples"] -= sum(entry["samples"] for entry in removed)
+        self._manifest["complete"] = False
+        self._write_manifest()
+        for entry in removed:
+            (self.directory / entry["file"]).unlink(missing_ok=True)
+
+    def finish(self) -> dict[str, Any]:
+        """Mark the split complete (it must hold exactly ``target_samples``); returns the manifest."""
+        if self.samples != self.target_samples:
+            raise ValueError(
+                f"{self.path}: cannot finish with {self.samples} samples, the target is {self.target_samples}"
+            )
+        self._manifest["complete"] = True
+        self._write_manifest()
+        return self.manifest
+
+    # -- internals --------------------------------------------------------------------------
+    def _reopen(self, identity: dict[str, Any], target_samples: int) -> dict[str, Any]:
+        manifest = _read_manifest(self.path)
+        differing = [key for key in _IDENTITY if manifest[key] != identity[key]]
+        if differing:
+            details = "; ".join(
+                f"{key}: stored {manifest[key]!r}, requested {identity[key]!r}" for key in differing
+            )
+            raise DatasetError(
+                f"{self.path} describes a different dataset ({details}); use another directory or delete this one"
+            )
+        if manifest["navsuite_version"] != navsuite.__version__:
+            logger.warning(
+                "%s was started by navsuite %s, continuing with %s",
+                self.path, manifest["navsuite_version"], navsuite.__version__,
+            )
+        self._manifest = manifest
+        self.truncate(self._stored_prefix())
+        if manifest["target_samples"] != target_samples:
+            if manifest["samples"] > target_samples:
+                raise ValueError(
+                    f"{self.path} already holds {manifest['samples']} samples, more than the requested "
+                    f"{target_samples}; collect into another directory"
+                )
+            manifest["target_samples"] = target_samples
+            manifest["complete"] = False
+        return manifest
+
+    def _stored_prefix(self) -> int:
+        """How many leading entries have their file on disk."""
+        for index, entry in enumerate(self._manifest["episodes"]):
+            if not (self.directory / entry["file"]).is_file():
+                logger.warning(
+                    "%s: %s is missing; re-recording from seed %d", self.path, entry["file"], entry["seed"]
+                )
+                return index
+        return len(self._manifest["episodes"])
+
+    def _check_episode(self, seed: int, frames: np.ndarray, actions: np.ndarray) -> None:
+        if self.complete:
+            raise ValueError(f"{self.path} is complete; reopen it with a larger target_samples to add episodes")
+        shape = tuple(self._manifest["image_shape"])
+        if not isinstance(frames, np.ndarray) or frames.dtype != np.uint8 or frames.shape[1:] != shape:
+            got = (getattr(frames, "dtype", type(frames)), getattr(frames, "shape", None))
+            raise ValueError(f"frames must be a uint8 array of shape (T, {', '.join(map(str, shape))}), got {got}")
+        actions = np.asarray(actions)
+        if actions.ndim != 1 or len(actions) != len(frames) or len(actions) == 0:
+            raise ValueError(
+                f"need one action per frame and at least one frame, got {actions.shape} for {frames.shape}"
+            )
+        if not np.issubdtype(actions.dtype, np.integer) or not _actions_in_range(actions, self._manifest):
+            raise ValueError(f"actions must be integers in [0, {len(self._manifest['action_names'])})")
+        entries = self._manifest["episodes"]
+        first = entries[-1]["seed"] + 1 if entries else self._manifest["seed_base"]
+        if seed < first:
+            raise ValueError(f"episodes are stored in seed order: seed {seed} must be >= {first}")
+        if self.samples + len(actions) > self.target_samples:
+            raise ValueError(
+                f"{len(actions)} more samples would exceed the target of {self.target_samples} "
+                f"({self.samples} stored)"
+            )
+
+    def _write_manifest(self) -> None:
+        text = json.dumps(self._manifest, indent=1) + "\n"
+        _atomic_write(self.path, lambda file: file.write(text.encode()))
+
+    def _remove_temp_files(self) -> None:
+        """Temporary files are left only by a write that was killed; none is ever reused."""
+        for path in self.directory.glob(_TEMP_PREFIX + "*"):
+            logger.info("removing %s, left by an interrupted write", path)
+            path.unlink(missing_ok=True)
+
+
+def _new_manifest(identity: dict[str, Any], target_samples: int) -> dict[str, Any]:
+    return {
+        "format": FORMAT,
+        "task": identity["task"],
+        "env_id": identity["env_id"],
+        "navsuite_version": navsuite.__version__,
+        "split": identity["split"],
+        "seed_base": identity["seed_base"],
+        "target_samples": target_samples,
+        "samples": 0,
+        "complete": False,
+        "image_shape": identity["image_shape"],
+        "action_names": identity["action_names"],
+        "env_kwargs": identity["env_kwargs"],
+        "extra": {},
+        "episodes": [],
+    }
+
+
+def _atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
+    """Write ``path`` so that it is either the old file or the whole new one, even after a crash:
+    a temporary file in the same directory, flushed to disk, then renamed over ``path``."""
+    handle, temp = tempfile.mkstemp(prefix=_TEMP_PREFIX, suffix=path.suffix, dir=path.parent)
+    try:
+        with os.fdopen(handle, "wb") as file:
+            write(file)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(temp, path)
+    except BaseException:
+        Path(temp).unlink(missing_ok=True)
+        raise
+    _fsync_directory(path.parent)
+
+
+def _fsync_directory(directory: Path) -> None:
+    """Make the rename itself durable (POSIX); a no-op where directories cannot be opened."""
+    with contextlib.suppress(OSError):
+        fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _json_normalised(name: str, value: dict[str, Any]) -> dict[str, Any]:
+    """``value`` as it reads back from JSON (tuples become lists), so stored and requested compare equal."""
+    if not isinstance(value, dict):
+        raise ValueError(f"{name} must be a dict, got {type(value).__name__}")
+    try:
+        return json.loads(json.dumps(value, sort_keys=True))
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be JSON-serialisable: {error}") from None
+
+
+def _check_count(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+
+
+def _check_seed(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+
+
+def _actions_in_range(actions: np.ndarray, manifest: dict[str, Any]) -> bool:
+    return bool(len(actions) == 0 or (actions.min() >= 0 and actions.max() < len(manifest["action_names"])))
+
+
+# -- collecting ---------------------------------------------------------------------------------
+
+
+def record_episode(env: gym.Env, seed: int) -> Episode:
+    """Let the teacher drive one episode and return every frame that has a valid teacher label.
+
+    Each frame is paired with the teacher action from the same ``reset``/``step`` info. Frames
+    whose label is outside the action space are skipped: the grid teacher's ``NO_ACTION`` on the
+    target, where the episode is already over.
+    """
+    n_actions = int(env.action_space.n)
+    observation, info = env.reset(seed=seed)
+    frames: list[np.ndarray] = []
+    actions: list[int] = []
+    done = False
+    while True:
+        action = int(info["teacher_action"])
+        valid = 0 <= action < n_actions
+        if valid:
+            frames.append(np.array(observation, dtype=np.uint8))
+            actions.append(action)
+        if done:
+            break
+        if not valid:
+            raise RuntimeError(f"episode {seed}: the teacher gave no valid action ({action}) before its end")
+        observation, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    if not frames:
+        raise RuntimeError(f"episode {seed} has no frame with a valid teacher action")
+    return seed, np.stack(frames), np.asarray(actions, dtype=np.int64)
+
+
+_worker_env: gym.Env | None = None
+
+
+def _init_worker(task: str, env_kwargs: dict[str, Any]) -> None:
+    """Build the worker's env once: its GL context must be created in the process that renders."""
+    global _worker_env
+    _worker_env = make_env(task, **env_kwargs)
+
+
+def _worker_episode(seed: int) -> Episode:
+    assert _worker_env is not None, "worker not initialised"
+    return record_episode(_worker_env, seed)
+
+
+def teacher_episodes(task: str, env_kwargs: dict[str, Any], first_seed: int, workers: int) -> Iterator[Episode]:
+    """Teacher episodes with seeds ``first_seed, first_seed+1, …`` in seed order, endlessly.
+
+    With several workers, a bounded window of episodes is queued on a spawn pool (``imap`` would
+    queue an endless seed stream all at once); closing the iterator terminates the pool, dropping
+    the few episodes in flight.
+    """
+    seeds = itertools.count(first_seed)
+    if workers == 1:
+        env = make_env(task, **env_kwargs)
+        try:
+            yield from (record_episode(env, seed) for seed in seeds)
+        finally:
+            env.close()
+        return
+    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(task, env_kwargs)) as pool:
+        lookahead = _LOOKAHEAD_PER_WORKER * workers
+        window = deque(pool.apply_async(_worker_episode, (next(seeds),)) for _ in range(lookahead))
+        while True:
+            episode = window.popleft().get()
+            window.append(pool.apply_async(_worker_episode, (next(seeds),)))
+            yield episode
+
+
+def collect_split(
+    task: str,
+    directory: str | os.PathLike[str],
+    *,
+    samples: int,
+    seed: int,
+    workers: int = 2,
+    env_kwargs: dict[str, Any] | None = None,
+    split: str | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Record ``samples`` teacher demonstrations of ``task`` into ``directory``; returns the manifest.
+
+    Episodes use seeds ``seed, seed+1, …``; the last is cut so the split holds exactly ``samples``.
+    An existing split is resumed after its last stored episode (and grown if ``samples`` is
+    larger than before); a complete one with the same target is returned as is. ``split`` names
+    the split in the manifest (default: the directory's name).
+    """
+    _check_count("samples", samples)
+    _check_count("workers", workers)
+    _check_seed("seed", seed)
+    env_kwargs = _json_normalised("env_kwargs", env_kwargs or {})
+    spec = task_spec(task)
+    image_shape, action_names = _env_metadata(spec.slug, env_kwargs)
+    writer = SplitWriter(
+        directory,
+        task=spec.slug,
+        split=split or Path(directory).name,
+        seed_base=int(seed),
+        target_samples=int(samples),
+        env_kwargs=env_kwargs,
+        image_shape=image_shape,
+        action_names=action_names,
+    )
+    if writer.complete:
+        logger.info("%s is complete (%d samples)", writer.path, writer.samples)
+        return writer.manifest
+    if writer.samples < writer.target_samples:
+        episodes = writer.episodes
+        if episodes and episodes[-1]["partial"]:  # cut for a smaller target: record it in full
+            writer.truncate(len(episodes) - 1)
+            episodes.pop()
+        first_seed = episodes[-1]["seed"] + 1 if episodes else int(seed)
+        _fill(writer, spec.slug, env_kwargs, first_seed, workers, progress)
+    return writer.finish()
+
+
+def _fill(
+    writer: SplitWriter, task: str, env_kwargs: dict[str, Any], first_seed: int, workers: int, progress: bool
+) -> None:
+    """Add teacher episodes from ``first_seed`` on until the writer holds its target."""
+    logger.info(
+        "collecting %s into %s: %d/%d samples stored, next seed %d, %d worker(s)",
+        task, writer.directory, writer.samples, writer.target_samples, first_seed, workers,
+    )
+    start, start_samples = time.perf_counter(), writer.samples
+    bar = tqdm(
+        total=writer.target_samples, initial=writer.samples, unit="sample",
+        desc=f"{task}/{writer.directory.name}", disable=not progress,
+    )
+    with bar, contextlib.closing(teacher_episodes(task, env_kwargs, first_seed, workers)) as stream:
+        for seed, frames, actions in stream:
+            keep = min(len(actions), writer.target_samples - writer.samples)
+            writer.add_episode(seed, frames[:keep], actions[:keep], partial=keep < len(actions))
+            bar.update(keep)
+            if writer.samples == writer.target_samples:
+                break
+    added, elapsed = writer.samples - start_samples, time.perf_counter() - start
+    logger.info("%s: %d samples in %.1f s (%.0f samples/s)", writer.directory, added, elapsed, added / elapsed)
+
+
+def _env_metadata(task: str, env_kwargs: dict[str, Any]) -> tuple[tuple[int, ...], list[str]]:
+    """Observation shape and action names of the env; building it here also reports bad
+    ``env_kwargs`` before any worker starts. Nothing is rendered, so no GL context is made."""
+    env = make_env(task, **env_kwargs)
+    try:
+        names = getattr(env.unwrapped, "action_names", None) or [str(i) for i in range(env.action_space.n)]
+        return tuple(env.observation_space.shape), list(names)
+    finally:
+        env.close()
+
+
+def collect_demos(
+    task: str,
+    out_dir: str | os.PathLike[str],
+    *,
+    samples: int = 20_000,
+    test_samples: int = 20_000,
+    seed: int = TRAIN_SEED_BASE,
+    test_seed: int = TEST_SEED_BASE,
+    workers: int = 2,
+    env_kwargs: dict[str, Any] | None = None,
+    progress: bool = True,
+) -> dict[str, dict[str, Any]]:
+    """Collect ``out_dir/train`` and the held-out ``out_dir/test`` (paper §5.2: 20 000 each).
+
+    Every episode gives at least one sample, so a split of ``n`` samples uses at most ``n``
+    seeds; the two seed ranges ``[seed, seed+samples)`` and ``[test_seed, test_seed+test_samples)``
+    must be disjoint, so that no test episode replays a training one.
+    """
+    _check_count("samples", samples)
+    _check_count("test_samples", test_samples)
+    _check_seed("seed", seed)
+    _check_seed("test_seed", test_seed)
+    if seed < test_seed + test_samples and test_seed < seed + samples:
+        raise ValueError(
+            f"train seeds [{seed}, {seed + samples}) and test seeds [{test_seed}, {test_seed + test_samples}) "
+            "may overlap; choose seeds further apart"
+        )
+    out = Path(out_dir)
+    common = {"workers": workers, "env_kwargs": env_kwargs, "progress": progress}
+    return {
+        "train": collect_split(task, out / "train", samples=samples, seed=seed, **common),
+        "test": collect_split(task, out / "test", samples=test_samples, seed=test_seed, **common),
+    }
+
+
+# -- loading ------------------------------------------------------------------------------------
+
+
+def load_split(directory: str | os.PathLike[str], *, require_complete: bool = True) -> Demos:
+    """Load a split, checking every file against the manifest.
+
+    Raises :class:`DatasetError` naming the file for a missing manifest or episode file, an
+    unreadable or truncated ``.npz``, wrong keys, dtypes or shapes, or counts that disagree with
+    the manifest. An unfinished split is refused unless ``require_complete=False``.
+    """
+    directory = Path(directory)
+    path = directory / MANIFEST
+    manifest = _read_manifest(path)
+    if require_complete and not manifest["complete"]:
+        raise DatasetError(
+            f"{path}: the collection is unfinished ({manifest['samples']}/{manifest['target_samples']} "
+            "samples); resume it with collect_split, or pass require_complete=False"
+        )
+    total = manifest["samples"]
+    listed = sum(entry["samples"] for entry in manifest["episodes"])
+    if listed != total:
+        raise DatasetError(f"{path}: episodes list {listed} samples but the manifest says {total}")
+    frames = np.empty((total, *manifest["image_shape"]), dtype=np.uint8)
+    actions = np.empty(total, dtype=np.int64)
+    seeds = np.empty(total, dtype=np.int64)
+    offset = 0
+    for entry in manifest["episodes"]:
+        episode_frames, episode_actions = _read_episode(directory / entry["file"], entry, manifest)
+        end = offset + entry["samples"]
+        frames[offset:end], actions[offset:end], seeds[offset:end] = episode_frames, episode_actions, entry["seed"]
+        offset = end
+    return Demos(frames, actions, seeds, manifest)
+
+
+def load_splits(directories: Sequence[str | os.PathLike[str]], *, require_complete: bool = True) -> Demos:
+    """Concatenate several splits (e.g. demonstrations and active-learning rounds) in the order
+    given. They must share image shape and action names; the manifest returned holds each split's
+    manifest under ``splits``."""
+    if not directories:
+        raise ValueError("load_splits needs at least one directory")
+    parts = [load_split(directory, require_complete=require_complete) for directory in directories]
+    first = parts[0].manifest
+    for directory, part in zip(directories, parts):
+        for key in ("image_shape", "action_names"):
+            if part.manifest[key] != first[key]:
+                raise DatasetError(
+                    f"{Path(directory) / MANIFEST}: {key} {part.manifest[key]!r} differs from "
+                    f"{first[key]!r} in {Path(directories[0]) / MANIFEST}"
+                )
+    manifest = {
+        "format": FORMAT,
+        "samples": sum(len(part) for part in parts),
+        "image_shape": first["image_shape"],
+        "action_names": first["action_names"],
+        "splits": [{"directory": str(d), "manifest": part.manifest} for d, part in zip(directories, parts)],
+    }
+    return Demos(
+        np.concatenate([part.frames for part in parts]),
+        np.concatenate([part.actions for part in parts]),
+        np.concatenate([part.seeds for part in parts]),
+        manifest,
+    )
+
+
+_MANIFEST_TYPES: dict[str, type | tuple[type, ...]] = {
+    "format": int, "task": str, "env_id": str, "navsuite_version": str, "split": str, "seed_base": int,
+    "target_samples": int, "samples": int, "complete": bool, "image_shape": list, "action_names": list,
+    "env_kwargs": dict, "extra": dict, "episodes": list,
+}
+_ENTRY_TYPES: dict[str, type] = {"file": str, "seed": int, "samples": int, "partial": bool}
+
+
+def _read_manifest(path: Path) -> dict[str, Any]:
+    """The manifest at ``path``, with its fields and episode entries type-checked."""
+    if not path.is_file():
+        raise DatasetError(f"{path} not found: not a navsuite split, or its collection never started")
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise DatasetError(f"{path}: unreadable manifest ({error})") from error
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        found = manifest.get("format") if isinstance(manifest, dict) else None
+        raise DatasetError(f"{path}: expected a manifest of format {FORMAT}, found format {found!r}")
+    _check_fields(path, "manifest", manifest, _MANIFEST_TYPES)
+    for index, entry in enumerate(manifest["episodes"]):
+        _check_fields(path, f"episodes[{index}]", entry, _ENTRY_TYPES)
+    return manifest
+
+
+def _check_fields(path: Path, where: str, mapping: Any, types: dict[str, type | tuple[type, ...]]) -> None:
+    if not isinstance(mapping, dict):
+        raise DatasetError(f"{path}: {where} must be an object")
+    for key, kind in types.items():
+        value = mapping.get(key)
+        # bool is an int in Python; an int field holding true/false is still malformed.
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            expected = getattr(kind, "__name__", kind)
+            raise DatasetError(f"{path}: {where}[{key!r}] must be {expected}, got {value!r}")
+
+
+def _read_episode(path: Path, entry: dict[str, Any], manifest: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """An episode's (frames, actions), validated against its manifest entry."""
+    if not path.is_file():
+        raise DatasetError(f"{path}: episode file listed in the manifest is missing")
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            keys = set(archive.files)
+            if keys != EPISODE_KEYS:
+                raise DatasetError(f"{path}: keys {sorted(keys)}, expected {sorted(EPISODE_KEYS)}")
+            frames, actions, seed = archive["frames"], archive["actions"], archive["seed"]
+    except DatasetError:
+        raise
+    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, zlib.error) as error:
+        reason = f"{type(error).__name__}: {error}"
+        raise DatasetError(f"{path}: unreadable or truncated episode file ({reason})") from error
+    shape = tuple(manifest["image_shape"])
+    problems = []
+    if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[1:] != shape:
+        expected = ", ".join(map(str, shape))
+        problems.append(f"frames are {frames.dtype}{list(frames.shape)}, expected uint8[T, {expected}]")
+    if actions.dtype != np.int64 or actions.ndim != 1 or len(actions) != len(frames):
+        problems.append(f"actions are {actions.dtype}{list(actions.shape)} for {len(frames)} frames")
+    elif not _actions_in_range(actions, manifest):
+        problems.append(f"actions outside [0, {len(manifest['action_names'])})")
+    if len(frames) != entry["samples"]:
+        problems.append(f"{len(frames)} samples, the manifest says {entry['samples']}")
+    if seed.shape != () or int(seed) != entry["seed"]:
+        problems.append(f"seed {seed!r}, the manifest says {entry['seed']}")
+    if problems:
+        raise DatasetError(f"{path}: " + "; ".join(problems))
+    return frames, actions

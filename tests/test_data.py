@@ -1,0 +1,309 @@
+"""Demonstration datasets: round trip, determinism, resume, corruption errors, seed ranges.
+
+Small frames (40x30) and reach_flag (60-120 steps an episode) make a 300-sample split span four
+episodes, the last one cut, in about a second.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from navsuite.data import DatasetError, SplitWriter, collect_demos, collect_split, load_split, load_splits
+from navsuite.data import demos as demos_module
+from navsuite.envs.grid import NO_ACTION
+from navsuite.envs.registration import make_env
+from navsuite.seeds import TEST_SEED_BASE, seed_range_of
+
+SMALL = {"width": 40, "height": 30}
+TASK = "reach_flag"
+SAMPLES = 300
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """An uninterrupted two-worker collection that the other collections must reproduce."""
+    directory = tmp_path_factory.mktemp("reference") / "train"
+    collect_split(TASK, directory, samples=SAMPLES, seed=0, workers=2, env_kwargs=SMALL, progress=False)
+    return directory
+
+
+@pytest.fixture
+def split_copy(reference: Path, tmp_path: Path) -> Path:
+    """A private copy of the reference split, to damage."""
+    return Path(shutil.copytree(reference, tmp_path / "train"))
+
+
+def assert_same_demos(directory: Path, reference: Path) -> None:
+    got, expected = load_split(directory), load_split(reference)
+    np.testing.assert_array_equal(got.frames, expected.frames)
+    np.testing.assert_array_equal(got.actions, expected.actions)
+    np.testing.assert_array_equal(got.seeds, expected.seeds)
+    assert got.manifest["episodes"] == expected.manifest["episodes"]
+
+
+def episode_path(directory: Path, index: int) -> Path:
+    return directory / json.loads((directory / "manifest.json").read_text())["episodes"][index]["file"]
+
+
+# -- round trip -------------------------------------------------------------------------------
+
+
+def test_round_trip_shapes_counts_and_manifest(reference: Path) -> None:
+    demos = load_split(reference)
+    assert len(demos) == SAMPLES
+    assert demos.frames.shape == (SAMPLES, 30, 40, 1) and demos.frames.dtype == np.uint8
+    assert demos.actions.shape == demos.seeds.shape == (SAMPLES,)
+    assert demos.actions.dtype == demos.seeds.dtype == np.int64
+    assert set(np.unique(demos.actions)) <= {0, 1, 2}
+    assert all(seed_range_of(int(seed)) == "train" for seed in demos.seeds)
+    manifest = demos.manifest
+    assert manifest["complete"] and manifest["samples"] == manifest["target_samples"] == SAMPLES
+    assert (manifest["task"], manifest["env_id"], manifest["split"]) == (TASK, "navsuite/ReachFlag-v0", "train")
+    assert manifest["image_shape"] == [30, 40, 1] and manifest["env_kwargs"] == SMALL
+    assert manifest["action_names"] == ["GO_FORWARD", "TURN_LEFT", "TURN_RIGHT"]
+    episodes = manifest["episodes"]
+    assert len(episodes) >= 2, "the split should span several episodes"
+    assert [e["seed"] for e in episodes] == list(range(len(episodes)))
+    assert [e["partial"] for e in episodes] == [False] * (len(episodes) - 1) + [True]
+    assert sum(e["samples"] for e in episodes) == SAMPLES
+    assert not list(reference.glob(".tmp-*"))
+
+
+def test_frames_and_actions_are_the_teachers(reference: Path) -> None:
+    """Replaying the stored actions reproduces the stored frames, and each stored action is the
+    teacher's for its frame; full episodes end where the env does."""
+    demos = load_split(reference)
+    env = make_env(TASK, **SMALL)
+    try:
+        for entry in demos.manifest["episodes"]:
+            mask = demos.seeds == entry["seed"]
+            frames, actions = demos.frames[mask], demos.actions[mask]
+            observation, info = env.reset(seed=entry["seed"])
+            done = False
+            for t, (frame, action) in enumerate(zip(frames, actions)):
+                if t > 0:
+                    assert not done
+                    observation, _, terminated, truncated, info = env.step(actions[t - 1])
+                    done = terminated or truncated
+                np.testing.assert_array_equal(observation, frame)
+                assert info["teacher_action"] == action
+            assert done == (not entry["partial"])
+    finally:
+        env.close()
+
+
+def test_grid_task_keeps_only_valid_labels(tmp_path: Path) -> None:
+    manifest = collect_split("grid5", tmp_path / "grid", samples=20, seed=0, workers=1, progress=False)
+    demos = load_split(tmp_path / "grid")
+    assert demos.frames.shape == (20, 84, 84, 1)
+    assert NO_ACTION not in demos.actions and set(np.unique(demos.actions)) <= {0, 1, 2, 3}
+    # 7 moves from start to target; the target frame (label NO_ACTION) is not stored.
+    assert [e["samples"] for e in manifest["episodes"]] == [7, 7, 6]
+    assert manifest["action_names"] == ["LEFT", "RIGHT", "FORWARD", "BACK"]
+
+
+# -- determinism and resume -------------------------------------------------------------------
+
+
+def test_one_worker_gives_the_same_split(reference: Path, tmp_path: Path) -> None:
+    collect_split(TASK, tmp_path / "train", samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+    assert_same_demos(tmp_path / "train", reference)
+
+
+class Interrupted(Exception):
+    pass
+
+
+def test_resume_after_interruption(reference: Path, tmp_path: Path, monkeypatch) -> None:
+    directory = tmp_path / "train"
+    original = SplitWriter.add_episode
+
+    def add_then_die(self, *args, **kwargs):
+        if len(self.episodes) == 2:
+            raise Interrupted
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(SplitWriter, "add_episode", add_then_die)
+    with pytest.raises(Interrupted):
+        collect_split(TASK, directory, samples=SAMPLES, seed=0, workers=2, env_kwargs=SMALL, progress=False)
+    monkeypatch.setattr(SplitWriter, "add_episode", original)
+
+    with pytest.raises(DatasetError, match="unfinished"):
+        load_split(directory)
+    partial = load_split(directory, require_complete=False)
+    assert sorted(set(partial.seeds.tolist())) == [0, 1] and 0 < len(partial) < SAMPLES
+
+    collect_split(TASK, directory, samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+    assert_same_demos(directory, reference)
+
+
+def test_resume_rerecords_a_missing_episode_file(split_copy: Path, reference: Path, caplog) -> None:
+    episode_path(split_copy, 1).unlink()
+    (split_copy / ".tmp-leftover.npz").write_bytes(b"half a write")
+    with caplog.at_level(logging.WARNING, logger="navsuite.data.demos"):
+        collect_split(TASK, split_copy, samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+    assert "missing" in caplog.text
+    assert not list(split_copy.glob(".tmp-*"))
+    assert_same_demos(split_copy, reference)
+
+
+def test_growing_a_split_rerecords_the_cut_episode(reference: Path, tmp_path: Path) -> None:
+    directory = tmp_path / "train"
+    small = collect_split(TASK, directory, samples=60, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+    assert small["complete"] and small["episodes"][-1]["partial"]
+    collect_split(TASK, directory, samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+    assert_same_demos(directory, reference)
+    with pytest.raises(ValueError, match="more than the requested"):
+        collect_split(TASK, directory, samples=60, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+
+
+def test_complete_split_is_returned_without_collecting(split_copy: Path, monkeypatch) -> None:
+    def no_collection(*args, **kwargs):
+        raise AssertionError("a complete split must not be collected again")
+
+    monkeypatch.setattr(demos_module, "teacher_episodes", no_collection)
+    manifest = collect_split(TASK, split_copy, samples=SAMPLES, seed=0, env_kwargs=SMALL, progress=False)
+    assert manifest == load_split(split_copy).manifest
+
+
+# -- errors -----------------------------------------------------------------------------------
+
+
+def test_truncated_episode_file_is_named(split_copy: Path) -> None:
+    path = episode_path(split_copy, 1)
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(DatasetError, match=str(path)):
+        load_split(split_copy)
+
+
+def test_missing_key_is_named(split_copy: Path) -> None:
+    path = episode_path(split_copy, 0)
+    with np.load(path) as archive:
+        np.savez_compressed(path, frames=archive["frames"], actions=archive["actions"])
+    with pytest.raises(DatasetError, match=f"{path}.*keys"):
+        load_split(split_copy)
+
+
+def test_frames_actions_length_mismatch_is_named(split_copy: Path) -> None:
+    path = episode_path(split_copy, 0)
+    with np.load(path) as archive:
+        np.savez_compressed(path, frames=archive["frames"], actions=archive["actions"][:-1], seed=archive["seed"])
+    with pytest.raises(DatasetError, match=f"{path}.*actions"):
+        load_split(split_copy)
+
+
+def test_manifest_sample_count_mismatch_is_named(split_copy: Path) -> None:
+    manifest_path = split_copy / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["episodes"][0]["samples"] += 1
+    manifest["samples"] += 1
+    manifest_path.write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match=f"{episode_path(split_copy, 0)}.*the manifest says"):
+        load_split(split_copy)
+    manifest["samples"] += 1
+    manifest_path.write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match=f"{manifest_path}.*manifest says"):
+        load_split(split_copy)
+
+
+def test_missing_files_are_named(split_copy: Path, tmp_path: Path) -> None:
+    path = episode_path(split_copy, 0)
+    path.unlink()
+    with pytest.raises(DatasetError, match=f"{path}.*missing"):
+        load_split(split_copy)
+    with pytest.raises(DatasetError, match=str(tmp_path / "nowhere" / "manifest.json")):
+        load_split(tmp_path / "nowhere")
+    (split_copy / "manifest.json").write_text("{not json")
+    with pytest.raises(DatasetError, match="unreadable manifest"):
+        load_split(split_copy)
+
+
+def test_reopening_with_different_settings_raises(split_copy: Path) -> None:
+    with pytest.raises(DatasetError, match="env_kwargs"):
+        collect_split(TASK, split_copy, samples=SAMPLES, seed=0, env_kwargs={"width": 48, "height": 36})
+    with pytest.raises(DatasetError, match="seed_base"):
+        collect_split(TASK, split_copy, samples=SAMPLES, seed=5, env_kwargs=SMALL)
+    with pytest.raises(DatasetError, match="task"):
+        collect_split("follow_line", split_copy, samples=SAMPLES, seed=0, env_kwargs=SMALL)
+    with pytest.raises(DatasetError, match="image_shape"):
+        SplitWriter(
+            split_copy, task=TASK, split="train", seed_base=0, target_samples=SAMPLES, env_kwargs=SMALL,
+            image_shape=(30, 40, 3), action_names=["GO_FORWARD", "TURN_LEFT", "TURN_RIGHT"],
+        )
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"samples": 0}, "samples must be"),
+        ({"workers": 0}, "workers must be"),
+        ({"seed": -1}, "seed must be"),
+        ({"task": "reach_the_moon"}, "unknown task"),
+        ({"env_kwargs": {"width": object()}}, "JSON-serialisable"),
+    ],
+)
+def test_bad_arguments_raise(tmp_path: Path, kwargs: dict, message: str) -> None:
+    arguments = {"task": TASK, "samples": 10, "seed": 0, "workers": 1, "env_kwargs": SMALL, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        collect_split(arguments.pop("task"), tmp_path / "train", **arguments)
+
+
+# -- train/test splits ------------------------------------------------------------------------
+
+
+def test_collect_demos_uses_disjoint_seed_ranges(tmp_path: Path) -> None:
+    manifests = collect_demos(
+        TASK, tmp_path, samples=60, test_samples=40, workers=1, env_kwargs=SMALL, progress=False
+    )
+    train, test = load_split(tmp_path / "train"), load_split(tmp_path / "test")
+    assert len(train) == 60 and len(test) == 40
+    assert manifests["test"]["seed_base"] == TEST_SEED_BASE and manifests["test"]["split"] == "test"
+    assert {seed_range_of(int(s)) for s in train.seeds} == {"train"}
+    assert {seed_range_of(int(s)) for s in test.seeds} == {"test"}
+    both = load_splits([tmp_path / "train", tmp_path / "test"])
+    assert len(both) == 100 and [s["manifest"]["split"] for s in both.manifest["splits"]] == ["train", "test"]
+    np.testing.assert_array_equal(both.frames[60:], test.frames)
+
+
+def test_overlapping_seed_ranges_raise(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="overlap"):
+        collect_demos(TASK, tmp_path, samples=60, test_samples=60, seed=0, test_seed=59, env_kwargs=SMALL)
+    assert not (tmp_path / "train").exists()
+
+
+def test_load_splits_requires_the_same_image_shape(reference: Path, tmp_path: Path) -> None:
+    collect_split("grid5", tmp_path / "grid", samples=7, seed=0, workers=1, progress=False)
+    with pytest.raises(DatasetError, match="image_shape"):
+        load_splits([reference, tmp_path / "grid"])
+
+
+# -- the writer on its own (as active learning uses it) ---------------------------------------
+
+
+def test_writer_checks_order_and_target_and_keeps_extra(tmp_path: Path) -> None:
+    writer = SplitWriter(
+        tmp_path / "round1", task="grid5", split="active", seed_base=10, target_samples=5, env_kwargs={},
+        image_shape=(2, 2, 1), action_names=["a", "b"], extra={"round": 1},
+    )
+    frames = np.zeros((3, 2, 2, 1), np.uint8)
+    writer.add_episode(11, frames, [0, 1, 1])
+    with pytest.raises(ValueError, match="seed order"):
+        writer.add_episode(11, frames[:2], [0, 1])
+    with pytest.raises(ValueError, match="exceed the target"):
+        writer.add_episode(12, frames, [0, 1, 0])
+    with pytest.raises(ValueError, match="actions must be"):
+        writer.add_episode(12, frames[:2], [0, 2])
+    with pytest.raises(ValueError, match="frames must be"):
+        writer.add_episode(12, frames[:2].astype(np.float32), [0, 1])
+    with pytest.raises(ValueError, match="cannot finish"):
+        writer.finish()
+    writer.add_episode(14, frames[:2], [1, 0])
+    manifest = writer.finish()
+    assert manifest["extra"] == {"round": 1} and [e["seed"] for e in manifest["episodes"]] == [11, 14]
+    demos = load_split(tmp_path / "round1")
+    assert demos.seeds.tolist() == [11, 11, 11, 14, 14] and demos.actions.tolist() == [0, 1, 1, 1, 0]
