@@ -5,15 +5,22 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TASK ?= follow_line
+TASKS ?= reach_flag follow_line reach_correct_object eat_all_disks
+SAMPLES ?= 20000
+TEST_SAMPLES ?= $(SAMPLES)
+NET ?= paper
+EPOCHS ?= 8
 EPISODES ?= 200
 SEED ?= 0
 export MUJOCO_GL ?= egl
 
-.PHONY: help sysdeps venv test bench teacher video train demos clean
+.PHONY: help sysdeps venv test bench teacher video train demos eval clean
 
 help:
 	@echo "make test                 run the test suite (sets up .venv first)"
-	@echo "make train TASK=follow_line  the main job (see README)"
+	@echo "make train TASK=follow_line  the main job: demos -> imitation -> evaluation -> video (see README)"
+	@echo "make demos [SAMPLES=20000] teacher demonstrations for the four MuJoCo tasks -> data/"
+	@echo "make eval TASK=... CHECKPOINT=runs/...  evaluate a trained policy over EPISODES rounds"
 	@echo "make teacher TASK=...     evaluate the privileged teacher"
 	@echo "make video TASK=...       one teacher episode to runs/videos/TASK.mp4"
 	@echo "make bench                environment speed benchmarks -> experiments/results/"
@@ -42,15 +49,27 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_env.py --out experiments/results/bench_env.json
 	$(BIN)/python benchmarks/bench_grid.py --out experiments/results/bench_grid.json
+	$(BIN)/python benchmarks/bench_learn.py --out experiments/results/bench_learn.json
 
 teacher: $(STAMP)
-	$(BIN)/python -m navsuite teacher --task $(TASK) --episodes $(EPISODES) --seed $(SEED)
+	$(BIN)/python -m navsuite teacher --task $(TASK) --episodes $(EPISODES)
 
 video: $(STAMP)
-	$(BIN)/python -m navsuite video --task $(TASK) --policy teacher --seed $(SEED) --out runs/videos/$(TASK).mp4
+	$(BIN)/python -m navsuite video --task $(TASK) $(if $(CHECKPOINT),--checkpoint $(CHECKPOINT),--policy teacher) \
+		--out runs/videos/$(TASK).mp4
 
-train:
-	@echo "make train: the imitation pipeline (issue 4) has not landed yet; see README.md" >&2; exit 2
+train: $(STAMP)
+	$(BIN)/python -m navsuite pipeline --task $(TASK) --samples $(SAMPLES) --test-samples $(TEST_SAMPLES) \
+		--net $(NET) --epochs $(EPOCHS) --episodes $(EPISODES) --seed $(SEED)
+
+demos: $(STAMP)
+	@for task in $(TASKS); do \
+		$(BIN)/python -m navsuite demos --task $$task --samples $(SAMPLES) --test-samples $(TEST_SAMPLES) || exit 1; \
+	done
+
+eval: $(STAMP)
+	@test -n "$(CHECKPOINT)" || { echo "make eval needs CHECKPOINT=path/to/last.pt or a run directory" >&2; exit 2; }
+	$(BIN)/python -m navsuite eval --task $(TASK) --checkpoint $(CHECKPOINT) --episodes $(EPISODES)
 
 clean:
 	rm -rf $(VENV) *.egg-info

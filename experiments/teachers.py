@@ -11,11 +11,8 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-from tqdm import tqdm
-
 import navsuite  # noqa: F401
-from navsuite.envs.registration import TASKS
-from navsuite.eval.rollout import summarise, teacher_rollouts
+from navsuite.eval.evaluate import evaluate
 from navsuite.seeds import EVAL_SEED_BASE
 
 ROWS = [
@@ -41,10 +38,8 @@ def main() -> int:
     rows = []
     for task, kwargs in ROWS:
         label = task + (f"/{kwargs['teacher']}" if kwargs else "")
-        results = list(
-            tqdm(teacher_rollouts(task, args.episodes, args.seed, env_kwargs=kwargs), total=args.episodes, desc=label)
-        )
-        rows.append({"row": label, "task": task, **kwargs, "time_limit": TASKS[task].max_episode_steps, **summarise(results)})
+        report = evaluate(task, "teacher", episodes=args.episodes, seed=args.seed, env_kwargs=kwargs)
+        rows.append({"row": label, "task": task, **kwargs, **report["results"]["1.0"]})
     record = {
         "command": " ".join(["python", *sys.argv]),
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),

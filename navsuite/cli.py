@@ -1,6 +1,8 @@
 """Command line: ``python -m navsuite <command> ...`` (also installed as ``navsuite``).
 
-Commands: ``teacher`` (evaluate a task's privileged teacher), ``video`` (one episode to mp4).
+Commands: ``teacher`` (a task's privileged teacher), ``demos`` (teacher demonstrations), ``train``
+(imitation), ``eval`` (a policy in the simulator), ``video`` (one episode to mp4) and ``pipeline``
+(the main job: all of them in sequence).
 """
 from __future__ import annotations
 
@@ -12,11 +14,12 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
-from tqdm import tqdm
 
 from navsuite.envs.registration import task_spec
-from navsuite.eval.rollout import random_policy, summarise, teacher_policy, teacher_rollouts
-from navsuite.seeds import EVAL_SEED_BASE
+from navsuite.learn.imitation import BCConfig
+from navsuite.learn.nets import NETS
+from navsuite.pipeline import PipelineConfig
+from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
 
 def _task(value: str) -> str:
@@ -50,18 +53,13 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def cmd_teacher(args: argparse.Namespace) -> int:
-    results = []
-    rollouts = teacher_rollouts(
-        args.task,
-        args.episodes,
-        args.seed,
-        workers=args.workers,
-        time_limit_scale=args.time_limit_scale,
-        env_kwargs=_env_kwargs(args),
+    from navsuite.eval.evaluate import evaluate
+
+    report = evaluate(
+        args.task, "teacher", episodes=args.episodes, seed=args.seed, time_limit_scales=[args.time_limit_scale],
+        workers=args.workers, env_kwargs=_env_kwargs(args),
     )
-    for result in tqdm(rollouts, total=args.episodes, desc=f"teacher {args.task}", unit="ep"):
-        results.append(result)
-    summary = summarise(results)
+    summary = report["results"][str(args.time_limit_scale)]
     low, high = summary["success_rate_ci95"]
     print(
         f"{args.task}: success {summary['success_rate']:.1%} (95% CI {low:.1%}-{high:.1%}), "
@@ -71,31 +69,124 @@ def cmd_teacher(args: argparse.Namespace) -> int:
     if "disks_eaten_total" in summary:
         print(f"disks eaten: {summary['disks_eaten_total']} in total, {summary['disks_eaten_per_episode']:.2f} per episode")
     if args.json:
-        record = {
-            "command": " ".join(["python -m navsuite", *sys.argv[1:]]),
-            "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "task": args.task,
-            "seed": args.seed,
-            "time_limit_scale": args.time_limit_scale,
-            **_env_kwargs(args),
-            **summary,
-        }
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(record, indent=2) + "\n")
-        print(f"wrote {path}")
+        _write_json(args.json, {"task": args.task, "seed": args.seed, "time_limit_scale": args.time_limit_scale,
+                                **_env_kwargs(args), **summary})
     return 0
+
+
+def _write_json(path: str, record: dict[str, Any]) -> None:
+    """Write a results file that records how to regenerate it."""
+    record = {
+        "command": " ".join(["python -m navsuite", *sys.argv[1:]]),
+        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        **record,
+    }
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(json.dumps(record, indent=1) + "\n")
+    print(f"wrote {target}")
 
 
 def cmd_video(args: argparse.Namespace) -> int:
+    from navsuite.eval.policies import make_policy
     from navsuite.eval.video import record_episode
 
-    def policy_for(env):
-        return teacher_policy if args.policy == "teacher" else random_policy(env.action_space, args.seed)
-
-    result = record_episode(args.task, policy_for, args.seed, Path(args.out), **_env_kwargs(args))
+    env_kwargs = _env_kwargs(args)
+    spec = args.checkpoint or args.policy
+    if args.checkpoint:
+        env_kwargs = {**_checkpoint_env_kwargs(args.checkpoint, args.task), **env_kwargs}
+    n_actions = 4 if args.task.startswith("grid") else 3 + int(env_kwargs.get("backward", False))
+    policy = make_policy(spec, n_actions, args.seed)
+    result = record_episode(args.task, policy, args.seed, Path(args.out), **env_kwargs)
     print(f"wrote {args.out}: {result.steps} steps, success {result.success}, score {result.score:.1f}")
     return 0
+
+
+def _checkpoint_env_kwargs(checkpoint: str, task: str) -> dict[str, Any]:
+    """The env options a checkpoint was trained with; refuses a checkpoint of another task."""
+    from navsuite.learn.runs import load_checkpoint
+
+    meta = load_checkpoint(checkpoint)
+    if meta["task"] != task:
+        raise SystemExit(f"error: {checkpoint} was trained on {meta['task']}, not {task}")
+    return dict(meta.get("env_kwargs", {}))
+
+
+def cmd_demos(args: argparse.Namespace) -> int:
+    from navsuite.data import collect_demos
+
+    manifests = collect_demos(
+        args.task, Path(args.out or f"data/{args.task}"), samples=args.samples, test_samples=args.test_samples,
+        seed=args.seed, test_seed=args.test_seed, workers=args.workers, env_kwargs=_env_kwargs(args),
+    )
+    for split, manifest in manifests.items():
+        print(f"{split}: {manifest['samples']} samples in {len(manifest['episodes'])} episodes")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from navsuite.learn.imitation import BCConfig, Split, train_bc
+    from navsuite.data import load_split
+
+    data = Path(args.data or f"data/{args.task}")
+    train, test = load_split(data / "train"), load_split(data / "test")
+    config = BCConfig(
+        task=args.task, net=args.net, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+        threads=args.threads, run_root=args.runs, env_kwargs=train.manifest.get("env_kwargs", {}),
+        action_names=tuple(train.manifest["action_names"]),
+    )
+    run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions),
+                       resume=args.resume)
+    from navsuite.learn.runs import load_checkpoint
+
+    metrics = load_checkpoint(run_dir)["metrics"]
+    print(f"{run_dir}: training loss {metrics['train_loss']:.4f}, test error {metrics['test_error']:.2%}")
+    print(f"checkpoint: {run_dir / 'checkpoints' / 'last.pt'}")
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from navsuite.eval.evaluate import evaluate
+
+    env_kwargs = _env_kwargs(args)
+    if args.checkpoint:
+        env_kwargs = {**_checkpoint_env_kwargs(args.checkpoint, args.task), **env_kwargs}
+    report = evaluate(
+        args.task, args.checkpoint or args.policy, episodes=args.episodes, seed=args.seed,
+        time_limit_scales=args.time_limit_scale, workers=args.workers, envs_per_worker=args.envs_per_worker,
+        env_kwargs=env_kwargs,
+    )
+    for scale, summary in report["results"].items():
+        low, high = summary["success_rate_ci95"]
+        line = (f"time limit x{scale} ({summary['time_limit']} steps): success {summary['success_rate']:.1%} "
+                f"(95% CI {low:.1%}-{high:.1%}), mean score {summary['mean_score']:.2f}, mean steps {summary['mean_steps']:.1f}")
+        if "disks_eaten_total" in summary:
+            line += f", disks {summary['disks_eaten_total']} ({summary['disks_eaten_per_episode']:.2f} per round)"
+        print(line)
+    if args.json:
+        _write_json(args.json, report)
+    return 0
+
+
+def cmd_pipeline(args: argparse.Namespace) -> int:
+    from navsuite.pipeline import PipelineConfig, run_pipeline
+
+    config = PipelineConfig(
+        task=args.task, samples=args.samples, test_samples=args.test_samples, net=args.net, epochs=args.epochs,
+        episodes=args.episodes, seed=args.seed, data_root=args.data_root, run_root=args.runs,
+    )
+    run_pipeline(config)
+    return 0
+
+
+def _scales(value: str) -> list[float]:
+    try:
+        scales = [float(part) for part in value.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {value!r}") from None
+    if not scales or min(scales) <= 0:
+        raise argparse.ArgumentTypeError(f"time-limit scales must be positive, got {value!r}")
+    return scales
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -117,10 +208,62 @@ def build_parser() -> argparse.ArgumentParser:
     video = commands.add_parser("video", help="record one episode to mp4")
     video.add_argument("--task", type=_task, required=True)
     video.add_argument("--policy", choices=("teacher", "random"), default="teacher")
+    video.add_argument("--checkpoint", help="a trained policy (.pt or run directory); overrides --policy")
     video.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
     video.add_argument("--teacher", choices=("avoid", "mash"), help="reach_correct_object's teacher")
     video.add_argument("--out", required=True)
     video.set_defaults(func=cmd_video)
+
+    demos = commands.add_parser("demos", help="collect teacher demonstrations (train and held-out test sets)")
+    demos.add_argument("--task", type=_task, required=True)
+    demos.add_argument("--samples", type=_positive_int, default=20000)
+    demos.add_argument("--test-samples", type=_positive_int, default=20000)
+    demos.add_argument("--seed", type=int, default=TRAIN_SEED_BASE, help="first training episode seed")
+    demos.add_argument("--test-seed", type=int, default=TEST_SEED_BASE, help="first test episode seed")
+    demos.add_argument("--workers", type=_positive_int, default=2)
+    demos.add_argument("--teacher", choices=("avoid", "mash"), help="reach_correct_object's teacher")
+    demos.add_argument("--out", help="dataset directory (default data/TASK)")
+    demos.set_defaults(func=cmd_demos)
+
+    train = commands.add_parser("train", help="train a policy")
+    train.add_argument("--task", type=_task, required=True)
+    train.add_argument("--algo", choices=("bc",), default="bc")
+    train.add_argument("--data", help="dataset directory with train/ and test/ (default data/TASK)")
+    train.add_argument("--net", choices=NETS, default="paper")
+    train.add_argument("--epochs", type=_positive_int, default=BCConfig.epochs)
+    train.add_argument("--batch-size", type=_positive_int, default=BCConfig.batch_size)
+    train.add_argument("--lr", type=_positive_float, default=BCConfig.lr)
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--threads", type=_positive_int, default=2)
+    train.add_argument("--runs", default="runs", help="root of run directories")
+    train.add_argument("--resume", help="continue this run directory")
+    train.set_defaults(func=cmd_train)
+
+    evaluation = commands.add_parser("eval", help="evaluate a policy in the simulator")
+    evaluation.add_argument("--task", type=_task, required=True)
+    evaluation.add_argument("--checkpoint", help="a trained policy (.pt or run directory)")
+    evaluation.add_argument("--policy", choices=("teacher", "random"), default="teacher",
+                            help="reference policy when no --checkpoint is given")
+    evaluation.add_argument("--episodes", type=_positive_int, default=1000)
+    evaluation.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
+    evaluation.add_argument("--time-limit-scale", type=_scales, default=[1.0], help="e.g. 0.5,1,1.5,2")
+    evaluation.add_argument("--workers", type=_positive_int, default=2)
+    evaluation.add_argument("--envs-per-worker", type=_positive_int, default=4)
+    evaluation.add_argument("--teacher", choices=("avoid", "mash"), help="reach_correct_object's teacher")
+    evaluation.add_argument("--json", help="write the report (summaries and per-episode traces) here")
+    evaluation.set_defaults(func=cmd_eval)
+
+    pipeline = commands.add_parser("pipeline", help="the main job: demos -> imitation -> evaluation -> video")
+    pipeline.add_argument("--task", type=_task, required=True)
+    pipeline.add_argument("--samples", type=_positive_int, default=PipelineConfig.samples)
+    pipeline.add_argument("--test-samples", type=_positive_int, default=PipelineConfig.test_samples)
+    pipeline.add_argument("--net", choices=NETS, default=PipelineConfig.net)
+    pipeline.add_argument("--epochs", type=_positive_int, default=PipelineConfig.epochs)
+    pipeline.add_argument("--episodes", type=_positive_int, default=PipelineConfig.episodes)
+    pipeline.add_argument("--seed", type=int, default=0)
+    pipeline.add_argument("--data-root", default="data")
+    pipeline.add_argument("--runs", default="runs")
+    pipeline.set_defaults(func=cmd_pipeline)
     return parser
 
 

@@ -50,3 +50,36 @@ def test_video_command_writes_mp4(tmp_path):
     assert len(frames) >= 10
     height, width, _ = frames[0].shape
     assert width > height  # egocentric and top-down side by side
+
+
+def test_demos_train_eval_commands(tmp_path, capsys):
+    data, runs = tmp_path / "data", tmp_path / "runs"
+    assert main(["demos", "--task", "reach_flag", "--samples", "120", "--test-samples", "60", "--workers", "1",
+                 "--out", str(data)]) == 0
+    assert main(["train", "--task", "reach_flag", "--algo", "bc", "--data", str(data), "--net", "fast",
+                 "--epochs", "1", "--threads", "1", "--runs", str(runs)]) == 0
+    out = capsys.readouterr().out
+    assert "test error" in out
+    run = next((runs / "reach_flag" / "bc").iterdir())
+    assert main(["train", "--task", "reach_flag", "--algo", "bc", "--data", str(data), "--net", "fast",
+                 "--epochs", "2", "--threads", "1", "--runs", str(runs), "--resume", str(run)]) == 0
+    report = tmp_path / "eval.json"
+    assert main(["eval", "--task", "reach_flag", "--checkpoint", str(run), "--episodes", "2", "--workers", "1",
+                 "--time-limit-scale", "0.5,1", "--json", str(report)]) == 0
+    record = json.loads(report.read_text())
+    assert set(record["results"]) == {"0.5", "1.0"} and record["episodes"] == 2 and "command" in record
+    video = tmp_path / "policy.mp4"
+    assert main(["video", "--task", "reach_flag", "--checkpoint", str(run), "--out", str(video)]) == 0
+    assert video.stat().st_size > 1000
+
+
+def test_eval_rejects_a_checkpoint_of_another_task(tmp_path):
+    from navsuite.learn.nets import PolicyNet
+    from navsuite.learn.runs import save_checkpoint
+
+    net = PolicyNet("fast", (90, 120, 1), 3)
+    path = tmp_path / "c.pt"
+    save_checkpoint(path, net="fast", obs_shape=[90, 120, 1], n_actions=3, task="follow_line", model=net.state_dict())
+    result = subprocess.run([sys.executable, "-m", "navsuite", "eval", "--task", "reach_flag", "--checkpoint",
+                             str(path), "--episodes", "1"], capture_output=True, text=True)
+    assert result.returncode != 0 and "trained on follow_line" in result.stderr

@@ -66,10 +66,13 @@ def task_spec(task: str) -> TaskSpec:
     raise ValueError(f"unknown task {task!r}; valid tasks: {valid}")
 
 
-def make_env(task: str, *, time_limit_scale: float = 1.0, **kwargs: Any) -> gymnasium.Env:
-    """``gymnasium.make`` for a task slug or id, with the time limit scaled by ``time_limit_scale``."""
+def make_env(
+    task: str, *, time_limit_scale: float = 1.0, max_episode_steps: int | None = None, **kwargs: Any
+) -> gymnasium.Env:
+    """``gymnasium.make`` for a task slug or id. The time limit is the registered one scaled by
+    ``time_limit_scale``, or ``max_episode_steps`` when given."""
     spec = task_spec(task)
     if not time_limit_scale > 0:
         raise ValueError(f"time_limit_scale must be > 0, got {time_limit_scale}")
-    steps = max(1, round(spec.max_episode_steps * time_limit_scale))
+    steps = max_episode_steps or max(1, round(spec.max_episode_steps * time_limit_scale))
     return gymnasium.make(spec.env_id, max_episode_steps=steps, **kwargs)

@@ -1,0 +1,114 @@
+"""Learning-side speed: imitation training samples/s beside a bare torch loop on the same network
+and batch (target >= 95 %: the data pipeline must not be the bottleneck), and evaluation steps/s
+of a network policy beside the env with the teacher acting (target >= 70 %), for the paper's
+network and the fast one.
+
+    python benchmarks/bench_learn.py --out experiments/results/bench_learn.json
+"""
+from __future__ import annotations
+
+import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from navsuite.eval.evaluate import evaluate
+from navsuite.learn.imitation import Split, train_epoch
+from navsuite.learn.nets import NETS, PolicyNet
+from navsuite.learn.runs import save_checkpoint
+from navsuite.seeds import EVAL_SEED_BASE
+
+OBS_SHAPE = (90, 120, 1)
+
+
+def bare_loop_sps(net: PolicyNet, batch: int, batches: int) -> float:
+    """The floor: the same forward/backward/step on tensors that are already batches."""
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-4)
+    frames = torch.randint(0, 256, (batch, *OBS_SHAPE), dtype=torch.uint8)
+    actions = torch.randint(0, 3, (batch,))
+    start = time.perf_counter()
+    for _ in range(batches):
+        loss = F.cross_entropy(net(frames), actions)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+    return batch * batches / (time.perf_counter() - start)
+
+
+def trainer_sps(net: PolicyNet, batch: int, batches: int) -> float:
+    """navsuite's epoch loop over an in-memory uint8 dataset (gather by index, per-batch stats)."""
+    n = batch * batches
+    rng = np.random.default_rng(0)
+    split = Split.from_arrays(rng.integers(0, 256, (n, *OBS_SHAPE), dtype=np.uint8), rng.integers(0, 3, n))
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-4)
+    return train_epoch(net, optimizer, split, batch, torch.Generator().manual_seed(0))[2]
+
+
+def eval_steps_per_s(task: str, policy: str, episodes: int) -> float:
+    start = time.perf_counter()
+    report = evaluate(task, policy, episodes=episodes, seed=EVAL_SEED_BASE, progress=False)
+    steps = sum(trace["steps"] for trace in report["traces"])
+    return steps / (time.perf_counter() - start)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="experiments/results/bench_learn.json")
+    parser.add_argument("--batch", type=int, default=64)
+    parser.add_argument("--batches", type=int, default=30)
+    parser.add_argument("--task", default="reach_flag")
+    parser.add_argument("--episodes", type=int, default=16)
+    args = parser.parse_args()
+    torch.set_num_threads(2)
+
+    rows: dict[str, dict[str, float]] = {}
+    teacher_sps = eval_steps_per_s(args.task, "teacher", args.episodes)
+    for name in NETS:
+        torch.manual_seed(0)
+        net = PolicyNet(name, OBS_SHAPE, 3)
+        bare_loop_sps(net, args.batch, 3)  # warm up
+        bare = bare_loop_sps(net, args.batch, args.batches)
+        ours = trainer_sps(net, args.batch, args.batches)
+        with tempfile.TemporaryDirectory() as directory:
+            checkpoint = Path(directory) / "untrained.pt"
+            save_checkpoint(checkpoint, net=name, obs_shape=list(OBS_SHAPE), n_actions=3, task=args.task,
+                            model=net.state_dict(), env_kwargs={})
+            policy_sps = eval_steps_per_s(args.task, str(checkpoint), args.episodes)
+        rows[name] = {
+            "bare_torch_samples_per_s": round(bare, 1),
+            "trainer_samples_per_s": round(ours, 1),
+            "trainer_vs_bare": round(ours / bare, 3),
+            "eval_steps_per_s": round(policy_sps, 1),
+            "teacher_eval_steps_per_s": round(teacher_sps, 1),
+            "eval_vs_teacher": round(policy_sps / teacher_sps, 3),
+        }
+        print(f"{name:6s} train {ours:7.1f} samples/s vs bare torch {bare:7.1f} ({ours / bare:.0%}) | "
+              f"eval {policy_sps:7.1f} steps/s vs teacher {teacher_sps:7.1f} ({policy_sps / teacher_sps:.0%})", flush=True)
+    record = {
+        "command": " ".join(["python", *sys.argv]),
+        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "seed": EVAL_SEED_BASE,
+        "batch": args.batch,
+        "task": args.task,
+        "torch_threads": 2,
+        "targets": {"trainer_vs_bare": 0.95, "eval_vs_teacher": 0.7},
+        "nets": rows,
+    }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(record, indent=2) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

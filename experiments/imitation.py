@@ -1,0 +1,147 @@
+"""Direct imitation on the four MuJoCo tasks, beside the paper's Tables 3/4 and its Fig. 11.
+
+For each task and network: teacher demonstrations (train + held-out test, disjoint seeds) ->
+behavioural cloning -> evaluation over ``--episodes`` rounds on evaluation seeds, with the teacher
+on the same seeds as the reference row, and for reach_flag the time-limit sweep of Fig. 11.
+
+    python experiments/imitation.py                     # all tasks, both nets, 1000 rounds
+    python experiments/imitation.py --tasks reach_flag --nets fast --episodes 200
+
+Results: experiments/results/imitation.{json,md} and imitation_time_limits.png. Rows already in
+the JSON (same task, net, samples, epochs, episodes) are kept, so an interrupted run resumes.
+"""
+from __future__ import annotations
+
+import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
+
+import argparse
+import json
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+from navsuite.data import collect_demos, load_split
+from navsuite.envs.registration import MUJOCO_TASKS
+from navsuite.eval.evaluate import evaluate
+from navsuite.learn.imitation import BCConfig, Split, train_bc
+from navsuite.learn.nets import NETS
+from navsuite.learn.runs import load_checkpoint
+from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
+
+# Hussein et al. (2017), Tables 3 and 4: direct imitation (success %, test error %).
+PAPER = {
+    "reach_flag": {"success": 96.2, "test_error": 2.48},
+    "follow_line": {"success": 40.7, "test_error": 0.86},
+    "reach_correct_object": {"success": 53.1, "test_error": 4.06},
+    "eat_all_disks": {"disks": 1051, "teacher_disks": 1073},
+}
+SWEEP = (0.5, 1.0, 1.5, 2.0)
+
+
+def run_row(task: str, net: str, args: argparse.Namespace) -> dict:
+    data = Path(args.data_root) / task
+    collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE)
+    train, test = load_split(data / "train"), load_split(data / "test")
+    config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, run_root=args.runs,
+                      action_names=tuple(train.manifest["action_names"]))
+    run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions))
+    checkpoint = run_dir / "checkpoints" / "last.pt"
+    scales = SWEEP if task == "reach_flag" else (1.0,)
+    policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)
+    teacher = evaluate(task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)
+    return {
+        "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
+        "seed": args.seed, "run_dir": str(run_dir),
+        "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
+        "policy": policy["results"], "teacher": teacher["results"], "paper": PAPER[task],
+    }
+
+
+def write_markdown(record: dict, path: Path) -> None:
+    lines = [
+        "# Direct imitation (paper §5.4, Tables 3/4, Fig. 11)", "",
+        f"`{record['command']}` — {record['date']}. Demonstrations from seeds {TRAIN_SEED_BASE}+ (train) and "
+        f"{TEST_SEED_BASE}+ (test); evaluation on seeds {EVAL_SEED_BASE}+.", "",
+        "| task | net | samples | epochs | test error (paper) | success over rounds, 95 % CI (paper) | teacher success | rounds |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in record["rows"]:
+        policy, teacher, paper = row["policy"]["1.0"], row["teacher"]["1.0"], row["paper"]
+        low, high = policy["success_rate_ci95"]
+        if row["task"] == "eat_all_disks":
+            ratio = policy["disks_eaten_total"] / max(1, teacher["disks_eaten_total"])
+            result = (f"{policy['disks_eaten_total']} disks = {ratio:.1%} of the teacher's "
+                      f"(paper: {paper['disks']}/{paper['teacher_disks']} = {paper['disks'] / paper['teacher_disks']:.1%})")
+            teacher_cell = f"{teacher['disks_eaten_total']} disks"
+            paper_error = "—"
+        else:
+            result = f"{policy['success_rate']:.1%} ({low:.1%}–{high:.1%}) ({paper['success']} %)"
+            teacher_cell = f"{teacher['success_rate']:.1%}"
+            paper_error = f"{paper['test_error']} %"
+        lines.append(f"| {row['task']} | {row['net']} | {row['samples']} | {row['epochs']} | "
+                     f"{row['test_error']:.2%} ({paper_error}) | {result} | {teacher_cell} | {row['episodes']} |")
+    lines += ["", "Time-limit sweep on reach_flag (Fig. 11): `imitation_time_limits.png`."]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def plot_sweep(record: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for row in record["rows"]:
+        if row["task"] != "reach_flag":
+            continue
+        scales = sorted(float(s) for s in row["policy"])
+        ax.plot([100 * s for s in scales], [100 * row["policy"][str(s)]["success_rate"] for s in scales],
+                marker="o", label=f"imitation ({row['net']} net)")
+        ax.plot([100 * s for s in scales], [100 * row["teacher"][str(s)]["success_rate"] for s in scales],
+                marker="s", linestyle="--", label="teacher" if "teacher" not in ax.get_legend_handles_labels()[1] else None)
+    ax.set_xlabel("time limit (% of the registered limit)")
+    ax.set_ylabel("success rate (%)")
+    ax.set_title("Reach the flag: success vs time limit")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=list(MUJOCO_TASKS), choices=MUJOCO_TASKS)
+    parser.add_argument("--nets", nargs="+", default=list(NETS), choices=NETS)
+    parser.add_argument("--samples", type=int, default=20000)
+    parser.add_argument("--epochs", type=int, default=BCConfig.epochs)
+    parser.add_argument("--episodes", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--data-root", default="data")
+    parser.add_argument("--runs", default="runs/experiments/imitation")
+    parser.add_argument("--out", default="experiments/results/imitation")
+    args = parser.parse_args()
+
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    json_path = out.with_suffix(".json")
+    rows = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
+    key = ("task", "net", "samples", "epochs", "episodes", "seed")
+    for task in args.tasks:
+        for net in args.nets:
+            wanted = dict(zip(key, (task, net, args.samples, args.epochs, args.episodes, args.seed)))
+            if any(all(row[k] == v for k, v in wanted.items()) for row in rows):
+                continue
+            rows = [r for r in rows if not (r["task"] == task and r["net"] == net)] + [run_row(task, net, args)]
+            rows.sort(key=lambda r: (MUJOCO_TASKS.index(r["task"]), NETS.index(r["net"])))
+            record = {"command": " ".join(["python", *sys.argv]),
+                      "date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "rows": rows}
+            json_path.write_text(json.dumps(record, indent=1) + "\n")
+            write_markdown(record, out.with_suffix(".md"))
+            plot_sweep(record, out.parent / "imitation_time_limits.png")
+    print(out.with_suffix(".md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

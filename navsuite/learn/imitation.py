@@ -1,0 +1,173 @@
+"""Supervised imitation (behavioural cloning): the paper's §4.1 — fit the network to the teacher's
+(frame, action) pairs with softmax cross-entropy, report the classification error on a held-out
+test set.
+
+Read top to bottom: config, data to tensors, one epoch, the run loop with checkpoints and resume.
+The whole dataset stays in memory as uint8 (20 000 frames of 120x90 are 216 MB); batches are
+gathered by index, so there is no data-loader process competing for the two cores.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from navsuite.learn.nets import NETS, PolicyNet
+from navsuite.learn.runs import MetricsLog, load_checkpoint, new_run_dir, read_config, save_checkpoint, write_config
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Behavioural cloning. Defaults are the paper's network and a budget that fits 2 cores."""
+
+    task: str
+    """Task slug; it names the run directory and is stored in checkpoints."""
+    net: str = "paper"
+    """``paper`` (Table 2) or ``fast`` (strided convolutions)."""
+    epochs: int = 8
+    """Passes over the training set."""
+    batch_size: int = 64
+    lr: float = 5e-4
+    """Adam learning rate."""
+    weight_decay: float = 0.0
+    seed: int = 0
+    """Seeds weight initialisation and the batch order."""
+    threads: int = 2
+    """torch threads; use 1 when another process is busy on the other core."""
+    run_root: str = "runs"
+    algo: str = "bc"
+    """Run directory component; active learning reuses this trainer under its own name."""
+    init_checkpoint: str | None = None
+    """Start from these weights (fine-tuning, as active learning does) instead of random ones."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Env options the data was collected with, stored so evaluation rebuilds the same env."""
+    action_names: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.net not in NETS:
+            raise ValueError(f"unknown network {self.net!r}; choose from {NETS}")
+        for name in ("epochs", "batch_size", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+
+
+@dataclass(frozen=True)
+class Split:
+    """Frames (N, H, W, C) uint8 and teacher actions (N,) as torch tensors."""
+
+    frames: torch.Tensor
+    actions: torch.Tensor
+
+    @classmethod
+    def from_arrays(cls, frames: np.ndarray, actions: np.ndarray) -> "Split":
+        if len(frames) != len(actions) or len(frames) == 0:
+            raise ValueError(f"need as many frames as actions (and at least one): {len(frames)} vs {len(actions)}")
+        return cls(torch.from_numpy(np.ascontiguousarray(frames)), torch.from_numpy(np.asarray(actions, np.int64)))
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+@torch.no_grad()
+def classification_error(net: PolicyNet, split: Split, batch_size: int = 512) -> float:
+    """Fraction of frames whose most probable action is not the teacher's."""
+    net.eval()
+    wrong = 0
+    for start in range(0, len(split), batch_size):
+        logits = net(split.frames[start : start + batch_size])
+        wrong += int((logits.argmax(dim=1) != split.actions[start : start + batch_size]).sum())
+    return wrong / len(split)
+
+
+def train_epoch(
+    net: PolicyNet, optimizer: torch.optim.Optimizer, split: Split, batch_size: int, generator: torch.Generator
+) -> tuple[float, float, float]:
+    """One pass in a random order; returns (mean loss, training error, samples/s)."""
+    net.train()
+    order = torch.randperm(len(split), generator=generator)
+    total_loss, wrong, start_time = 0.0, 0, time.perf_counter()
+    for start in range(0, len(split), batch_size):
+        index = order[start : start + batch_size]
+        logits = net(split.frames[index])
+        targets = split.actions[index]
+        loss = F.cross_entropy(logits, targets)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        total_loss += loss.item() * len(index)
+        wrong += int((logits.argmax(dim=1) != targets).sum())
+    return total_loss / len(split), wrong / len(split), len(split) / (time.perf_counter() - start_time)
+
+
+def _checkpoint_state(config: BCConfig, net: PolicyNet, optimizer, epoch: int, metrics: dict) -> dict[str, Any]:
+    return {
+        "net": net.name,
+        "obs_shape": list(net.obs_shape),
+        "n_actions": net.n_actions,
+        "task": config.task,
+        "algo": config.algo,
+        "env_kwargs": dict(config.env_kwargs),
+        "action_names": list(config.action_names),
+        "config": asdict(config),
+        "epoch": epoch,
+        "model": net.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "metrics": metrics,
+    }
+
+
+def train_bc(
+    config: BCConfig, train: Split, test: Split, *, resume: str | Path | None = None, progress: bool = True
+) -> Path:
+    """Train (or resume) a run; returns its directory. ``checkpoints/last.pt`` holds the newest
+    weights; each epoch's test error is in ``metrics.csv`` and TensorBoard."""
+    torch.set_num_threads(config.threads)
+    obs_shape = tuple(train.frames.shape[1:])
+    n_actions = max(len(config.action_names), int(train.actions.max()) + 1)
+    torch.manual_seed(config.seed)
+    net = PolicyNet(config.net, obs_shape, n_actions)
+    optimizer = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    first_epoch = 1
+    if resume is not None:
+        run_dir = Path(resume)
+        stored = read_config(run_dir)
+        if stored["task"] != config.task or stored["net"] != config.net:
+            raise ValueError(f"{run_dir} was a {stored['net']} run on {stored['task']}, not {config.net} on {config.task}")
+        state = load_checkpoint(run_dir)
+        net.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        first_epoch = state["epoch"] + 1
+        log.info("resuming %s at epoch %d", run_dir, first_epoch)
+    else:
+        if config.init_checkpoint:
+            net.load_state_dict(load_checkpoint(config.init_checkpoint)["model"])
+        run_dir = new_run_dir(config.run_root, config.task, config.algo, config.seed)
+        write_config(run_dir, config)
+    metrics_log = MetricsLog(
+        run_dir,
+        ["epoch", "step", "train_loss", "train_error", "test_error", "samples_per_s"],
+        tags={"train_loss": "losses/cross_entropy", "samples_per_s": "charts/SPS"},
+    )
+    epochs = range(first_epoch, config.epochs + 1)
+    bar = tqdm(epochs, desc=f"{config.algo} {config.task} ({config.net})", unit="epoch", disable=not progress)
+    for epoch in bar:
+        generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
+        loss, train_error, speed = train_epoch(net, optimizer, train, config.batch_size, generator)
+        test_error = classification_error(net, test)
+        metrics = {"train_loss": loss, "train_error": train_error, "test_error": test_error, "samples_per_s": speed}
+        metrics_log.log(epoch * len(train), epoch=epoch, **metrics)
+        save_checkpoint(run_dir / "checkpoints" / "last.pt", **_checkpoint_state(config, net, optimizer, epoch, metrics))
+        bar.set_postfix(loss=f"{loss:.3f}", test_error=f"{test_error:.2%}", sps=f"{speed:.0f}")
+    metrics_log.close()
+    return run_dir

@@ -1,0 +1,75 @@
+"""Policy networks. Both take raw observations — (N, H, W, C) uint8, as the envs return them — and
+scale them inside ``forward``, so datasets, replay buffers and actors never hold float frames.
+
+``paper``: the network of Hussein et al. (2017), §4.1 and Table 2. Table 2's column is headed
+"size of activation volume", but its values (7×9×20, 5×5×50, 4×5×70) cannot be activation sizes
+of a 120×90 input; they read as kernel width × kernel height × number of filters, written in the
+same width-first order as the table's "Input 120 × 90". So: conv 9×7 (height × width) with 20
+filters, conv 5×5 with 50, conv 5×4 with 70, each followed by ReLU and 2×2 max pooling, a fully
+connected layer of 500 with ReLU, and one output per action (softmax cross-entropy in training,
+linear Q-values for DQN).
+
+``fast``: strided convolutions in the style of the DQN network (8×8/4, 4×4/2, 3×3/1) with a
+256-unit layer: about 6x less compute per frame, for budgets where the paper's net is too slow.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+NETS = ("paper", "fast")
+
+
+def _paper_features(channels: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(channels, 20, kernel_size=(9, 7)),
+        nn.ReLU(),
+        nn.MaxPool2d(2),
+        nn.Conv2d(20, 50, kernel_size=5),
+        nn.ReLU(),
+        nn.MaxPool2d(2),
+        nn.Conv2d(50, 70, kernel_size=(5, 4)),
+        nn.ReLU(),
+        nn.MaxPool2d(2),
+        nn.Flatten(),
+    )
+
+
+def _fast_features(channels: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(channels, 32, kernel_size=8, stride=4),
+        nn.ReLU(),
+        nn.Conv2d(32, 64, kernel_size=4, stride=2),
+        nn.ReLU(),
+        nn.Conv2d(64, 64, kernel_size=3, stride=1, padding=1),
+        nn.ReLU(),
+        nn.Flatten(),
+    )
+
+
+class PolicyNet(nn.Module):
+    """Convolutional features, one hidden fully connected layer, one output per action."""
+
+    def __init__(self, name: str, obs_shape: tuple[int, int, int], n_actions: int) -> None:
+        super().__init__()
+        if name not in NETS:
+            raise ValueError(f"unknown network {name!r}; choose from {NETS}")
+        height, width, channels = obs_shape
+        self.name = name
+        self.obs_shape = tuple(obs_shape)
+        self.n_actions = n_actions
+        self.features = _paper_features(channels) if name == "paper" else _fast_features(channels)
+        with torch.no_grad():
+            flat = self.features(torch.zeros(1, channels, height, width)).shape[1]
+        hidden = 500 if name == "paper" else 256
+        self.head = nn.Sequential(nn.Linear(flat, hidden), nn.ReLU(), nn.Linear(hidden, n_actions))
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        """(N, H, W, C) uint8 -> (N, n_actions) logits (or Q-values)."""
+        x = observations.permute(0, 3, 1, 2).float().div_(255.0)
+        return self.head(self.features(x))
+
+
+def entropy_bits(probabilities: torch.Tensor) -> torch.Tensor:
+    """Entropy in bits of each row of action probabilities (the paper's Eq. 1)."""
+    return -(probabilities * torch.log2(probabilities.clamp_min(1e-12))).sum(dim=-1)

@@ -1,0 +1,120 @@
+"""Imitation: the paper's network, training that learns, checkpoints that reload and resume, and
+the end-to-end pipeline on a tiny budget (collect, train, save, reload, resume, evaluate)."""
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from navsuite.data import collect_demos, load_split
+from navsuite.eval.evaluate import evaluate
+from navsuite.learn.imitation import BCConfig, Split, classification_error, train_bc
+from navsuite.learn.nets import PolicyNet, entropy_bits
+from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
+from navsuite.seeds import TRAIN_SEED_BASE
+from tests.conftest import SMALL
+
+
+def test_paper_network_follows_table_2():
+    net = PolicyNet("paper", (90, 120, 1), 3)
+    convs = [m for m in net.features if isinstance(m, torch.nn.Conv2d)]
+    assert [tuple(c.weight.shape) for c in convs] == [(20, 1, 9, 7), (50, 20, 5, 5), (70, 50, 5, 4)]
+    assert sum(isinstance(m, torch.nn.MaxPool2d) for m in net.features) == 3
+    assert net.head[0].out_features == 500 and net.head[2].out_features == 3
+    assert net.head[0].in_features == 70 * 7 * 11  # 90x120 -> conv/pool x3 -> 7x11
+    logits = net(torch.zeros(4, 90, 120, 1, dtype=torch.uint8))
+    assert logits.shape == (4, 3)
+
+
+def test_fast_network_is_cheaper():
+    paper, fast = PolicyNet("paper", (90, 120, 1), 3), PolicyNet("fast", (90, 120, 1), 3)
+    assert fast(torch.zeros(2, 90, 120, 1, dtype=torch.uint8)).shape == (2, 3)
+    with pytest.raises(ValueError, match="unknown network"):
+        PolicyNet("resnet", (90, 120, 1), 3)
+    assert sum(p.numel() for p in fast.parameters()) < sum(p.numel() for p in paper.parameters())
+
+
+def test_entropy_in_bits():
+    probabilities = torch.tensor([[1 / 3, 1 / 3, 1 / 3], [1.0, 0.0, 0.0], [0.5, 0.5, 0.0]])
+    np.testing.assert_allclose(entropy_bits(probabilities).numpy(), [np.log2(3), 0.0, 1.0], atol=1e-6)
+
+
+def synthetic_split(n: int, seed: int) -> Split:
+    """Frames whose bright column tells the action: a learnable toy problem."""
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(3, size=n)
+    frames = rng.integers(0, 40, size=(n, 30, 40, 1), dtype=np.uint8)
+    for i, action in enumerate(actions):
+        frames[i, :, 5 + 13 * action : 12 + 13 * action] = 250
+    return Split.from_arrays(frames, actions)
+
+
+def test_training_learns_and_resumes_exactly(tmp_path):
+    train, test = synthetic_split(600, 0), synthetic_split(200, 1)
+    config = BCConfig(task="reach_flag", net="fast", epochs=3, lr=1e-3, threads=1, run_root=str(tmp_path / "a"))
+    run = train_bc(config, train, test, progress=False)
+    net, meta = policy_from_checkpoint(run)
+    assert meta["epoch"] == 3 and classification_error(net, test) < 0.05
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3] and float(rows[-1]["test_error"]) < 0.05
+    assert list(run.glob("events.out.tfevents.*")), "TensorBoard events"
+
+    # Interrupted after 2 epochs, then resumed to 3: same weights as the uninterrupted run.
+    short = BCConfig(**{**config.__dict__, "epochs": 2, "run_root": str(tmp_path / "b")})
+    partial = train_bc(short, train, test, progress=False)
+    resumed = train_bc(config, train, test, resume=partial, progress=False)
+    assert resumed == partial
+    a, b = load_checkpoint(run)["model"], load_checkpoint(resumed)["model"]
+    for key in a:
+        torch.testing.assert_close(a[key], b[key])
+    assert [int(r["epoch"]) for r in csv.DictReader((resumed / "metrics.csv").open())] == [1, 2, 3]
+
+
+def test_resume_refuses_another_run(tmp_path):
+    train, test = synthetic_split(60, 0), synthetic_split(30, 1)
+    run = train_bc(BCConfig(task="reach_flag", net="fast", epochs=1, threads=1, run_root=str(tmp_path)), train, test,
+                   progress=False)
+    with pytest.raises(ValueError, match="was a fast run on reach_flag"):
+        train_bc(BCConfig(task="follow_line", net="fast", epochs=2, threads=1), train, test, resume=run, progress=False)
+
+
+def test_tiny_end_to_end(tmp_path):
+    """Collect demonstrations, train one epoch, reload, resume for another, evaluate on eval seeds."""
+    data = tmp_path / "data"
+    collect_demos("reach_flag", data, samples=300, test_samples=100, env_kwargs=SMALL, progress=False)
+    train, test = load_split(data / "train"), load_split(data / "test")
+    assert train.frames.shape == (300, 30, 40, 1)
+    assert set(train.seeds) & set(test.seeds) == set()
+    config = BCConfig(task="reach_flag", net="fast", epochs=1, threads=1, run_root=str(tmp_path / "runs"),
+                      env_kwargs=SMALL, action_names=tuple(train.manifest["action_names"]))
+    splits = Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions)
+    run = train_bc(config, *splits, progress=False)
+    run = train_bc(BCConfig(**{**config.__dict__, "epochs": 2}), *splits, resume=run, progress=False)
+    meta = load_checkpoint(run)
+    assert meta["epoch"] == 2 and meta["env_kwargs"] == SMALL and meta["action_names"] == ["GO_FORWARD", "TURN_LEFT", "TURN_RIGHT"]
+    report = evaluate("reach_flag", str(run / "checkpoints" / "last.pt"), episodes=3, workers=1,
+                      time_limit_scales=(0.5, 1.0), env_kwargs=SMALL, progress=False)
+    half, full = report["results"]["0.5"], report["results"]["1.0"]
+    assert full["episodes"] == 3 and half["time_limit"] == 150 and full["time_limit"] == 300
+    assert half["success_rate"] <= full["success_rate"]
+    assert all(trace["seed"] >= 2_000_000 for trace in report["traces"])
+
+
+def test_evaluation_refuses_demonstration_seeds(tmp_path):
+    train = synthetic_split(30, 0)
+    run = train_bc(BCConfig(task="reach_flag", net="fast", epochs=1, threads=1, run_root=str(tmp_path)), train, train,
+                   progress=False)
+    with pytest.raises(ValueError, match="not all in the evaluation range"):
+        evaluate("reach_flag", str(run), episodes=2, seed=TRAIN_SEED_BASE, workers=1, progress=False)
+
+
+def test_time_limit_sweep_matches_separate_runs():
+    """Reading shorter limits off one long run equals running with the shorter limit."""
+    long = evaluate("reach_flag", "teacher", episodes=6, time_limit_scales=(0.2, 1.0), workers=1,
+                    env_kwargs=SMALL, progress=False)
+    short = evaluate("reach_flag", "teacher", episodes=6, time_limit_scales=(0.2,), workers=1,
+                     env_kwargs=SMALL, progress=False)
+    assert long["results"]["0.2"] == short["results"]["0.2"]
+    assert long["results"]["0.2"]["success_rate"] < long["results"]["1.0"]["success_rate"] == 1.0
