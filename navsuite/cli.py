@@ -125,24 +125,44 @@ def cmd_demos(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from navsuite.learn.imitation import BCConfig, Split, train_bc
     from navsuite.data import load_split
+    from navsuite.learn.imitation import Split, train_bc
+    from navsuite.learn.runs import load_checkpoint
 
     data = Path(args.data or f"data/{args.task}")
+    if args.algo == "active":
+        from navsuite.learn.active import ActiveConfig, train_active
+
+        if not (args.init or args.resume):
+            raise SystemExit("error: --algo active needs --init CHECKPOINT (a direct-imitation policy) or --resume")
+        init = args.init or read_run_config(args.resume)["init_checkpoint"]
+        config = ActiveConfig(
+            task=args.task, init_checkpoint=init, data_dir=str(data), budget=args.budget, rounds=args.rounds,
+            query=args.query, beta=args.beta, epochs=args.epochs or ActiveConfig.epochs, seed=args.seed,
+            run_root=args.runs, env_kwargs=load_checkpoint(init).get("env_kwargs", {}),
+        )
+        run_dir = train_active(config, resume=args.resume)
+        print(f"{run_dir}: test error {load_checkpoint(run_dir)['metrics']['test_error']:.2%}")
+        print(f"checkpoint: {run_dir / 'checkpoints' / 'last.pt'}")
+        return 0
     train, test = load_split(data / "train"), load_split(data / "test")
     config = BCConfig(
-        task=args.task, net=args.net, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-        threads=args.threads, run_root=args.runs, env_kwargs=train.manifest.get("env_kwargs", {}),
+        task=args.task, net=args.net, epochs=args.epochs or BCConfig.epochs, batch_size=args.batch_size, lr=args.lr,
+        seed=args.seed, threads=args.threads, run_root=args.runs, env_kwargs=train.manifest.get("env_kwargs", {}),
         action_names=tuple(train.manifest["action_names"]),
     )
     run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions),
                        resume=args.resume)
-    from navsuite.learn.runs import load_checkpoint
-
     metrics = load_checkpoint(run_dir)["metrics"]
     print(f"{run_dir}: training loss {metrics['train_loss']:.4f}, test error {metrics['test_error']:.2%}")
     print(f"checkpoint: {run_dir / 'checkpoints' / 'last.pt'}")
     return 0
+
+
+def read_run_config(run_dir: str) -> dict[str, Any]:
+    from navsuite.learn.runs import read_config
+
+    return read_config(Path(run_dir))
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -174,6 +194,7 @@ def cmd_pipeline(args: argparse.Namespace) -> int:
     config = PipelineConfig(
         task=args.task, samples=args.samples, test_samples=args.test_samples, net=args.net, epochs=args.epochs,
         episodes=args.episodes, seed=args.seed, data_root=args.data_root, run_root=args.runs,
+        active_budget=args.active_budget, active_epochs=args.active_epochs,
     )
     run_pipeline(config)
     return 0
@@ -227,16 +248,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     train = commands.add_parser("train", help="train a policy")
     train.add_argument("--task", type=_task, required=True)
-    train.add_argument("--algo", choices=("bc",), default="bc")
+    train.add_argument("--algo", choices=("bc", "active"), default="bc")
     train.add_argument("--data", help="dataset directory with train/ and test/ (default data/TASK)")
     train.add_argument("--net", choices=NETS, default="paper")
-    train.add_argument("--epochs", type=_positive_int, default=BCConfig.epochs)
+    train.add_argument("--epochs", type=_positive_int, help=f"default: {BCConfig.epochs} (bc), 3 (active fine-tuning)")
     train.add_argument("--batch-size", type=_positive_int, default=BCConfig.batch_size)
     train.add_argument("--lr", type=_positive_float, default=BCConfig.lr)
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--threads", type=_positive_int, default=2)
     train.add_argument("--runs", default="runs", help="root of run directories")
     train.add_argument("--resume", help="continue this run directory")
+    train.add_argument("--init", help="active: the direct-imitation checkpoint to refine")
+    train.add_argument("--budget", type=_positive_float, default=0.10, help="active samples per round / training set")
+    train.add_argument("--rounds", type=_positive_int, default=1)
+    train.add_argument("--query", choices=("entropy", "random", "dagger"), default="entropy")
+    train.add_argument("--beta", type=float, help="entropy threshold in bits (default: from held-out demos)")
     train.set_defaults(func=cmd_train)
 
     evaluation = commands.add_parser("eval", help="evaluate a policy in the simulator")
@@ -260,6 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
     pipeline.add_argument("--net", choices=NETS, default=PipelineConfig.net)
     pipeline.add_argument("--epochs", type=_positive_int, default=PipelineConfig.epochs)
     pipeline.add_argument("--episodes", type=_positive_int, default=PipelineConfig.episodes)
+    pipeline.add_argument("--active-budget", type=float, default=PipelineConfig.active_budget,
+                          help="active samples / training set; 0 skips active learning")
+    pipeline.add_argument("--active-epochs", type=_positive_int, default=PipelineConfig.active_epochs)
     pipeline.add_argument("--seed", type=int, default=0)
     pipeline.add_argument("--data-root", default="data")
     pipeline.add_argument("--runs", default="runs")

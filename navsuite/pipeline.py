@@ -1,5 +1,6 @@
-"""The main job (``make train TASK=...``): teacher demonstrations if missing -> imitation ->
-evaluation in the simulator (the policy, and the teacher on the same seeds) -> a video -> a summary.
+"""The main job (``make train TASK=...``): teacher demonstrations if missing -> imitation -> active
+learning -> evaluation in the simulator (both policies, and the teacher on the same seeds) -> a
+video of the final policy -> a summary table.
 
 The default budget finishes within about 30 minutes on 2 cores for follow_line with the paper's
 network. The paper's full budget is ``--episodes 1000`` (and more epochs); see the README.
@@ -15,6 +16,7 @@ from navsuite.data import collect_demos, load_split
 from navsuite.eval.evaluate import evaluate
 from navsuite.eval.policies import NetPolicy
 from navsuite.eval.video import record_episode
+from navsuite.learn.active import ActiveConfig, train_active
 from navsuite.learn.imitation import BCConfig, Split, train_bc
 from navsuite.learn.runs import load_checkpoint
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
@@ -31,6 +33,9 @@ class PipelineConfig:
     """Held-out demonstrations for the classification error (the paper: 20 000)."""
     net: str = "paper"
     epochs: int = BCConfig.epochs
+    active_budget: float = 0.10
+    """Active samples as a fraction of the training set (the paper: 5 % and 10 %); 0 skips it."""
+    active_epochs: int = ActiveConfig.epochs
     episodes: int = 200
     """Evaluation rounds (the paper: 1000)."""
     seed: int = 0
@@ -50,41 +55,50 @@ def run_pipeline(config: PipelineConfig) -> dict:
         env_kwargs=train.manifest.get("env_kwargs", {}), action_names=tuple(train.manifest["action_names"]),
     )
     run_dir = train_bc(bc, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions))
-    checkpoint = run_dir / "checkpoints" / "last.pt"
-    policy_report = evaluate(config.task, str(checkpoint), episodes=config.episodes, seed=EVAL_SEED_BASE)
-    teacher_report = evaluate(config.task, "teacher", episodes=config.episodes, seed=EVAL_SEED_BASE)
-    (run_dir / "eval.json").write_text(json.dumps({"policy": policy_report, "teacher": teacher_report}) + "\n")
-    video = record_episode(config.task, NetPolicy(checkpoint), EVAL_SEED_BASE, run_dir / "video.mp4")
+    agents = {"imitation": run_dir / "checkpoints" / "last.pt"}
+    if config.active_budget > 0:
+        active_dir = train_active(ActiveConfig(
+            task=config.task, init_checkpoint=str(agents["imitation"]), data_dir=str(data), budget=config.active_budget,
+            epochs=config.active_epochs, seed=config.seed, run_root=config.run_root, env_kwargs=bc.env_kwargs,
+        ))
+        agents[f"active {config.active_budget:.0%}"] = active_dir / "checkpoints" / "last.pt"
+    reports = {name: evaluate(config.task, str(path), episodes=config.episodes, seed=EVAL_SEED_BASE)
+               for name, path in agents.items()}
+    reports["teacher"] = evaluate(config.task, "teacher", episodes=config.episodes, seed=EVAL_SEED_BASE)
+    final = list(agents.values())[-1]
+    (final.parent.parent / "eval.json").write_text(json.dumps(reports) + "\n")
+    video_path = final.parent.parent / "video.mp4"
+    video = record_episode(config.task, NetPolicy(final), EVAL_SEED_BASE, video_path)
     summary = {
         "config": asdict(config),
-        "run_dir": str(run_dir),
-        "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
-        "policy": policy_report["results"]["1.0"],
-        "teacher": teacher_report["results"]["1.0"],
-        "video": str(run_dir / "video.mp4"),
+        "runs": {name: str(path.parent.parent) for name, path in agents.items()},
+        "test_error": {name: load_checkpoint(path)["metrics"]["test_error"] for name, path in agents.items()},
+        "results": {name: report["results"]["1.0"] for name, report in reports.items()},
+        "video": str(video_path),
         "video_episode_success": video.success,
     }
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (final.parent.parent / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(format_summary(summary))
     return summary
 
 
 def format_summary(summary: dict) -> str:
-    config, policy, teacher = summary["config"], summary["policy"], summary["teacher"]
-    rows = [("policy", policy), ("teacher", teacher)]
-    disks = "disks_eaten_total" in policy
+    config, results = summary["config"], summary["results"]
+    disks = "disks_eaten_total" in results["teacher"]
     lines = [
         f"\n{config['task']}: {config['samples']} demonstrations, {config['net']} network, {config['epochs']} epochs",
-        f"test error on {config['test_samples']} held-out samples: {summary['test_error']:.2%}",
         "",
-        "| agent | success (95% CI) | mean score | mean steps |" + (" disks |" if disks else ""),
-        "|---|---|---|---|" + ("---|" if disks else ""),
+        "| agent | test error | success (95% CI) | mean score | mean steps |" + (" disks |" if disks else ""),
+        "|---|---|---|---|---|" + ("---|" if disks else ""),
     ]
-    for name, row in rows:
+    for name, row in results.items():
         low, high = row["success_rate_ci95"]
-        line = f"| {name} | {row['success_rate']:.1%} ({low:.1%}-{high:.1%}) | {row['mean_score']:.2f} | {row['mean_steps']:.1f} |"
+        error = summary["test_error"].get(name)
+        line = (f"| {name} | {'—' if error is None else f'{error:.2%}'} | {row['success_rate']:.1%} ({low:.1%}-{high:.1%}) "
+                f"| {row['mean_score']:.2f} | {row['mean_steps']:.1f} |")
         if disks:
             line += f" {row['disks_eaten_total']} |"
         lines.append(line)
-    lines += ["", f"over {policy['episodes']} evaluation episodes; run: {summary['run_dir']}; video: {summary['video']}"]
+    lines += ["", f"over {results['teacher']['episodes']} evaluation episodes (seeds from {EVAL_SEED_BASE}); "
+              f"runs: {', '.join(summary['runs'].values())}; video: {summary['video']}"]
     return "\n".join(lines)

@@ -172,6 +172,13 @@ class SplitWriter:
         self._manifest["samples"] += len(actions)
         self._write_manifest()
 
+    def update_extra(self, **values: Any) -> None:
+        """Merge ``values`` into ``manifest["extra"]`` and write the manifest (e.g. a collector's
+        running statistics, so that a resumed collection continues them)."""
+        extra = {**self._manifest.get("extra", {}), **values}
+        self._manifest["extra"] = _json_normalised("extra", extra)
+        self._write_manifest()
+
     def truncate(self, episodes: int) -> None:
         """Keep only the first ``episodes`` entries, deleting the others' files."""
         removed = self._manifest["episodes"][episodes:]

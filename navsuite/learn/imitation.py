@@ -128,10 +128,21 @@ def _checkpoint_state(config: BCConfig, net: PolicyNet, optimizer, epoch: int, m
 
 
 def train_bc(
-    config: BCConfig, train: Split, test: Split, *, resume: str | Path | None = None, progress: bool = True
+    config: BCConfig,
+    train: Split,
+    test: Split,
+    *,
+    resume: str | Path | None = None,
+    run_dir: str | Path | None = None,
+    progress: bool = True,
 ) -> Path:
     """Train (or resume) a run; returns its directory. ``checkpoints/last.pt`` holds the newest
-    weights; each epoch's test error is in ``metrics.csv`` and TensorBoard."""
+    weights; each epoch's test error is in ``metrics.csv`` and TensorBoard.
+
+    ``run_dir`` places the run in a given directory instead of a new one under ``run_root`` (active
+    learning nests its fine-tuning runs); if that directory already holds a run, it is resumed."""
+    if run_dir is not None and (Path(run_dir) / "config.json").exists():
+        resume = run_dir
     torch.set_num_threads(config.threads)
     obs_shape = tuple(train.frames.shape[1:])
     n_actions = max(len(config.action_names), int(train.actions.max()) + 1)
@@ -152,7 +163,11 @@ def train_bc(
     else:
         if config.init_checkpoint:
             net.load_state_dict(load_checkpoint(config.init_checkpoint)["model"])
-        run_dir = new_run_dir(config.run_root, config.task, config.algo, config.seed)
+        if run_dir is None:
+            run_dir = new_run_dir(config.run_root, config.task, config.algo, config.seed)
+        else:
+            run_dir = Path(run_dir)
+            (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
         write_config(run_dir, config)
     metrics_log = MetricsLog(
         run_dir,
