@@ -2,8 +2,8 @@
 learning -> evaluation in the simulator (both policies, and the teacher on the same seeds) -> a
 video of the final policy -> a summary table.
 
-The default budget finishes within about 30 minutes on 2 cores for follow_line with the paper's
-network. The paper's full budget is ``--episodes 1000`` (and more epochs); see the README.
+The default budget (the fast network, 200 evaluation rounds) is sized for 2 cores; the paper's
+budget is ``--net paper --episodes 1000``. Measured times are in the README.
 """
 from __future__ import annotations
 
@@ -31,7 +31,8 @@ class PipelineConfig:
     """Training demonstrations (the paper: 20 000)."""
     test_samples: int = 20000
     """Held-out demonstrations for the classification error (the paper: 20 000)."""
-    net: str = "paper"
+    net: str = "fast"
+    """``fast`` keeps the default job short on 2 cores; ``paper`` is the paper's Table 2 network."""
     epochs: int = BCConfig.epochs
     active_budget: float = 0.10
     """Active samples as a fraction of the training set (the paper: 5 % and 10 %); 0 skips it."""

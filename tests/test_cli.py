@@ -83,3 +83,17 @@ def test_eval_rejects_a_checkpoint_of_another_task(tmp_path):
     result = subprocess.run([sys.executable, "-m", "navsuite", "eval", "--task", "reach_flag", "--checkpoint",
                              str(path), "--episodes", "1"], capture_output=True, text=True)
     assert result.returncode != 0 and "trained on follow_line" in result.stderr
+
+
+def test_pipeline_runs_every_stage(tmp_path, capsys):
+    args = ["pipeline", "--task", "reach_flag", "--samples", "150", "--test-samples", "60", "--net", "fast",
+            "--epochs", "1", "--episodes", "2", "--active-budget", "0.1", "--active-epochs", "1",
+            "--data-root", str(tmp_path / "data"), "--runs", str(tmp_path / "runs")]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    for row in ("| imitation |", "| active 10% |", "| teacher |"):
+        assert row in out
+    summary = json.loads(next((tmp_path / "runs" / "reach_flag" / "active").glob("*/summary.json")).read_text())
+    assert set(summary["results"]) == {"imitation", "active 10%", "teacher"}
+    assert (tmp_path / "data" / "reach_flag" / "train" / "manifest.json").is_file()
+    assert summary["video"].endswith("video.mp4")

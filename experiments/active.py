@@ -1,0 +1,130 @@
+"""Active learning against direct imitation, random querying and DAgger at the same label budget,
+on the four MuJoCo tasks (paper §4.1 and Fig. 14).
+
+It refines the direct-imitation policies of ``experiments/imitation.py`` (run that first; the
+network is chosen with ``--net``) and evaluates every variant on the same evaluation seeds.
+
+    python experiments/active.py --net fast --episodes 1000
+
+Results: experiments/results/active.{json,md} and active_<task>.png (success rate and test error
+against the active-set size). Finished rows are kept, so an interrupted run resumes.
+"""
+from __future__ import annotations
+
+import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
+
+import argparse
+import json
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+from navsuite.envs.registration import MUJOCO_TASKS
+from navsuite.eval.evaluate import evaluate
+from navsuite.learn.active import ActiveConfig, train_active
+from navsuite.learn.runs import load_checkpoint
+from navsuite.seeds import EVAL_SEED_BASE
+
+VARIANTS = (("entropy", 0.05), ("entropy", 0.10), ("random", 0.10), ("dagger", 0.10))
+
+
+def score(summary: dict, task: str) -> float:
+    return summary["disks_eaten_total"] if task == "eat_all_disks" else summary["success_rate"]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=list(MUJOCO_TASKS), choices=MUJOCO_TASKS)
+    parser.add_argument("--net", default="fast")
+    parser.add_argument("--episodes", type=int, default=1000)
+    parser.add_argument("--epochs", type=int, default=ActiveConfig.epochs)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--imitation", default="experiments/results/imitation.json")
+    parser.add_argument("--data-root", default="data")
+    parser.add_argument("--runs", default="runs/experiments/active")
+    parser.add_argument("--out", default="experiments/results/active")
+    args = parser.parse_args()
+
+    imitation = {(r["task"], r["net"]): r for r in json.loads(Path(args.imitation).read_text())["rows"]}
+    out = Path(args.out)
+    json_path = out.with_suffix(".json")
+    done = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
+    rows = [r for r in done if r["episodes"] == args.episodes and r["net"] == args.net]
+    for task in args.tasks:
+        base = imitation.get((task, args.net))
+        if base is None:
+            raise SystemExit(f"no {args.net} imitation row for {task} in {args.imitation}; run experiments/imitation.py")
+        init = str(Path(base["run_dir"]) / "checkpoints" / "last.pt")
+        if not any(r["task"] == task and r["query"] == "none" for r in rows):
+            policy = evaluate(task, init, episodes=args.episodes, seed=EVAL_SEED_BASE)
+            rows.append({"task": task, "net": args.net, "query": "none", "budget": 0.0, "episodes": args.episodes,
+                         "test_error": base["test_error"], "result": policy["results"]["1.0"], "run_dir": base["run_dir"]})
+        for query, budget in VARIANTS:
+            if any(r["task"] == task and r["query"] == query and r["budget"] == budget for r in rows):
+                continue
+            config = ActiveConfig(task=task, init_checkpoint=init, data_dir=str(Path(args.data_root) / task),
+                                  budget=budget, query=query, epochs=args.epochs, seed=args.seed, run_root=args.runs)
+            run_dir = train_active(config)
+            checkpoint = run_dir / "checkpoints" / "last.pt"
+            policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE)
+            metrics = (run_dir / "metrics.csv").read_text().splitlines()
+            rows.append({"task": task, "net": args.net, "query": query, "budget": budget, "episodes": args.episodes,
+                         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
+                         "result": policy["results"]["1.0"], "run_dir": str(run_dir), "active_metrics": metrics})
+            record = {"command": " ".join(["python", *sys.argv]),
+                      "date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "rows": rows}
+            json_path.write_text(json.dumps(record, indent=1) + "\n")
+            write_markdown(record, out.with_suffix(".md"))
+            plot(record, out.parent, task)
+    print(out.with_suffix(".md").read_text())
+    return 0
+
+
+def write_markdown(record: dict, path: Path) -> None:
+    lines = ["# Active learning (paper §4.1, Algorithm 1 with the entropy test corrected, Fig. 14)", "",
+             f"`{record['command']}` — {record['date']}. Evaluation seeds {EVAL_SEED_BASE}+; active rollouts use "
+             "training-range seeds 500 000+; β = 90th percentile of the initial policy's entropy on held-out "
+             "demonstrations; random querying uses the rate at which that β queries those frames.", "",
+             "| task | net | method | labels (of training set) | test error | success (95 % CI) or disks | rounds |",
+             "|---|---|---|---|---|---|---|"]
+    for row in record["rows"]:
+        result = row["result"]
+        if row["task"] == "eat_all_disks":
+            outcome = f"{result['disks_eaten_total']} disks"
+        else:
+            low, high = result["success_rate_ci95"]
+            outcome = f"{result['success_rate']:.1%} ({low:.1%}–{high:.1%})"
+        method = "direct imitation" if row["query"] == "none" else row["query"]
+        lines.append(f"| {row['task']} | {row['net']} | {method} | {row['budget']:.0%} | {row['test_error']:.2%} | "
+                     f"{outcome} | {row['episodes']} |")
+    lines += ["", "Paper (follow the line): 40.7 % by direct imitation, rising with the active-set size (Fig. 14)."]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def plot(record: dict, directory: Path, task: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = sorted((r for r in record["rows"] if r["task"] == task and r["query"] in ("none", "entropy")),
+                  key=lambda r: r["budget"])
+    if len(rows) < 2:
+        return
+    sizes = [100 * r["budget"] for r in rows]
+    fig, left = plt.subplots(figsize=(5, 3.5))
+    left.plot(sizes, [score(r["result"], task) * (1 if task == "eat_all_disks" else 100) for r in rows],
+              marker="o", color="tab:blue")
+    left.set_xlabel("active samples (% of the training set)")
+    left.set_ylabel("disks eaten" if task == "eat_all_disks" else "success rate (%)", color="tab:blue")
+    right = left.twinx()
+    right.plot(sizes, [100 * r["test_error"] for r in rows], marker="s", color="tab:red")
+    right.set_ylabel("test error (%)", color="tab:red")
+    left.set_title(f"{task}: entropy-based active learning")
+    fig.tight_layout()
+    fig.savefig(directory / f"active_{task}.png", dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
