@@ -43,10 +43,13 @@ TASKS: dict[str, TaskSpec] = {
 }
 MUJOCO_TASKS: tuple[str, ...] = ("reach_flag", "follow_line", "reach_correct_object", "eat_all_disks")
 GRID_TASKS: tuple[str, ...] = ("grid5", "grid15", "grid30")
+REMOTE_ENV_ID = "navsuite/Remote-v0"
+"""A client of ``python -m navsuite serve`` (``navsuite.remote``); not a task, so not in TASKS. The
+server's env carries the time limit, so this id has none."""
 
 
 def register_envs() -> None:
-    """Register every task with Gymnasium (idempotent)."""
+    """Register every task, and the remote client, with Gymnasium (idempotent)."""
     for spec in TASKS.values():
         if spec.env_id not in gymnasium.registry:
             gymnasium.register(
@@ -55,6 +58,8 @@ def register_envs() -> None:
                 max_episode_steps=spec.max_episode_steps,
                 kwargs=dict(spec.kwargs),
             )
+    if REMOTE_ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=REMOTE_ENV_ID, entry_point="navsuite.remote.client:RemoteEnv", max_episode_steps=None)
 
 
 def task_spec(task: str) -> TaskSpec:
