@@ -200,6 +200,24 @@ def cmd_pipeline(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    import logging
+
+    from navsuite.remote.server import RemoteServer, ServerConfig, run_server
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    config = ServerConfig(host=args.host, port=args.port, tasks=tuple(args.task or ()), max_clients=args.max_clients,
+                          idle_timeout=args.idle_timeout)
+
+    def ready(server: RemoteServer) -> None:
+        host, port = server.address
+        print(f"serving {', '.join(config.tasks) or 'any task'} on {host}:{port} (Ctrl-C or SIGTERM stops)", flush=True)
+
+    run_server(config, ready)
+    print("server stopped")
+    return 0
+
+
 def _scales(value: str) -> list[float]:
     try:
         scales = [float(part) for part in value.split(",")]
@@ -293,6 +311,17 @@ def build_parser() -> argparse.ArgumentParser:
     pipeline.add_argument("--data-root", default="data")
     pipeline.add_argument("--runs", default="runs")
     pipeline.set_defaults(func=cmd_pipeline)
+
+    from navsuite.remote.protocol import DEFAULT_PORT
+
+    serve = commands.add_parser("serve", help="serve environments over TCP (protocol: docs/remote.md)")
+    serve.add_argument("--task", type=_task, action="append",
+                       help="a task clients may ask for (repeatable; the first is the default); default: any, named by the client")
+    serve.add_argument("--host", default="127.0.0.1", help="address to bind; loopback unless told (no authentication)")
+    serve.add_argument("--port", type=int, default=DEFAULT_PORT, help="0 picks a free port (printed)")
+    serve.add_argument("--max-clients", type=_positive_int, default=8)
+    serve.add_argument("--idle-timeout", type=_positive_float, default=300.0, help="seconds before an idle client is dropped")
+    serve.set_defaults(func=cmd_serve)
     return parser
 
 
