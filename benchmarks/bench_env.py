@@ -13,14 +13,10 @@ waits for the slower worker) and two independent processes (how demos and teache
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
 import os
 import platform
-import sys
 import time
-from datetime import datetime, timezone
-from pathlib import Path
 
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
 
@@ -28,6 +24,7 @@ import gymnasium
 import mujoco
 import numpy as np
 from navsuite.envs.registration import MUJOCO_TASKS, make_env
+from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE
 
 
@@ -146,8 +143,6 @@ def main() -> int:
             flush=True,
         )
     record = {
-        "command": " ".join([Path(sys.executable).name, *sys.argv]),
-        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "mujoco": mujoco.__version__,
                     "MUJOCO_GL": os.environ.get("MUJOCO_GL"), "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS")},
         "seed": EVAL_SEED_BASE,
@@ -156,10 +151,7 @@ def main() -> int:
                     "miniworld_reference_steps_per_s": 850},
         "tasks": rows,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(record, indent=2) + "\n")
-    print(f"wrote {out}")
+    print(f"wrote {write_results(args.out, record, indent=2)}")
     return 0
 
 

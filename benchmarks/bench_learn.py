@@ -10,11 +10,8 @@ from __future__ import annotations
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
 
 import argparse
-import json
-import sys
 import tempfile
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +22,7 @@ from navsuite.eval.evaluate import evaluate
 from navsuite.learn.imitation import Split, train_epoch
 from navsuite.learn.nets import NETS, PolicyNet
 from navsuite.learn.runs import save_checkpoint
+from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE
 
 OBS_SHAPE = (90, 120, 1)
@@ -94,8 +92,6 @@ def main() -> int:
         print(f"{name:6s} train {ours:7.1f} samples/s vs bare torch {bare:7.1f} ({ours / bare:.0%}) | "
               f"eval {policy_sps:7.1f} steps/s vs teacher {teacher_sps:7.1f} ({policy_sps / teacher_sps:.0%})", flush=True)
     record = {
-        "command": " ".join(["python", *sys.argv]),
-        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "seed": EVAL_SEED_BASE,
         "batch": args.batch,
         "task": args.task,
@@ -103,10 +99,7 @@ def main() -> int:
         "targets": {"trainer_vs_bare": 0.95, "eval_vs_teacher": 0.7},
         "nets": rows,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(record, indent=2) + "\n")
-    print(f"wrote {out}")
+    print(f"wrote {write_results(args.out, record, indent=2)}")
     return 0
 
 

@@ -15,14 +15,13 @@ import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is import
 
 import argparse
 import json
-import sys
-from datetime import datetime, timezone
 from pathlib import Path
 
 from navsuite.envs.registration import MUJOCO_TASKS
 from navsuite.eval.evaluate import evaluate
 from navsuite.learn.active import ActiveConfig, train_active
 from navsuite.learn.runs import load_checkpoint
+from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE
 
 VARIANTS = (("entropy", 0.05), ("entropy", 0.10), ("random", 0.10), ("dagger", 0.10))
@@ -71,9 +70,8 @@ def main() -> int:
             rows.append({"task": task, "net": args.net, "query": query, "budget": budget, "episodes": args.episodes,
                          "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
                          "result": policy["results"]["1.0"], "run_dir": str(run_dir), "active_metrics": metrics})
-            record = {"command": " ".join(["python", *sys.argv]),
-                      "date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "rows": rows}
-            json_path.write_text(json.dumps(record, indent=1) + "\n")
+            write_results(json_path, {"rows": rows})
+            record = json.loads(json_path.read_text())
             write_markdown(record, out.with_suffix(".md"))
             plot(record, out.parent, task)
     print(out.with_suffix(".md").read_text())

@@ -16,8 +16,6 @@ import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is import
 
 import argparse
 import json
-import sys
-from datetime import datetime, timezone
 from pathlib import Path
 
 from navsuite.data import collect_demos, load_split
@@ -26,6 +24,7 @@ from navsuite.eval.evaluate import evaluate
 from navsuite.learn.imitation import BCConfig, Split, train_bc
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
+from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
 # Hussein et al. (2017), Tables 3 and 4: direct imitation (success %, test error %).
@@ -102,7 +101,8 @@ def plot_sweep(record: dict, path: Path) -> None:
     ax.set_xlabel("time limit (% of the registered limit)")
     ax.set_ylabel("success rate (%)")
     ax.set_title("Reach the flag: success vs time limit")
-    ax.set_ylim(0, 100)
+    lowest = min(line.get_ydata().min() for line in ax.get_lines())
+    ax.set_ylim(max(0.0, lowest - 10), 101)
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
@@ -134,9 +134,8 @@ def main() -> int:
                 continue
             rows = [r for r in rows if not (r["task"] == task and r["net"] == net)] + [run_row(task, net, args)]
             rows.sort(key=lambda r: (MUJOCO_TASKS.index(r["task"]), NETS.index(r["net"])))
-            record = {"command": " ".join(["python", *sys.argv]),
-                      "date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "rows": rows}
-            json_path.write_text(json.dumps(record, indent=1) + "\n")
+            write_results(json_path, {"rows": rows})
+            record = json.loads(json_path.read_text())
             write_markdown(record, out.with_suffix(".md"))
             plot_sweep(record, out.parent / "imitation_time_limits.png")
     print(out.with_suffix(".md").read_text())

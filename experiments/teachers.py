@@ -7,12 +7,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
-from datetime import datetime, timezone
 from pathlib import Path
 
 import navsuite  # noqa: F401
 from navsuite.eval.evaluate import evaluate
+from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE
 
 ROWS = [
@@ -40,16 +39,9 @@ def main() -> int:
         label = task + (f"/{kwargs['teacher']}" if kwargs else "")
         report = evaluate(task, "teacher", episodes=args.episodes, seed=args.seed, env_kwargs=kwargs)
         rows.append({"row": label, "task": task, **kwargs, **report["results"]["1.0"]})
-    record = {
-        "command": " ".join(["python", *sys.argv]),
-        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "seed": args.seed,
-        "episodes": args.episodes,
-        "rows": rows,
-    }
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
+    write_results(out.with_suffix(".json"), {"seed": args.seed, "episodes": args.episodes, "rows": rows}, indent=2)
+    record = json.loads(out.with_suffix(".json").read_text())
     lines = [
         "# Teachers",
         "",

@@ -7,18 +7,15 @@ Commands: ``teacher`` (a task's privileged teacher), ``demos`` (teacher demonstr
 from __future__ import annotations
 
 import argparse
-import json
-import sys
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
 
 from navsuite.envs.registration import task_spec
 from navsuite.learn.imitation import BCConfig
 from navsuite.learn.nets import NETS
 from navsuite.pipeline import PipelineConfig
+from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
 
@@ -75,16 +72,7 @@ def cmd_teacher(args: argparse.Namespace) -> int:
 
 
 def _write_json(path: str, record: dict[str, Any]) -> None:
-    """Write a results file that records how to regenerate it."""
-    record = {
-        "command": " ".join(["python -m navsuite", *sys.argv[1:]]),
-        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        **record,
-    }
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    target.write_text(json.dumps(record, indent=1) + "\n")
-    print(f"wrote {target}")
+    print(f"wrote {write_results(path, record)}")
 
 
 def cmd_video(args: argparse.Namespace) -> int:
@@ -231,36 +219,33 @@ def _scales(value: str) -> list[float]:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="navsuite", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
+    on_task = argparse.ArgumentParser(add_help=False)
+    on_task.add_argument("--task", type=_task, required=True)
+    on_task.add_argument("--teacher", choices=("avoid", "mash"), help="reach_correct_object's teacher")
 
-    teacher = commands.add_parser("teacher", help="evaluate a task's privileged teacher")
-    teacher.add_argument("--task", type=_task, required=True)
+    teacher = commands.add_parser("teacher", parents=[on_task], help="evaluate a task's privileged teacher")
     teacher.add_argument("--episodes", type=_positive_int, default=200)
     teacher.add_argument(
         "--seed", type=int, default=EVAL_SEED_BASE, help="episode i uses reset(seed=SEED+i); default: the eval range"
     )
     teacher.add_argument("--workers", type=_positive_int, default=2)
     teacher.add_argument("--time-limit-scale", type=_positive_float, default=1.0)
-    teacher.add_argument("--teacher", choices=("avoid", "mash"), help="reach_correct_object's teacher")
     teacher.add_argument("--json", help="write the summary to this JSON file")
     teacher.set_defaults(func=cmd_teacher)
 
-    video = commands.add_parser("video", help="record one episode to mp4")
-    video.add_argument("--task", type=_task, required=True)
+    video = commands.add_parser("video", parents=[on_task], help="record one episode to mp4")
     video.add_argument("--policy", choices=("teacher", "random"), default="teacher")
     video.add_argument("--checkpoint", help="a trained policy (.pt or run directory); overrides --policy")
     video.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
-    video.add_argument("--teacher", choices=("avoid", "mash"), help="reach_correct_object's teacher")
     video.add_argument("--out", required=True)
     video.set_defaults(func=cmd_video)
 
-    demos = commands.add_parser("demos", help="collect teacher demonstrations (train and held-out test sets)")
-    demos.add_argument("--task", type=_task, required=True)
+    demos = commands.add_parser("demos", parents=[on_task], help="collect teacher demonstrations (train and held-out test sets)")
     demos.add_argument("--samples", type=_positive_int, default=20000)
     demos.add_argument("--test-samples", type=_positive_int, default=20000)
     demos.add_argument("--seed", type=int, default=TRAIN_SEED_BASE, help="first training episode seed")
     demos.add_argument("--test-seed", type=int, default=TEST_SEED_BASE, help="first test episode seed")
     demos.add_argument("--workers", type=_positive_int, default=2)
-    demos.add_argument("--teacher", choices=("avoid", "mash"), help="reach_correct_object's teacher")
     demos.add_argument("--out", help="dataset directory (default data/TASK)")
     demos.set_defaults(func=cmd_demos)
 
@@ -283,8 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--beta", type=float, help="entropy threshold in bits (default: from held-out demos)")
     train.set_defaults(func=cmd_train)
 
-    evaluation = commands.add_parser("eval", help="evaluate a policy in the simulator")
-    evaluation.add_argument("--task", type=_task, required=True)
+    evaluation = commands.add_parser("eval", parents=[on_task], help="evaluate a policy in the simulator")
     evaluation.add_argument("--checkpoint", help="a trained policy (.pt or run directory)")
     evaluation.add_argument("--policy", choices=("teacher", "random"), default="teacher",
                             help="reference policy when no --checkpoint is given")
@@ -293,7 +277,6 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_argument("--time-limit-scale", type=_scales, default=[1.0], help="e.g. 0.5,1,1.5,2")
     evaluation.add_argument("--workers", type=_positive_int, default=2)
     evaluation.add_argument("--envs-per-worker", type=_positive_int, default=4)
-    evaluation.add_argument("--teacher", choices=("avoid", "mash"), help="reach_correct_object's teacher")
     evaluation.add_argument("--json", help="write the report (summaries and per-episode traces) here")
     evaluation.set_defaults(func=cmd_eval)
 
