@@ -120,6 +120,7 @@ def main() -> int:
     parser.add_argument("--data-root", default="data")
     parser.add_argument("--runs", default="runs/experiments/imitation")
     parser.add_argument("--out", default="experiments/results/imitation")
+    parser.add_argument("--force", action="store_true", help="recompute the chosen rows even if they are stored")
     args = parser.parse_args()
 
     out = Path(args.out)
@@ -130,7 +131,7 @@ def main() -> int:
     for task in args.tasks:
         for net in args.nets:
             wanted = dict(zip(key, (task, net, args.samples, args.epochs, args.episodes, args.seed)))
-            if any(all(row[k] == v for k, v in wanted.items()) for row in rows):
+            if not args.force and any(all(row[k] == v for k, v in wanted.items()) for row in rows):
                 continue
             rows = [r for r in rows if not (r["task"] == task and r["net"] == net)] + [run_row(task, net, args)]
             rows.sort(key=lambda r: (MUJOCO_TASKS.index(r["task"]), NETS.index(r["net"])))
