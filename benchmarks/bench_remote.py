@@ -15,7 +15,6 @@ envs in two processes.
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
 import os
 import platform
@@ -24,8 +23,6 @@ import statistics
 import subprocess
 import sys
 import time
-from datetime import datetime, timezone
-from pathlib import Path
 from typing import Any, Callable
 
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
@@ -34,6 +31,7 @@ import gymnasium
 import mujoco
 from navsuite.envs.registration import MUJOCO_TASKS, make_env
 from navsuite.remote import make_remote_env
+from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE
 
 WARMUP_STEPS = 20
@@ -171,8 +169,6 @@ def main() -> int:
             process.wait(30)
     mujoco_ratios = [rows[task]["remote_vs_in_process"] for task in args.tasks if task in MUJOCO_TASKS]
     record = {
-        "command": " ".join([Path(sys.executable).name, *sys.argv]),
-        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "seed": EVAL_SEED_BASE,
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "mujoco": mujoco.__version__,
                     "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
@@ -184,10 +180,7 @@ def main() -> int:
         "tasks": rows,
         "two_clients_reach_flag": concurrent,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(record, indent=2) + "\n")
-    print(f"wrote {out}")
+    print(f"wrote {write_results(args.out, record, indent=2)}")
     return 0
 
 
