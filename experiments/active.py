@@ -48,18 +48,25 @@ def main() -> int:
     out = Path(args.out)
     json_path = out.with_suffix(".json")
     done = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
-    rows = [r for r in done if r["episodes"] == args.episodes and r["net"] == args.net]
+    rows = list(done)
+
+    def stored(task: str, query: str, budget: float) -> bool:
+        return any((r["task"], r["net"], r["query"], r["budget"], r["episodes"]) ==
+                   (task, args.net, query, budget, args.episodes) for r in rows)
+
     for task in args.tasks:
         base = imitation.get((task, args.net))
         if base is None:
             raise SystemExit(f"no {args.net} imitation row for {task} in {args.imitation}; run experiments/imitation.py")
         init = str(Path(base["run_dir"]) / "checkpoints" / "last.pt")
-        if not any(r["task"] == task and r["query"] == "none" for r in rows):
-            policy = evaluate(task, init, episodes=args.episodes, seed=EVAL_SEED_BASE)
+        if not stored(task, "none", 0.0):
+            # The same policy on the same seeds as imitation.py: reuse its evaluation when it has as many rounds.
+            result = base["policy"]["1.0"] if base["episodes"] == args.episodes else evaluate(
+                task, init, episodes=args.episodes, seed=EVAL_SEED_BASE)["results"]["1.0"]
             rows.append({"task": task, "net": args.net, "query": "none", "budget": 0.0, "episodes": args.episodes,
-                         "test_error": base["test_error"], "result": policy["results"]["1.0"], "run_dir": base["run_dir"]})
+                         "test_error": base["test_error"], "result": result, "run_dir": base["run_dir"]})
         for query, budget in VARIANTS:
-            if any(r["task"] == task and r["query"] == query and r["budget"] == budget for r in rows):
+            if stored(task, query, budget):
                 continue
             config = ActiveConfig(task=task, init_checkpoint=init, data_dir=str(Path(args.data_root) / task),
                                   budget=budget, query=query, epochs=args.epochs, seed=args.seed, run_root=args.runs)

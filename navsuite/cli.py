@@ -7,11 +7,12 @@ Commands: ``teacher`` (a task's privileged teacher), ``demos`` (teacher demonstr
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any, Sequence
 
 
-from navsuite.envs.registration import task_spec
+from navsuite.envs.registration import REMOTE_VARIABLE, task_spec
 from navsuite.learn.imitation import BCConfig
 from navsuite.learn.nets import NETS
 from navsuite.pipeline import PipelineConfig
@@ -194,6 +195,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from navsuite.remote.server import RemoteServer, ServerConfig, run_server
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    os.environ.pop(REMOTE_VARIABLE, None)  # a server runs its envs itself
     config = ServerConfig(host=args.host, port=args.port, tasks=tuple(args.task or ()), max_clients=args.max_clients,
                           idle_timeout=args.idle_timeout)
 
@@ -222,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     on_task = argparse.ArgumentParser(add_help=False)
     on_task.add_argument("--task", type=_task, required=True)
     on_task.add_argument("--teacher", choices=("avoid", "mash"), help="reach_correct_object's teacher")
+    on_task.add_argument("--remote", type=_address, help="run the envs on `navsuite serve` at HOST:PORT")
 
     teacher = commands.add_parser("teacher", parents=[on_task], help="evaluate a task's privileged teacher")
     teacher.add_argument("--episodes", type=_positive_int, default=200)
@@ -251,6 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     train = commands.add_parser("train", help="train a policy")
     train.add_argument("--task", type=_task, required=True)
+    train.add_argument("--remote", type=_address, help="active rollouts on `navsuite serve` at HOST:PORT")
     train.add_argument("--algo", choices=("bc", "active"), default="bc")
     train.add_argument("--data", help="dataset directory with train/ and test/ (default data/TASK)")
     train.add_argument("--net", choices=NETS, default="paper")
@@ -282,6 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     pipeline = commands.add_parser("pipeline", help="the main job: demos -> imitation -> evaluation -> video")
     pipeline.add_argument("--task", type=_task, required=True)
+    pipeline.add_argument("--remote", type=_address, help="run the envs on `navsuite serve` at HOST:PORT")
     pipeline.add_argument("--samples", type=_positive_int, default=PipelineConfig.samples)
     pipeline.add_argument("--test-samples", type=_positive_int, default=PipelineConfig.test_samples)
     pipeline.add_argument("--net", choices=NETS, default=PipelineConfig.net)
@@ -308,6 +313,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _address(value: str) -> str:
+    from navsuite.remote.client import parse_address
+
+    try:
+        parse_address(value)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return value
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "remote", None):
+        os.environ[REMOTE_VARIABLE] = args.remote  # inherited by every worker process
     return args.func(args)

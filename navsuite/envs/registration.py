@@ -7,6 +7,7 @@ them (its Fig. 11), so ``gymnasium.make(id, max_episode_steps=...)`` or
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,6 +28,9 @@ class TaskSpec:
     """Default time limit in agent steps (actions)."""
     kwargs: dict[str, Any] = field(default_factory=dict)
 
+
+REMOTE_VARIABLE = "NAVSUITE_REMOTE"
+"""Environment variable naming a ``HOST:PORT`` env server that :func:`make_env` connects to."""
 
 _MUJOCO = "navsuite.envs.nav_env:"
 TASKS: dict[str, TaskSpec] = {
@@ -75,9 +79,30 @@ def make_env(
     task: str, *, time_limit_scale: float = 1.0, max_episode_steps: int | None = None, **kwargs: Any
 ) -> gymnasium.Env:
     """``gymnasium.make`` for a task slug or id. The time limit is the registered one scaled by
-    ``time_limit_scale``, or ``max_episode_steps`` when given."""
+    ``time_limit_scale``, or ``max_episode_steps`` when given.
+
+    With ``NAVSUITE_REMOTE=HOST:PORT`` in the environment (what the CLI's ``--remote`` sets), the env
+    is a client of ``python -m navsuite serve`` there instead: demonstrations, evaluation and
+    training then run against the remote simulator unchanged, worker processes included."""
     spec = task_spec(task)
+    steps = _time_limit(spec, time_limit_scale, max_episode_steps)
+    remote = os.environ.get(REMOTE_VARIABLE)
+    if remote:
+        from navsuite.remote.client import make_remote_env
+
+        return make_remote_env(remote, spec.slug, max_episode_steps=steps, **kwargs)
+    return gymnasium.make(spec.env_id, max_episode_steps=steps, **kwargs)
+
+
+def make_local_env(
+    task: str, *, time_limit_scale: float = 1.0, max_episode_steps: int | None = None, **kwargs: Any
+) -> gymnasium.Env:
+    """:func:`make_env` in this process, whatever ``NAVSUITE_REMOTE`` says (the server's factory)."""
+    spec = task_spec(task)
+    return gymnasium.make(spec.env_id, max_episode_steps=_time_limit(spec, time_limit_scale, max_episode_steps), **kwargs)
+
+
+def _time_limit(spec: TaskSpec, time_limit_scale: float, max_episode_steps: int | None) -> int:
     if not time_limit_scale > 0:
         raise ValueError(f"time_limit_scale must be > 0, got {time_limit_scale}")
-    steps = max_episode_steps or max(1, round(spec.max_episode_steps * time_limit_scale))
-    return gymnasium.make(spec.env_id, max_episode_steps=steps, **kwargs)
+    return max_episode_steps or max(1, round(spec.max_episode_steps * time_limit_scale))
