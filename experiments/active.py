@@ -42,7 +42,10 @@ def main() -> int:
     parser.add_argument("--data-root", default="data")
     parser.add_argument("--runs", default="runs/experiments/active")
     parser.add_argument("--out", default="experiments/results/active")
+    parser.add_argument("--variants", default=",".join(f"{q}:{b}" for q, b in VARIANTS),
+                        help="comma-separated QUERY:BUDGET pairs (default: all four)")
     args = parser.parse_args()
+    variants = [(part.split(":")[0], float(part.split(":")[1])) for part in args.variants.split(",")]
 
     imitation = {(r["task"], r["net"]): r for r in json.loads(Path(args.imitation).read_text())["rows"]}
     out = Path(args.out)
@@ -65,7 +68,7 @@ def main() -> int:
                 task, init, episodes=args.episodes, seed=EVAL_SEED_BASE)["results"]["1.0"]
             rows.append({"task": task, "net": args.net, "query": "none", "budget": 0.0, "episodes": args.episodes,
                          "test_error": base["test_error"], "result": result, "run_dir": base["run_dir"]})
-        for query, budget in VARIANTS:
+        for query, budget in variants:
             if stored(task, query, budget):
                 continue
             config = ActiveConfig(task=task, init_checkpoint=init, data_dir=str(Path(args.data_root) / task),

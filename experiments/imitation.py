@@ -16,6 +16,7 @@ import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is import
 
 import argparse
 import json
+from datetime import datetime, timezone
 from pathlib import Path
 
 from navsuite.data import collect_demos, load_split
@@ -24,7 +25,7 @@ from navsuite.eval.evaluate import evaluate
 from navsuite.learn.imitation import BCConfig, Split, train_bc
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
-from navsuite.results import write_results
+from navsuite.results import command_line, write_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
 # Hussein et al. (2017), Tables 3 and 4: direct imitation (success %, test error %).
@@ -49,6 +50,7 @@ def run_row(task: str, net: str, args: argparse.Namespace) -> dict:
     policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)
     teacher = evaluate(task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)
     return {
+        "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
         "seed": args.seed, "run_dir": str(run_dir),
         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
@@ -59,8 +61,9 @@ def run_row(task: str, net: str, args: argparse.Namespace) -> dict:
 def write_markdown(record: dict, path: Path) -> None:
     lines = [
         "# Direct imitation (paper §5.4, Tables 3/4, Fig. 11)", "",
-        f"`{record['command']}` — {record['date']}. Demonstrations from seeds {TRAIN_SEED_BASE}+ (train) and "
-        f"{TEST_SEED_BASE}+ (test); evaluation on seeds {EVAL_SEED_BASE}+.", "",
+        f"Regenerate: `python experiments/imitation.py` (each row's own command and date are below). "
+        f"Demonstrations from seeds {TRAIN_SEED_BASE}+ (train) and {TEST_SEED_BASE}+ (test); evaluation on seeds "
+        f"{EVAL_SEED_BASE}+.", "",
         "| task | net | samples | epochs | test error (paper) | success over rounds, 95 % CI (paper) | teacher success | rounds |",
         "|---|---|---|---|---|---|---|---|",
     ]
@@ -79,7 +82,8 @@ def write_markdown(record: dict, path: Path) -> None:
             paper_error = f"{paper['test_error']} %"
         lines.append(f"| {row['task']} | {row['net']} | {row['samples']} | {row['epochs']} | "
                      f"{row['test_error']:.2%} ({paper_error}) | {result} | {teacher_cell} | {row['episodes']} |")
-    lines += ["", "Time-limit sweep on reach_flag (Fig. 11): `imitation_time_limits.png`."]
+    lines += ["", "Time-limit sweep on reach_flag (Fig. 11): `imitation_time_limits.png`.", "", "Rows:", ""]
+    lines += [f"- {row['task']} / {row['net']}: `{row['command']}` ({row['date']})" for row in record["rows"]]
     path.write_text("\n".join(lines) + "\n")
 
 
