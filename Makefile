@@ -50,6 +50,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_env.py --out experiments/results/bench_env.json
 	$(BIN)/python benchmarks/bench_grid.py --out experiments/results/bench_grid.json
 	$(BIN)/python benchmarks/bench_learn.py --out experiments/results/bench_learn.json
+	$(BIN)/python benchmarks/bench_remote.py --out experiments/results/bench_remote.json
 
 teacher: $(STAMP)
 	$(BIN)/python -m navsuite teacher --task $(TASK) --episodes $(EPISODES)
