@@ -10,7 +10,8 @@ connected layer of 500 with ReLU, and one output per action (softmax cross-entro
 linear Q-values for DQN).
 
 ``fast``: strided convolutions in the style of the DQN network (8×8/4, 4×4/2, 3×3/1) with a
-256-unit layer: about 6x less compute per frame, for budgets where the paper's net is too slow.
+256-unit layer: much less compute per frame (``make bench`` measures both), for budgets where the
+paper's net is too slow.
 """
 from __future__ import annotations
 

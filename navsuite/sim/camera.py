@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 # ITU-R BT.601 luma weights in 8-bit fixed point (77, 150, 29)/256. They are dyadic, so a float32
-# product is exact and truncation equals the integer formula; float32 goes through BLAS (6x faster).
+# product is exact and truncation equals the integer formula; float32 goes through BLAS (several times faster than the integer matmul).
 _LUMA = np.array([77, 150, 29], dtype=np.float32) / 256
 
 

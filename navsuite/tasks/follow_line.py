@@ -9,9 +9,8 @@ as soon as the robot's centre leaves the band; -1 per new wall contact.
 Teacher: pure pursuit on the band's centre line. It projects the robot onto the centre line, aims
 at the point ``LOOKAHEAD`` metres further along it (clipped at the flag) and steers there; when that
 point is out of view it turns toward it by the shorter way. The lookahead (3.5 m) is longer than
-the nearest floor the camera sees (2.35 m), so the corner that makes the teacher turn is in the
-frame: with 2 m, the turns began where the corner was already below the image, and a cloned policy
-drove straight on (0.2 % success over 1000 rounds). MASH's teacher is a state machine over
+the nearest floor the camera sees (2.35 m = 1.5 m / tan 32.5°), so the corner that makes the teacher
+turn is in the frame; with 2 m the turns began where the corner was already below the image. MASH's teacher is a state machine over
 two waypoints; pursuit needs no state, so it can label any state a student reaches, and from the
 band's centre it drives the same path.
 """
