@@ -16,8 +16,8 @@ def pose(env):
     return np.array([state["x"], state["y"]]), state["yaw"]
 
 
-def test_cruising_step_and_turn_match_the_nominal_values():
-    env = small_env("eat_all_disks")
+def cruising_step(env) -> float:
+    """Distance of one GO_FORWARD after ten, from rest at the room's centre."""
     env.reset(seed=0)
     teleport(env, 0.0, 0.0, 0.0)
     for _ in range(10):
@@ -25,7 +25,12 @@ def test_cruising_step_and_turn_match_the_nominal_values():
     p0, _ = pose(env)
     env.step(0)
     p1, _ = pose(env)
-    assert abs(np.linalg.norm(p1 - p0) - RobotConfig.step_length) < 0.01
+    return float(np.linalg.norm(p1 - p0))
+
+
+def test_cruising_step_and_turn_match_the_nominal_values():
+    env = small_env("eat_all_disks")
+    assert abs(cruising_step(env) - RobotConfig.step_length) < 0.01
     for _ in range(5):
         env.step(1)
     _, yaw0 = pose(env)
@@ -37,14 +42,7 @@ def test_cruising_step_and_turn_match_the_nominal_values():
 
 def test_step_and_turn_are_parameters():
     env = small_env("eat_all_disks", step_length=0.1, turn_angle=5.0)
-    env.reset(seed=0)
-    teleport(env, 0.0, 0.0, 0.0)
-    for _ in range(10):
-        env.step(0)
-    p0, _ = pose(env)
-    env.step(0)
-    p1, _ = pose(env)
-    assert abs(np.linalg.norm(p1 - p0) - 0.1) < 0.01
+    assert abs(cruising_step(env) - 0.1) < 0.01
 
 
 def test_motion_is_continuous_and_upright():

@@ -220,10 +220,8 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
     else:
         run_dir = new_run_dir(config.run_root, config.task, "active", config.seed)
         write_config(run_dir, config)
-    beta, entropies = (config.beta, None) if config.beta is not None else default_beta(
-        config.init_checkpoint, test.frames, config.beta_percentile)
-    if entropies is None:
-        _, entropies = default_beta(config.init_checkpoint, test.frames, config.beta_percentile)
+    percentile_beta, entropies = default_beta(config.init_checkpoint, test.frames, config.beta_percentile)
+    beta = percentile_beta if config.beta is None else config.beta
     rate = float(np.mean(entropies > beta))  # what the entropy rule queries on demonstration frames
     metrics = MetricsLog(run_dir, ["round", "step", "query", "beta", "active_samples", "query_rate", "mean_entropy",
                                    "test_error"])
