@@ -1,0 +1,458 @@
+"""DQN (Mnih et al. 2015) from pixels, and the paper's two ways of helping it with a teacher, plus
+DQfD (Hester et al. 2018). One training loop; the variants differ in three places only:
+
+- ``dqn``: the Q-network is the paper's (or the fast) :class:`~navsuite.learn.nets.PolicyNet` with
+  a linear output; ε-greedy exploration, uniform replay, a target network, Huber loss.
+- ``dqn_init`` (paper §4.2, first method): the Q-network starts from an imitation checkpoint.
+- ``dqn_demos`` (paper §4.2, Algorithm 2): before each *episode* a guide is drawn — the teacher with
+  probability α, otherwise uniform random — and with probability ε each step takes the guide's
+  action instead of the greedy one. ε and α decay, so control shifts to the learned Q.
+- ``dqfd``: teacher transitions are kept in a permanent demonstration buffer, every batch mixes
+  them in, and the loss adds an n-step TD term and a large-margin term on demonstrated actions
+  (Hester et al. 2018, Eq. 4). The network is pre-trained on the demonstrations before interaction.
+  This is the "cost function that keeps the demonstrated behaviour" the paper's §5.4 asks for.
+
+Read top to bottom: config, schedules and losses (pure functions, tested on hand-made inputs), the
+behaviour policy, demonstration collection, then :func:`train_dqn`.
+
+Env steps are counted in the underlying env (one per vector-env sub-step). A test phase every
+``epoch_steps`` env steps plays ``test_episodes`` greedy episodes on seeds from the test range
+(never training seeds), as the paper does (grid: 2500-step epochs, one test episode; its Fig. 10
+plots the cumulative number of successful test episodes, ``test_score`` here).
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from navsuite.envs.registration import GRID_TASKS, make_env, task_spec
+from navsuite.learn.nets import NETS, PolicyNet
+from navsuite.learn.replay import Batch, ReplayBuffer, concatenate
+from navsuite.learn.runs import MetricsLog, load_checkpoint, new_run_dir, read_config, save_checkpoint, write_config
+from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
+
+log = logging.getLogger(__name__)
+
+ALGOS = ("dqn", "dqn_init", "dqn_demos", "dqfd")
+DEMO_SEED_BASE = TRAIN_SEED_BASE + 600_000
+"""Episodes the teacher plays for DQfD's demonstration buffer (training range, apart from the
+training envs' seeds and from active learning's 500 000+)."""
+METRIC_FIELDS = [
+    "step", "epoch", "episode_return", "episode_success", "episode_length", "sps", "td_loss", "margin_loss",
+    "epsilon", "alpha", "q_mean", "test_return", "test_success", "test_score",
+]
+"""Shared with A3C's metrics.csv for the columns both have, so experiments plot them together."""
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Defaults follow Mnih et al. 2015 scaled to 2 cores; ``algo`` picks the variant."""
+
+    task: str
+    steps: int = 100_000
+    """Env steps of interaction (pre-training updates are not counted)."""
+    algo: str = "dqn"
+    net: str = "fast"
+    """``fast`` (strided, DQN-like) or ``paper`` (Table 2, ~10x the compute per frame)."""
+    n_envs: int = 1
+    buffer_size: int = 50_000
+    batch_size: int = 32
+    lr: float = 1e-4
+    gamma: float = 0.99
+    learning_starts: int = 1_000
+    """Env steps of ε-greedy acting before the first update."""
+    train_every: int = 4
+    """Env steps per gradient update."""
+    target_every: int = 1_000
+    """Env steps between target-network copies."""
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.05
+    exploration_steps: int | None = None
+    """Env steps over which ε (and α) decay linearly; default a tenth of ``steps``."""
+    frame_stack: int = 1
+    """Frames per state; the paper uses one (its MDP argument, §4.2)."""
+    epoch_steps: int | None = None
+    """Env steps between test phases; default 2500 on the grid (the paper's epoch), 10 000 otherwise."""
+    test_episodes: int | None = None
+    """Greedy episodes per test phase; default 1 on the grid (the paper's), 10 otherwise."""
+    log_every: int = 1_000
+    seed: int = 0
+    threads: int | None = None
+    """torch threads; default 1 with a subprocess env (it keeps the other core busy), else 2."""
+    async_env: bool | None = None
+    """Step the envs in a subprocess while the network updates (default: on for MuJoCo tasks)."""
+    run_root: str = "runs"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    # --- dqn_init ---
+    init_checkpoint: str | None = None
+    """An imitation checkpoint (same ``net``) to start the Q-network from."""
+    # --- dqn_demos (Algorithm 2) ---
+    alpha_start: float = 0.5
+    """Probability that an episode's guide is the teacher (else random), decaying to ``alpha_end``."""
+    alpha_end: float = 0.0
+    # --- dqfd ---
+    demo_transitions: int = 5_000
+    """Teacher transitions in the permanent demonstration buffer."""
+    demo_fraction: float = 0.25
+    """Share of each batch drawn from the demonstration buffer."""
+    pretrain_updates: int = 2_000
+    """Updates on demonstrations alone before interaction."""
+    margin: float = 0.8
+    """Large-margin l(a_E, a) for a != a_E (Hester et al. 2018)."""
+    margin_weight: float = 1.0
+    n_step: int = 10
+    n_step_weight: float = 1.0
+    weight_decay: float = 1e-5
+
+    def __post_init__(self) -> None:
+        task_spec(self.task)
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algo {self.algo!r}; choose from {ALGOS}")
+        if self.net not in NETS:
+            raise ValueError(f"unknown network {self.net!r}; choose from {NETS}")
+        for name in ("steps", "n_envs", "buffer_size", "batch_size", "train_every", "target_every", "frame_stack",
+                     "log_every", "n_step"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("epsilon_start", "epsilon_end", "alpha_start", "alpha_end", "demo_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if not 0.0 < self.gamma <= 1.0 or not self.lr > 0:
+            raise ValueError(f"need 0 < gamma <= 1 and lr > 0, got gamma={self.gamma}, lr={self.lr}")
+        if self.algo == "dqn_init" and not self.init_checkpoint:
+            raise ValueError("dqn_init needs init_checkpoint (an imitation checkpoint)")
+        if self.init_checkpoint and self.frame_stack != 1:
+            raise ValueError("an imitation checkpoint sees single frames: use frame_stack=1 with init_checkpoint")
+        if self.algo == "dqfd" and self.demo_transitions < 1:
+            raise ValueError("dqfd needs demo_transitions >= 1")
+
+    @property
+    def on_grid(self) -> bool:
+        return task_spec(self.task).slug in GRID_TASKS
+
+    def resolved(self) -> "DQNConfig":
+        """The config with every ``None`` default filled in for this task."""
+        from dataclasses import replace
+
+        async_env = (not self.on_grid) if self.async_env is None else self.async_env
+        return replace(
+            self,
+            task=task_spec(self.task).slug,
+            exploration_steps=self.exploration_steps or max(1, self.steps // 10),
+            epoch_steps=self.epoch_steps or (2_500 if self.on_grid else 10_000),
+            test_episodes=self.test_episodes or (1 if self.on_grid else 10),
+            async_env=async_env,
+            threads=self.threads or (1 if async_env else 2),
+        )
+
+
+# --- schedules and losses ----------------------------------------------------------------------
+def linear_schedule(start: float, end: float, duration: int, step: int) -> float:
+    """``start`` at step 0, ``end`` from ``duration`` on, linear between."""
+    return end + (start - end) * max(0.0, 1.0 - step / duration)
+
+
+def td_targets(batch: Batch, target_net: torch.nn.Module) -> torch.Tensor:
+    """r + γ^n max_a' Q'(s', a'), without the bootstrap where the episode terminated (Eq. 2)."""
+    with torch.no_grad():
+        next_values = target_net(batch.next_observations).max(dim=1).values
+    return batch.rewards + batch.discounts * (1.0 - batch.terminated) * next_values
+
+
+def margin_loss(q_values: torch.Tensor, actions: torch.Tensor, margin: float) -> torch.Tensor:
+    """DQfD's supervised loss per sample: max_a [Q(s,a) + l(a_E,a)] − Q(s,a_E), with l = ``margin``
+    for a ≠ a_E and 0 for a_E. Zero when the demonstrated action leads every other by the margin."""
+    penalties = torch.full_like(q_values, margin).scatter_(1, actions[:, None], 0.0)
+    return (q_values + penalties).max(dim=1).values - q_values.gather(1, actions[:, None]).squeeze(1)
+
+
+# --- the behaviour policy ----------------------------------------------------------------------
+class BehaviourPolicy:
+    """ε-greedy, where the exploratory action comes from the episode's *guide*.
+
+    Plain DQN's guide is always uniform random. Algorithm 2 draws each env's guide once per episode
+    (:meth:`start_episode`): the teacher with probability α, else random; within the episode the
+    guide does not change, however many steps it has."""
+
+    def __init__(self, n_envs: int, n_actions: int, rng: np.random.Generator) -> None:
+        self.n_actions = n_actions
+        self.rng = rng
+        self.teacher_guided = np.zeros(n_envs, dtype=bool)
+
+    def start_episode(self, env: int, alpha: float) -> None:
+        self.teacher_guided[env] = self.rng.random() < alpha
+
+    def act(self, q_values: np.ndarray, teacher_actions: np.ndarray, epsilon: float) -> np.ndarray:
+        greedy = q_values.argmax(axis=1)
+        guide = np.where(self.teacher_guided, teacher_actions, self.rng.integers(self.n_actions, size=len(greedy)))
+        explore = self.rng.random(len(greedy)) < epsilon
+        return np.where(explore, guide, greedy).astype(np.int64)
+
+
+# --- demonstrations for DQfD --------------------------------------------------------------------
+def collect_demo_buffer(config: DQNConfig, frame_shape: tuple[int, int, int]) -> ReplayBuffer:
+    """Run the teacher from ``DEMO_SEED_BASE`` until the buffer holds ``demo_transitions``. The
+    buffer is sized to hold them all, so none is ever overwritten."""
+    env = make_env(config.task, **config.env_kwargs)
+    # two slots per transition is enough for one-step episodes, so the ring never wraps
+    buffer = ReplayBuffer(2 * config.demo_transitions + 2, frame_shape, frame_stack=config.frame_stack,
+                          gamma=config.gamma, is_demo=True)
+    episode = 0
+    try:
+        while len(buffer) < config.demo_transitions:
+            observation, info = env.reset(seed=DEMO_SEED_BASE + config.seed * 10_000 + episode)
+            buffer.reset(observation[None])
+            done = False
+            while not done and len(buffer) < config.demo_transitions:
+                observation, reward, terminated, truncated, info_next = env.step(int(info["teacher_action"]))
+                buffer.add(observation[None], np.array([info["teacher_action"]]), np.array([reward]),
+                           np.array([terminated]), np.array([truncated]))
+                info, done = info_next, terminated or truncated
+            episode += 1
+    finally:
+        env.close()
+    return buffer
+
+
+# --- training ----------------------------------------------------------------------------------
+def _make_vector_env(config: DQNConfig) -> gym.vector.VectorEnv:
+    factories = [lambda: make_env(config.task, **config.env_kwargs) for _ in range(config.n_envs)]
+    if config.async_env:
+        return gym.vector.AsyncVectorEnv(factories, context="spawn")
+    return gym.vector.SyncVectorEnv(factories)
+
+
+@torch.no_grad()
+def test_phase(net: PolicyNet, env: gym.Env, seeds: list[int], frame_stack: int) -> tuple[float, float]:
+    """Mean return and success rate of greedy episodes (argmax Q) on the given seeds."""
+    net.eval()
+    returns, successes = [], []
+    for seed in seeds:
+        observation, info = env.reset(seed=seed)
+        history = [observation] * frame_stack  # the first frame repeated, as the replay buffer does
+        total, done = 0.0, False
+        while not done:
+            state = np.concatenate(history, axis=-1)
+            action = int(net(torch.from_numpy(state[None])).argmax(dim=1))
+            observation, reward, terminated, truncated, info = env.step(action)
+            history = history[1:] + [observation]
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+        successes.append(bool(info["is_success"]))
+    net.train()
+    return float(np.mean(returns)), float(np.mean(successes))
+
+
+class _Learner:
+    """The Q-network, its target, the optimizer and one gradient update."""
+
+    def __init__(self, config: DQNConfig, obs_shape: tuple[int, int, int], n_actions: int) -> None:
+        self.config = config
+        self.online = PolicyNet(config.net, obs_shape, n_actions)
+        self.target = PolicyNet(config.net, obs_shape, n_actions)
+        # fused: one kernel for all parameters, ~7x faster than the per-tensor loop on CPU
+        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=config.lr, fused=True,
+                                          weight_decay=config.weight_decay if config.algo == "dqfd" else 0.0)
+        self.sync_target()
+
+    def sync_target(self) -> None:
+        self.target.load_state_dict(self.online.state_dict())
+
+    def update(self, replay: ReplayBuffer | None, demos: ReplayBuffer | None, rng: np.random.Generator) -> dict[str, float]:
+        """One step on a batch: replay only (DQN), or demonstrations mixed in (DQfD; demos only
+        while pre-training, when ``replay`` is None)."""
+        config = self.config
+        n_demo = config.batch_size if replay is None else round(config.batch_size * config.demo_fraction)
+        parts = []
+        if replay is not None:
+            parts.append(self._sample(replay, config.batch_size - n_demo, rng))
+        if demos is not None and n_demo > 0:
+            parts.append(self._sample(demos, n_demo, rng))
+        one_step = parts[0][0] if len(parts) == 1 else concatenate(parts[0][0], parts[1][0])
+        q_values = self.online(one_step.observations)
+        taken = q_values.gather(1, one_step.actions[:, None]).squeeze(1)
+        loss = td_loss = F.smooth_l1_loss(taken, td_targets(one_step, self.target))
+        stats = {"td_loss": td_loss.item(), "q_mean": taken.mean().item()}
+        if demos is not None:
+            n_step = parts[0][1] if len(parts) == 1 else concatenate(parts[0][1], parts[1][1])
+            loss = loss + config.n_step_weight * F.smooth_l1_loss(taken, td_targets(n_step, self.target))
+            demo_rows = one_step.is_demo.bool()
+            if demo_rows.any():
+                supervised = margin_loss(q_values[demo_rows], one_step.actions[demo_rows], config.margin).mean()
+                loss = loss + config.margin_weight * supervised
+                stats["margin_loss"] = supervised.item()
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.online.parameters(), 10.0)
+        self.optimizer.step()
+        return stats
+
+    def _sample(self, buffer: ReplayBuffer, size: int, rng: np.random.Generator) -> tuple[Batch, Batch | None]:
+        envs, slots = buffer.sample_indices(size, rng)
+        n_step = buffer.gather(envs, slots, self.config.n_step) if self.config.algo == "dqfd" else None
+        return buffer.gather(envs, slots), n_step
+
+
+def _checkpoint(config: DQNConfig, learner: _Learner, progress: dict[str, Any], action_names: list[str]) -> dict[str, Any]:
+    net = learner.online
+    return {
+        "net": net.name, "obs_shape": list(net.obs_shape), "n_actions": net.n_actions, "task": config.task,
+        "algo": config.algo, "env_kwargs": dict(config.env_kwargs), "action_names": action_names,
+        "frame_stack": config.frame_stack, "config": asdict(config), "model": net.state_dict(),
+        "target": learner.target.state_dict(), "optimizer": learner.optimizer.state_dict(), **progress,
+    }
+
+
+def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: bool = True) -> Path:
+    """Train (or resume) a DQN-family run; returns its directory.
+
+    Resuming restores the networks, the optimizer, the step and episode counters and the test
+    score; the replay memory is not saved (100 000 frames are a gigabyte), so it refills under the
+    current ε for ``learning_starts`` steps before updates resume."""
+    config = config.resolved()
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    if resume is not None:
+        run_dir = Path(resume)
+        stored = read_config(run_dir)
+        if (stored["task"], stored["algo"], stored["net"]) != (config.task, config.algo, config.net):
+            raise ValueError(f"{run_dir} is a {stored['algo']} ({stored['net']}) run on {stored['task']}, "
+                             f"not {config.algo} ({config.net}) on {config.task}")
+    else:
+        run_dir = new_run_dir(config.run_root, config.task, config.algo, config.seed)
+        write_config(run_dir, config)
+
+    envs = _make_vector_env(config)
+    test_env = make_env(config.task, **config.env_kwargs)
+    frame_shape = tuple(envs.single_observation_space.shape)
+    obs_shape = (*frame_shape[:2], frame_shape[2] * config.frame_stack)
+    n_actions = int(envs.single_action_space.n)
+    action_names = list(getattr(test_env.unwrapped, "action_names", ()))
+    learner = _Learner(config, obs_shape, n_actions)
+    counters: dict[str, Any] = {"env_steps": 0, "updates": 0, "epoch": 0, "episodes": 0, "test_score": 0,
+                                "pretrained": False}
+    if resume is not None:
+        state = load_checkpoint(run_dir)
+        learner.online.load_state_dict(state["model"])
+        learner.target.load_state_dict(state["target"])
+        learner.optimizer.load_state_dict(state["optimizer"])
+        counters.update({key: state[key] for key in counters})
+        rng = np.random.default_rng([config.seed, counters["env_steps"]])
+        log.info("resuming %s at env step %d", run_dir, counters["env_steps"])
+    elif config.init_checkpoint:
+        init = load_checkpoint(config.init_checkpoint)
+        if init["net"] != config.net or tuple(init["obs_shape"]) != obs_shape:
+            raise ValueError(f"{config.init_checkpoint} holds a {init['net']} net on {init['obs_shape']} frames, "
+                             f"not {config.net} on {list(obs_shape)}")
+        learner.online.load_state_dict(init["model"])
+        learner.sync_target()
+
+    metrics = MetricsLog(run_dir, METRIC_FIELDS, tags={"td_loss": "losses/td_loss", "margin_loss": "losses/margin_loss",
+                                                       "q_mean": "losses/q_values", "sps": "charts/SPS"})
+    demos = collect_demo_buffer(config, frame_shape) if config.algo == "dqfd" else None
+    if demos is not None and not counters["pretrained"]:
+        for update in tqdm(range(config.pretrain_updates), desc="dqfd pre-training", disable=not progress):
+            stats = learner.update(None, demos, rng)
+            if (update + 1) % config.target_every == 0:
+                learner.sync_target()
+        learner.sync_target()
+        counters["pretrained"] = True
+        metrics.log(0, **stats)
+
+    replay = ReplayBuffer(config.buffer_size, frame_shape, n_envs=config.n_envs, frame_stack=config.frame_stack,
+                          gamma=config.gamma)
+    behaviour = BehaviourPolicy(config.n_envs, n_actions, rng)
+    seeds = [config.seed * 1_000 + counters["episodes"] + env for env in range(config.n_envs)]
+    observations, infos = envs.reset(seed=seeds)
+    replay.reset(observations)
+    alpha = _alpha(config, counters["env_steps"])
+    for env in range(config.n_envs):
+        behaviour.start_episode(env, alpha)
+    returns, lengths = np.zeros(config.n_envs), np.zeros(config.n_envs, dtype=np.int64)
+    resetting = np.zeros(config.n_envs, dtype=bool)
+    refill_until = counters["env_steps"] + config.learning_starts
+    stats: dict[str, float] = {}
+    bar = tqdm(total=config.steps, initial=counters["env_steps"], desc=f"{config.algo} {config.task}", unit="step",
+               disable=not progress)
+    clock, clock_steps = time.perf_counter(), counters["env_steps"]
+    try:
+        while counters["env_steps"] < config.steps:
+            step = counters["env_steps"]
+            epsilon = linear_schedule(config.epsilon_start, config.epsilon_end, config.exploration_steps, step)
+            states = np.stack([replay.stacked_observation(env) for env in range(config.n_envs)])
+            with torch.no_grad():
+                q_values = learner.online(torch.from_numpy(states)).numpy()
+            # the teacher answers -1 where no move is optimal (the grid's target, an episode's end)
+            teacher_actions = np.maximum(np.asarray(infos["teacher_action"], dtype=np.int64), 0)
+            actions = behaviour.act(q_values, teacher_actions, epsilon)
+            if isinstance(envs, gym.vector.AsyncVectorEnv):
+                envs.step_async(actions)  # the update below runs while the envs step in their process
+            if step >= refill_until and step >= config.learning_starts:
+                for _ in range(_due(step, config.n_envs, config.train_every)):
+                    stats = learner.update(replay, demos, rng)
+                    counters["updates"] += 1
+            if isinstance(envs, gym.vector.AsyncVectorEnv):
+                observations, rewards, terminated, truncated, infos = envs.step_wait()
+            else:
+                observations, rewards, terminated, truncated, infos = envs.step(actions)
+            replay.add(observations, actions, rewards, terminated, truncated)
+            counted = ~resetting
+            counters["env_steps"] += int(counted.sum())
+            returns += np.where(counted, rewards, 0.0)
+            lengths += counted
+            finished = counted & (terminated | truncated)
+            for env in np.flatnonzero(finished):
+                success = bool(infos["is_success"][env])
+                metrics.log(counters["env_steps"], episode_return=float(returns[env]), episode_success=float(success),
+                            episode_length=int(lengths[env]))
+                counters["episodes"] += 1
+                returns[env], lengths[env] = 0.0, 0
+                behaviour.start_episode(env, _alpha(config, counters["env_steps"]))
+            resetting = finished
+            new_step = counters["env_steps"]
+            if new_step // config.target_every > step // config.target_every:
+                learner.sync_target()
+            bar.update(new_step - step)
+            if new_step // config.log_every > step // config.log_every:
+                sps = (new_step - clock_steps) / (time.perf_counter() - clock)
+                metrics.log(new_step, sps=sps, epsilon=epsilon, alpha=_alpha(config, new_step), **stats)
+                bar.set_postfix(eps=f"{epsilon:.2f}", sps=f"{sps:.0f}", score=counters["test_score"])
+            if new_step // config.epoch_steps > step // config.epoch_steps or new_step >= config.steps:
+                counters["epoch"] += 1
+                first = TEST_SEED_BASE + counters["epoch"] * config.test_episodes
+                mean_return, success = test_phase(learner.online, test_env,
+                                                  list(range(first, first + config.test_episodes)), config.frame_stack)
+                counters["test_score"] += round(success * config.test_episodes)
+                metrics.log(new_step, epoch=counters["epoch"], test_return=mean_return, test_success=success,
+                            test_score=counters["test_score"])
+                save_checkpoint(run_dir / "checkpoints" / "last.pt", **_checkpoint(config, learner, counters, action_names))
+                clock, clock_steps = time.perf_counter(), new_step
+    finally:
+        bar.close()
+        metrics.close()
+        envs.close()
+        test_env.close()
+    return run_dir
+
+
+def _alpha(config: DQNConfig, step: int) -> float:
+    """Algorithm 2's probability of a teacher-guided episode (0 for the other variants)."""
+    if config.algo != "dqn_demos":
+        return 0.0
+    return linear_schedule(config.alpha_start, config.alpha_end, config.exploration_steps, step)
+
+
+def _due(step: int, n_envs: int, every: int) -> int:
+    """Updates owed when ``n_envs`` env steps follow ``step``: one per ``every`` env steps."""
+    return (step + n_envs) // every - step // every
