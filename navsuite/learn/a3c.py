@@ -1,0 +1,582 @@
+"""Asynchronous advantage actor-critic (A3C; Mnih et al. 2016), the paper's second reinforcement
+learner (Hussein et al. 2017, §3.2, §5.1, §5.4), and two ways of bringing demonstrations into it
+(issue #9): starting from an imitation checkpoint (``a3c_init``) and a decaying cross-entropy term
+on teacher actions (``a3c_demos``).
+
+Hogwild, as in the original: one ActorCritic lives in shared memory, ``workers`` spawned processes
+each drive their own env, copy the shared weights, collect up to ``n_steps`` decisions, compute
+n-step returns and apply their gradients to the shared weights through one Adam whose statistics are
+shared too. The main process counts env steps, pauses the workers at every epoch boundary to run the
+paper's greedy test episodes (§5.1: epochs of 2500 steps on the grid, then a test; Fig. 10 plots the
+cumulative number of successful tests), writes metrics and checkpoints, and resumes a run.
+
+Read top to bottom: config, network, shared optimizer, frame skip, the two pure pieces (returns and
+the demonstration weight), one worker, the test phase, the main process.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import queue
+import time
+import traceback
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+import torch
+import torch.multiprocessing as mp
+import torch.nn.functional as F
+from torch import nn
+from tqdm import tqdm
+
+from navsuite.data import load_split
+from navsuite.envs.registration import GRID_TASKS, make_env, task_spec
+from navsuite.eval.rollout import run_episode
+from navsuite.learn.nets import NETS, PolicyNet
+from navsuite.learn.runs import MetricsLog, load_checkpoint, new_run_dir, read_config, save_checkpoint, write_config
+from navsuite.seeds import SEED_RANGE, TEST_SEED_BASE
+
+log = logging.getLogger(__name__)
+
+ALGOS = ("a3c", "a3c_init", "a3c_demos")
+FIELDS = [
+    "step", "epoch", "episode_return", "episode_success", "episode_length", "sps", "policy_loss", "value_loss",
+    "entropy", "demo_loss", "demo_coef", "test_return", "test_success", "test_score",
+]
+"""metrics.csv columns, shared with DQN so experiment scripts plot both. Training rows fill the
+``episode_*`` and loss columns; test rows fill ``epoch`` and ``test_*``."""
+TAGS = {
+    "policy_loss": "losses/policy_loss", "value_loss": "losses/value_loss", "entropy": "losses/entropy",
+    "demo_loss": "losses/demo_loss", "sps": "charts/SPS", "episode_return": "charts/episodic_return",
+}
+# Task-dependent defaults (grid, MuJoCo); see docs/a3c.md for the reasons.
+_GRID_DEFAULTS = {"frame_skip": 1, "n_steps": 20, "epoch_steps": 2_500, "test_episodes": 1}
+_MUJOCO_DEFAULTS = {"frame_skip": 5, "n_steps": 5, "epoch_steps": 25_000, "test_episodes": 10}
+
+
+@dataclass(frozen=True)
+class A3CConfig:
+    """A3C run. Fields left ``None`` take the task's default at construction (grid / MuJoCo), so
+    ``config.json`` always records the values a run used."""
+
+    task: str
+    """Task slug (or Gymnasium id, stored as the slug)."""
+    steps: int = 1_000_000
+    """Budget in env steps: frames of the unwrapped env, summed over workers."""
+    workers: int = 8
+    """Parallel actor-learner processes (the paper: 8)."""
+    net: str = "fast"
+    """``fast`` (strided convolutions; fits 2 cores) or ``paper`` (Table 2)."""
+    lr: float = 1e-4
+    """Shared Adam learning rate."""
+    gamma: float = 0.99
+    """Discount per decision (a frame-skipped action is one decision)."""
+    n_steps: int | None = None
+    """Decisions per update (t_max): 20 on the grid, 5 on MuJoCo."""
+    entropy_coef: float = 0.01
+    value_coef: float = 0.5
+    """Weight of the mean squared advantage in the loss."""
+    max_grad_norm: float = 40.0
+    """Each worker's gradient is clipped to this norm before it is applied."""
+    frame_skip: int | None = None
+    """Frames per decision, rewards summed: 1 on the grid, 5 on MuJoCo (paper §5.4)."""
+    epoch_steps: int | None = None
+    """Env steps between test phases: 2500 on the grid (paper §5.1), 25 000 on MuJoCo."""
+    test_episodes: int | None = None
+    """Greedy test episodes per phase: 1 on the grid (paper §5.1), 10 on MuJoCo."""
+    log_every: int = 1_000
+    """Env steps between training rows of metrics.csv (means over what happened in between)."""
+    seed: int = 0
+    """Seeds the initial weights, each worker's action sampling and its first env reset."""
+    run_root: str = "runs"
+    algo: str = "a3c"
+    """``a3c``, ``a3c_init`` (needs ``init_checkpoint``) or ``a3c_demos`` (needs ``demo_dir``)."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Passed to ``make_env``; stored in checkpoints so evaluation rebuilds the same env."""
+    init_checkpoint: str | None = None
+    """An imitation checkpoint (same ``net``) whose weights start the policy."""
+    demo_dir: str | None = None
+    """A dataset directory whose ``train/`` split feeds the demonstration loss."""
+    demo_coef: float = 1.0
+    """Weight of the demonstration cross-entropy at step 0 (``a3c_demos``)."""
+    demo_decay_steps: int = 250_000
+    """Env steps over which that weight falls linearly to 0 (one epoch of the paper's 3D runs)."""
+    demo_batch_size: int = 32
+    """Demonstration frames per worker update."""
+    value_pretrain_steps: int = 200
+    """With ``init_checkpoint``: the first updates train only the value head (trunk frozen) on
+    Monte-Carlo returns of the initial policy's own episodes."""
+
+    def __post_init__(self) -> None:
+        spec = task_spec(self.task)
+        object.__setattr__(self, "task", spec.slug)
+        defaults = _GRID_DEFAULTS if spec.slug in GRID_TASKS else _MUJOCO_DEFAULTS
+        for name, value in defaults.items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+        if self.net not in NETS:
+            raise ValueError(f"unknown network {self.net!r}; choose from {NETS}")
+        for name in ("steps", "workers", "n_steps", "frame_skip", "epoch_steps", "test_episodes", "log_every",
+                     "demo_decay_steps", "demo_batch_size"):
+            if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
+        if self.value_pretrain_steps < 0:
+            raise ValueError(f"value_pretrain_steps must be >= 0, got {self.value_pretrain_steps}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not 0 <= self.gamma <= 1:
+            raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
+        for name in ("entropy_coef", "demo_coef"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("value_coef", "max_grad_norm"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        # Worker w's first reset uses seed*1000 + w: keep every training seed in the train range.
+        if self.workers > 1000:
+            raise ValueError(f"workers must be <= 1000, got {self.workers}")
+        if not 0 <= self.seed < SEED_RANGE // 1000:
+            raise ValueError(f"seed must be in [0, {SEED_RANGE // 1000}) so training seeds stay below the test range")
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algo {self.algo!r}; choose from {ALGOS}")
+        if self.algo == "a3c" and (self.init_checkpoint or self.demo_dir):
+            raise ValueError("algo 'a3c' learns from scratch: use 'a3c_init' for init_checkpoint, 'a3c_demos' for demo_dir")
+        if self.algo == "a3c_init" and (not self.init_checkpoint or self.demo_dir):
+            raise ValueError("algo 'a3c_init' needs init_checkpoint and no demo_dir (use 'a3c_demos' to add demos)")
+        if self.algo == "a3c_demos" and not self.demo_dir:
+            raise ValueError("algo 'a3c_demos' needs demo_dir (a dataset directory with train/)")
+        if not isinstance(self.env_kwargs, dict):
+            raise ValueError(f"env_kwargs must be a dict, got {type(self.env_kwargs).__name__}")
+
+
+# -- network and optimizer ----------------------------------------------------------------------
+
+
+class ActorCritic(nn.Module):
+    """A :class:`PolicyNet` with a value head on its hidden layer: the activation after
+    ``head[1]`` feeds both the policy logits (``head[2]``) and ``value``. Keeping the PolicyNet
+    intact makes its ``state_dict`` a checkpoint the imitation evaluator loads unchanged, and lets an
+    imitation checkpoint start the policy."""
+
+    def __init__(self, policy: PolicyNet) -> None:
+        super().__init__()
+        self.policy = policy
+        self.value = nn.Linear(policy.head[0].out_features, 1)
+
+    def forward(self, observations: torch.Tensor, *, freeze_trunk: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, H, W, C) uint8 -> (N, n_actions) logits and (N,) values. ``freeze_trunk`` stops the
+        gradient below the hidden layer (value pre-training)."""
+        x = observations.permute(0, 3, 1, 2).float().div_(255.0)  # as PolicyNet.forward
+        hidden = self.policy.head[1](self.policy.head[0](self.policy.features(x)))
+        if freeze_trunk:
+            hidden = hidden.detach()
+        return self.policy.head[2](hidden), self.value(hidden).squeeze(1)
+
+
+class SharedAdam(torch.optim.Adam):
+    """Adam whose moments and step counts live in shared memory, so every worker's update uses one
+    set of statistics (Mnih et al.'s shared-statistics variant). Adam creates its state lazily on
+    the first step — in whichever process steps first, privately — so it is created here, eagerly,
+    and moved to shared memory. Call :meth:`share_memory` again after ``load_state_dict``, which
+    replaces the state tensors. Workers call :meth:`step` one at a time (see :class:`Shared`)."""
+
+    def __init__(self, params, lr: float) -> None:
+        super().__init__(params, lr=lr, foreach=False)
+        for group in self.param_groups:
+            for p in group["params"]:
+                self.state[p] = {"step": torch.tensor(0.0), "exp_avg": torch.zeros_like(p), "exp_avg_sq": torch.zeros_like(p)}
+        self.share_memory()
+
+    def share_memory(self) -> SharedAdam:
+        for state in self.state.values():
+            for tensor in state.values():
+                tensor.share_memory_()
+        return self
+
+
+# -- environment --------------------------------------------------------------------------------
+
+
+class FrameSkip(gymnasium.Wrapper):
+    """Repeat each action ``skip`` times, sum the rewards, stop early at the end of an episode
+    (paper §5.4: frame skip 5 on the 3D tasks). ``info["frames"]`` is the number of underlying steps
+    taken, the unit of budgets and SPS. The time limit stays the unwrapped env's, in frames, so with
+    skip 5 an episode holds a fifth as many decisions. Gymnasium's ``MaxAndSkipObservation`` also
+    max-pools the last two frames (against Atari sprite flicker), which would blend two views of a
+    moving camera; hence this wrapper."""
+
+    def __init__(self, env: gymnasium.Env, skip: int) -> None:
+        super().__init__(env)
+        self.skip = skip
+
+    def step(self, action):
+        total = 0.0
+        for frames in range(1, self.skip + 1):
+            observation, reward, terminated, truncated, info = self.env.step(action)
+            total += float(reward)
+            if terminated or truncated:
+                break
+        return observation, total, terminated, truncated, {**info, "frames": frames}
+
+
+def make_training_env(config: A3CConfig) -> FrameSkip:
+    return FrameSkip(make_env(config.task, **config.env_kwargs), config.frame_skip)
+
+
+# -- the pure pieces ----------------------------------------------------------------------------
+
+
+def n_step_returns(rewards: Sequence[float], *, terminated: bool, next_value: float, gamma: float) -> torch.Tensor:
+    """Returns of a segment, R_t = r_t + gamma * R_{t+1}, backwards from R_T = V(s_T).
+
+    A terminated episode has no future, so R_T = 0 and ``next_value`` is ignored. A segment cut by
+    ``n_steps`` or by the time limit (truncation) still has one, so it bootstraps from V(s_T): the
+    time limit is not part of the state, and treating it as termination would teach the critic that
+    the same frame is worth 0 near the limit and more elsewhere."""
+    future = 0.0 if terminated else float(next_value)
+    returns = [0.0] * len(rewards)
+    for t in reversed(range(len(rewards))):
+        future = float(rewards[t]) + gamma * future
+        returns[t] = future
+    return torch.tensor(returns, dtype=torch.float32)
+
+
+def demo_weight(step: int, config: A3CConfig) -> float:
+    """Weight of the demonstration loss after ``step`` env steps: ``demo_coef`` at 0, falling
+    linearly to exactly 0 at ``demo_decay_steps`` and staying there, so the end of a run is pure
+    A3C and its result is the reinforcement learner's (an exponential decay never reaches 0).
+    0 without ``demo_dir``."""
+    if config.demo_dir is None:
+        return 0.0
+    return config.demo_coef * max(0.0, 1.0 - step / config.demo_decay_steps)
+
+
+# -- workers ------------------------------------------------------------------------------------
+
+
+@dataclass
+class Shared:
+    """Counters every process sees, all guarded by ``lock``. Workers start a rollout only while
+    ``steps < limit``; the main process raises ``limit`` after each test phase, so a test sees
+    weights no worker is changing (``busy`` counts rollouts in flight).
+
+    ``optimizer_lock`` serialises the optimizer steps (gradients are still computed in parallel,
+    on stale weights, as in Hogwild). Lock-free Adam steps diverge here: when one worker has
+    written an element's first moment but not yet its second, another worker reads a nonzero
+    ``exp_avg`` over an ``exp_avg_sq`` of ~0 and moves that weight by ``lr * m / eps`` — seen as
+    weights of 5 after 200 updates at lr 1e-4 on grid5, where ReLU makes many gradients sparse."""
+
+    lock: Any
+    optimizer_lock: Any
+    steps: Any
+    updates: Any
+    limit: Any
+    busy: Any
+    stop: Any
+
+
+def _worker(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, demos: tuple | None,
+            shared: Shared, messages: Any, start_steps: int) -> None:
+    """Run :func:`_learn`; any exception goes to the main process as text and the worker exits 1."""
+    try:
+        _learn(rank, config, model, optimizer, demos, shared, messages, start_steps)
+    except BaseException:  # noqa: BLE001 — KeyboardInterrupt too: the main process must not wait
+        messages.put(("error", rank, traceback.format_exc()))
+        raise SystemExit(1)
+
+
+def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, demos: tuple | None,
+           shared: Shared, messages: Any, start_steps: int) -> None:
+    """One actor-learner: copy the shared weights, act for up to ``n_steps`` decisions, apply the
+    gradient of the A3C loss to the shared weights, until the budget is spent."""
+    torch.set_num_threads(1)
+    parent = os.getppid()
+    env = make_training_env(config)
+    local = ActorCritic(PolicyNet(config.net, model.policy.obs_shape, model.policy.n_actions))
+    # A resumed run draws new actions rather than replaying the first run's.
+    generator = torch.Generator().manual_seed(int(np.random.SeedSequence([config.seed, rank, start_steps]).generate_state(1)[0]))
+    pretrain_updates = config.value_pretrain_steps if config.init_checkpoint else 0
+    observation, _ = env.reset(seed=config.seed * 1000 + rank)
+    episode_return, episode_frames = 0.0, 0
+    while True:
+        with shared.lock:
+            # A killed main process cannot set ``stop``; an orphan notices its new parent.
+            if shared.stop.is_set() or shared.steps.value >= config.steps or os.getppid() != parent:
+                return
+            paused = shared.steps.value >= shared.limit.value
+            if not paused:
+                shared.busy.value += 1
+                step, pretraining = shared.steps.value, shared.updates.value < pretrain_updates
+        if paused:
+            time.sleep(0.005)
+            continue
+        local.load_state_dict(model.state_dict())
+        # Value pre-training uses whole episodes: Monte-Carlo returns of the initial policy.
+        horizon = math.inf if pretraining else config.n_steps
+        frames, actions, rewards, used = [], [], [], 0
+        terminated = truncated = False
+        with torch.no_grad():
+            while len(actions) < horizon and not (terminated or truncated):
+                logits, _ = local(torch.from_numpy(observation)[None])
+                action = int(torch.multinomial(F.softmax(logits, dim=1), 1, generator=generator))
+                frames.append(observation)
+                observation, reward, terminated, truncated, info = env.step(action)
+                actions.append(action)
+                rewards.append(reward)
+                used += info["frames"]
+                episode_return += reward
+                episode_frames += info["frames"]
+            next_value = 0.0 if terminated else float(local(torch.from_numpy(observation)[None])[1])
+        if terminated or truncated:
+            messages.put(("episode", episode_return, bool(info["is_success"]), episode_frames))
+            observation, _ = env.reset()
+            episode_return, episode_frames = 0.0, 0
+
+        returns = n_step_returns(rewards, terminated=terminated, next_value=next_value, gamma=config.gamma)
+        logits, values = local(torch.from_numpy(np.stack(frames)), freeze_trunk=pretraining)
+        log_probs = F.log_softmax(logits, dim=1)
+        advantages = returns - values
+        policy_loss = -(log_probs.gather(1, torch.tensor(actions)[:, None]).squeeze(1) * advantages.detach()).mean()
+        value_loss = advantages.pow(2).mean()
+        entropy = -(log_probs.exp() * log_probs).sum(dim=1).mean()
+        weight = 0.0 if pretraining else demo_weight(step, config)
+        demo_loss = torch.tensor(math.nan)
+        if pretraining:
+            loss = config.value_coef * value_loss
+        else:
+            loss = policy_loss + config.value_coef * value_loss - config.entropy_coef * entropy
+            if weight > 0:
+                demo_frames, demo_actions = demos
+                index = torch.randint(len(demo_actions), (config.demo_batch_size,), generator=generator)
+                demo_loss = F.cross_entropy(local.policy(demo_frames[index]), demo_actions[index])
+                loss = loss + weight * demo_loss
+        local.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(local.parameters(), config.max_grad_norm)
+        for shared_param, local_param in zip(model.parameters(), local.parameters()):
+            shared_param.grad = local_param.grad  # None (frozen) parameters are skipped by Adam
+        with shared.optimizer_lock:
+            optimizer.step()
+        with shared.lock:
+            shared.steps.value += used
+            shared.updates.value += 1
+            shared.busy.value -= 1
+        messages.put(("update", policy_loss.item(), value_loss.item(), entropy.item(), demo_loss.item(), weight))
+
+
+# -- test phase ---------------------------------------------------------------------------------
+
+
+@torch.no_grad()
+def test_phase(policy: PolicyNet, env: gymnasium.Env, epoch: int, episodes: int) -> list[tuple[float, bool]]:
+    """The paper's test after each epoch: greedy episodes (argmax of the policy) on held-out seeds
+    ``TEST_SEED_BASE + epoch * episodes + i``, never a training seed. Returns (return, success)."""
+    policy.eval()
+
+    def greedy(observation: np.ndarray, info: dict[str, Any]) -> int:
+        return int(policy(torch.from_numpy(observation)[None]).argmax(dim=1))
+
+    results = [run_episode(env, greedy, TEST_SEED_BASE + epoch * episodes + i) for i in range(episodes)]
+    return [(result.score, result.success) for result in results]
+
+
+# -- the main process ---------------------------------------------------------------------------
+
+
+def _checkpoint_state(config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, action_names: tuple[str, ...],
+                      progress: dict[str, Any]) -> dict[str, Any]:
+    """The imitation checkpoint's keys (so ``policy_from_checkpoint`` and ``navsuite eval`` load the
+    policy unchanged) plus what resuming needs."""
+    return {
+        "net": config.net,
+        "obs_shape": list(model.policy.obs_shape),
+        "n_actions": model.policy.n_actions,
+        "task": config.task,
+        "algo": config.algo,
+        "env_kwargs": dict(config.env_kwargs),
+        "action_names": list(action_names),
+        "config": asdict(config),
+        "frame_skip": config.frame_skip,
+        "model": model.policy.state_dict(),
+        "actor_critic": model.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        **progress,
+    }
+
+
+def _init_from_checkpoint(model: ActorCritic, config: A3CConfig) -> None:
+    """Copy an imitation checkpoint's PolicyNet into ``model.policy``; the value head stays fresh."""
+    source = load_checkpoint(config.init_checkpoint)
+    expected = (config.net, list(model.policy.obs_shape), model.policy.n_actions)
+    found = (source["net"], list(source["obs_shape"]), source["n_actions"])
+    if found != expected:
+        raise ValueError(f"{config.init_checkpoint} holds a {found} (net, obs_shape, n_actions) policy; this run needs {expected}")
+    model.policy.load_state_dict(source["model"])
+
+
+def _load_demos(config: A3CConfig, obs_shape: tuple[int, ...], n_actions: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The demonstration frames and actions, in shared memory so all workers read one copy."""
+    demos = load_split(Path(config.demo_dir) / "train")
+    if tuple(demos.frames.shape[1:]) != tuple(obs_shape) or int(demos.actions.max()) >= n_actions:
+        raise ValueError(f"{config.demo_dir}: frames {demos.frames.shape[1:]} with actions up to {demos.actions.max()} "
+                         f"do not fit this env's {tuple(obs_shape)} frames and {n_actions} actions")
+    return torch.from_numpy(demos.frames).share_memory_(), torch.from_numpy(demos.actions).share_memory_()
+
+
+def _summary(episodes: list[tuple[float, bool, int]], updates: list[tuple[float, ...]]) -> dict[str, float]:
+    """Means of the training episodes and updates since the last row; absent columns stay empty."""
+    row: dict[str, float] = {}
+    if episodes:
+        returns, successes, lengths = np.array(episodes, dtype=float).T
+        row.update(episode_return=returns.mean(), episode_success=successes.mean(), episode_length=lengths.mean())
+    if updates:
+        policy_loss, value_loss, entropy, demo_loss, weight = np.array(updates, dtype=float).T
+        row.update(policy_loss=policy_loss.mean(), value_loss=value_loss.mean(), entropy=entropy.mean())
+        if not np.isnan(demo_loss).all():
+            row.update(demo_loss=float(np.nanmean(demo_loss)), demo_coef=weight.mean())
+    return {key: float(value) for key, value in row.items()}
+
+
+def _receive(messages: Any, episodes: list, updates: list, timeout: float) -> None:
+    """Move the workers' messages into the lists; a worker's error becomes this process's."""
+    try:
+        message = messages.get(timeout=timeout)
+        while True:
+            kind, *payload = message
+            if kind == "error":
+                rank, text = payload
+                raise RuntimeError(f"A3C worker {rank} failed:\n{text}")
+            (episodes if kind == "episode" else updates).append(tuple(payload))
+            message = messages.get_nowait()
+    except queue.Empty:
+        pass
+
+
+def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: bool = True) -> Path:
+    """Train (or resume) an A3C run; returns its directory (``metrics.csv``, TensorBoard events,
+    ``checkpoints/last.pt``, written at every test phase and at the end).
+
+    ``resume`` continues a run from its last checkpoint: env-step count, epoch, test score, weights
+    and optimizer statistics; its task, net and algo must match ``config``, whose other fields
+    (e.g. a larger ``steps``) apply from then on. Workers start fresh envs."""
+    torch.set_num_threads(1)  # the main process only tests; the cores belong to the workers
+    test_env = make_training_env(config)
+    obs_shape, n_actions = test_env.observation_space.shape, int(test_env.action_space.n)
+    action_names = tuple(getattr(test_env.unwrapped, "action_names", ()))
+    torch.manual_seed(config.seed)
+    model = ActorCritic(PolicyNet(config.net, obs_shape, n_actions))
+    optimizer = SharedAdam(model.parameters(), lr=config.lr)
+    state = {"env_steps": 0, "updates": 0, "epoch": 0, "test_score": 0}
+    demos = _load_demos(config, obs_shape, n_actions) if config.demo_dir else None
+    if resume is not None:
+        run_dir = Path(resume)
+        stored = read_config(run_dir)
+        for key in ("task", "net", "algo"):
+            if stored[key] != getattr(config, key):
+                raise ValueError(f"{run_dir} is a {stored[key]!r} run, not {getattr(config, key)!r} ({key})")
+        checkpoint = load_checkpoint(run_dir)
+        model.load_state_dict(checkpoint["actor_critic"])
+        optimizer.load_state_dict(checkpoint["optimizer"])
+        optimizer.share_memory()
+        for group in optimizer.param_groups:
+            group["lr"] = config.lr
+        state = {key: checkpoint[key] for key in state}
+        log.info("resuming %s at %d env steps (epoch %d)", run_dir, state["env_steps"], state["epoch"])
+    else:
+        if config.init_checkpoint:
+            _init_from_checkpoint(model, config)
+        run_dir = new_run_dir(config.run_root, config.task, config.algo, config.seed)
+    write_config(run_dir, config)
+    model.share_memory()
+
+    ctx = mp.get_context("spawn")
+    lock = ctx.Lock()
+    shared = Shared(
+        lock=lock,
+        optimizer_lock=ctx.Lock(),
+        steps=ctx.RawValue("q", state["env_steps"]),
+        updates=ctx.RawValue("q", state["updates"]),
+        limit=ctx.RawValue("q", (state["env_steps"] // config.epoch_steps + 1) * config.epoch_steps),
+        busy=ctx.RawValue("q", 0),
+        stop=ctx.Event(),
+    )
+    messages = ctx.Queue()
+    metrics = MetricsLog(run_dir, FIELDS, tags=TAGS)
+    bar = tqdm(total=config.steps, initial=min(state["env_steps"], config.steps), unit="step",
+               desc=f"{config.algo} {config.task} ({config.net}, {config.workers} workers)", disable=not progress)
+    episodes: list[tuple[float, bool, int]] = []
+    updates: list[tuple[float, ...]] = []
+    row_steps, row_time = state["env_steps"], time.perf_counter()
+
+    def log_training_row(steps: int) -> None:
+        nonlocal row_steps, row_time
+        now = time.perf_counter()
+        metrics.log(steps, sps=(steps - row_steps) / max(now - row_time, 1e-9), **_summary(episodes, updates))
+        episodes.clear()
+        updates.clear()
+        row_steps, row_time = steps, now
+
+    def test_and_checkpoint(steps: int) -> None:
+        """Test at the epoch boundary just crossed, then checkpoint; workers are paused, and the
+        time this takes is left out of the SPS column (it measures training throughput)."""
+        nonlocal row_time
+        started = time.perf_counter()
+        epoch = shared.limit.value // config.epoch_steps
+        results = test_phase(model.policy, test_env, epoch, config.test_episodes)
+        successes = sum(success for _, success in results)
+        state.update(env_steps=steps, updates=shared.updates.value, epoch=epoch, test_score=state["test_score"] + successes)
+        test = {"test_return": float(np.mean([r for r, _ in results])), "test_success": successes / len(results),
+                "test_score": state["test_score"]}
+        metrics.log(steps, epoch=epoch, **test)
+        bar.set_postfix(epoch=epoch, test_success=f"{test['test_success']:.2f}", score=state["test_score"])
+        save_checkpoint(run_dir / "checkpoints" / "last.pt",
+                        **_checkpoint_state(config, model, optimizer, action_names, {**state, "metrics": test}))
+        with lock:
+            shared.limit.value = (steps // config.epoch_steps + 1) * config.epoch_steps
+        row_time += time.perf_counter() - started
+
+    workers = [
+        ctx.Process(target=_worker, args=(rank, config, model, optimizer, demos, shared, messages, state["env_steps"]),
+                    daemon=True, name=f"a3c-worker-{rank}")
+        for rank in range(config.workers)
+    ]
+    try:
+        for process in workers:
+            process.start()
+        while True:
+            _receive(messages, episodes, updates, timeout=0.05)
+            failed = [p for p in workers if p.exitcode not in (None, 0)]
+            if failed:
+                _receive(messages, episodes, updates, timeout=2.0)  # prefer the worker's own traceback
+                raise RuntimeError(f"A3C worker {failed[0].name} exited with code {failed[0].exitcode}")
+            with lock:
+                steps, idle, limit = shared.steps.value, shared.busy.value == 0, shared.limit.value
+            bar.update(min(steps, config.steps) - bar.n)
+            if steps - row_steps >= config.log_every:
+                log_training_row(steps)
+            if steps >= limit and idle:
+                test_and_checkpoint(steps)
+            elif all(p.exitcode == 0 for p in workers):
+                break
+        _receive(messages, episodes, updates, timeout=0.0)
+        steps = shared.steps.value
+        if steps > row_steps:
+            log_training_row(steps)
+        state.update(env_steps=steps, updates=shared.updates.value)
+        save_checkpoint(run_dir / "checkpoints" / "last.pt", **_checkpoint_state(config, model, optimizer, action_names, state))
+    finally:
+        shared.stop.set()
+        for process in workers:
+            process.join(timeout=10)
+            if process.is_alive():
+                process.terminate()
+                process.join()
+        bar.close()
+        metrics.close()
+        test_env.close()
+    return run_dir

@@ -1,0 +1,250 @@
+"""A3C: the pure pieces (returns, demonstration schedule, frame skip), the shared optimizer, the
+weight transfer from imitation, and tiny grid5 runs that write metrics and checkpoints, resume,
+pre-train the value head with a frozen policy and add the demonstration loss."""
+from __future__ import annotations
+
+import csv
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+import torch.multiprocessing as mp
+
+from navsuite.data import collect_split, load_split
+from navsuite.envs.registration import make_env
+from navsuite.learn.a3c import (
+    FIELDS,
+    A3CConfig,
+    ActorCritic,
+    FrameSkip,
+    SharedAdam,
+    demo_weight,
+    n_step_returns,
+    train_a3c,
+)
+from navsuite.learn.imitation import BCConfig, Split, train_bc
+from navsuite.learn.nets import PolicyNet
+from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint, save_checkpoint
+
+TINY = {"task": "grid5", "workers": 2, "n_steps": 10, "epoch_steps": 150, "log_every": 75}
+
+
+def rows_of(run) -> list[dict[str, str]]:
+    with (run / "metrics.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def phase_rows(rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    return [row for row in rows if row["epoch"]]
+
+
+@pytest.fixture(scope="module")
+def grid5_demos(tmp_path_factory):
+    """100 teacher samples on grid5 and a behavioural-cloning checkpoint trained on them."""
+    root = tmp_path_factory.mktemp("grid5_demos")
+    collect_split("grid5", root / "data" / "train", samples=100, seed=0, workers=1, progress=False)
+    demos = load_split(root / "data" / "train")
+    split = Split.from_arrays(demos.frames, demos.actions)
+    config = BCConfig(task="grid5", net="fast", epochs=2, lr=1e-3, threads=1, run_root=str(root / "runs"),
+                      action_names=tuple(demos.manifest["action_names"]))
+    return root / "data", train_bc(config, split, split, progress=False)
+
+
+# -- pure pieces ----------------------------------------------------------------------------------
+
+
+def test_n_step_returns_termination_ignores_bootstrap():
+    returns = n_step_returns([0.0, -1.0, 1.0], terminated=True, next_value=5.0, gamma=0.9)
+    torch.testing.assert_close(returns, torch.tensor([-0.9 + 0.81, -1.0 + 0.9, 1.0]))
+
+
+def test_n_step_returns_truncation_bootstraps_from_next_value():
+    returns = n_step_returns([0.0, -1.0], terminated=False, next_value=2.0, gamma=0.5)
+    torch.testing.assert_close(returns, torch.tensor([-0.5 + 0.5, -1.0 + 1.0]))
+    assert n_step_returns([], terminated=False, next_value=3.0, gamma=0.9).shape == (0,)
+
+
+def test_demo_weight_decays_linearly_to_zero():
+    config = A3CConfig(task="grid5", algo="a3c_demos", demo_dir="unused", demo_coef=0.8, demo_decay_steps=1000)
+    assert demo_weight(0, config) == pytest.approx(0.8)
+    assert demo_weight(500, config) == pytest.approx(0.4)
+    assert demo_weight(1000, config) == 0.0
+    assert demo_weight(5000, config) == 0.0
+    assert demo_weight(0, A3CConfig(task="grid5")) == 0.0  # no demonstrations, no demonstration loss
+
+
+def test_frame_skip_sums_rewards_counts_frames_and_stops_at_termination():
+    env = FrameSkip(make_env("grid5"), 3)
+    env.reset(seed=0, options={"start": 1})
+    _, reward, terminated, truncated, info = env.step(0)  # LEFT into the wall three times
+    assert (reward, terminated, truncated, info["frames"]) == (-3.0, False, False, 3)
+    env.reset(options={"start": 23})  # target is 24: one RIGHT ends the episode
+    _, reward, terminated, _, info = env.step(1)
+    assert (reward, terminated, info["frames"]) == (1.0, True, 1)
+
+
+def test_frame_skip_truncates_at_the_unwrapped_time_limit():
+    env = FrameSkip(make_env("grid5", max_episode_steps=7), 5)
+    env.reset(seed=0)
+    _, _, _, truncated, info = env.step(0)
+    assert not truncated and info["frames"] == 5
+    _, reward, _, truncated, info = env.step(0)
+    assert truncated and info["frames"] == 2 and reward == -2.0
+
+
+def test_config_defaults_follow_the_task_and_bad_values_are_refused():
+    grid, mujoco = A3CConfig(task="navsuite/Grid5-v0"), A3CConfig(task="reach_flag")
+    assert grid.task == "grid5"
+    assert (grid.frame_skip, grid.n_steps, grid.epoch_steps, grid.test_episodes) == (1, 20, 2500, 1)
+    assert (mujoco.frame_skip, mujoco.n_steps, mujoco.epoch_steps, mujoco.test_episodes) == (5, 5, 25_000, 10)
+    assert A3CConfig(task="grid5", frame_skip=2).frame_skip == 2
+    for kwargs, message in [
+        ({"task": "grid7"}, "unknown task"),
+        ({"task": "grid5", "net": "resnet"}, "unknown network"),
+        ({"task": "grid5", "workers": 0}, "workers must be an integer >= 1"),
+        ({"task": "grid5", "steps": 1.5}, "steps must be an integer"),
+        ({"task": "grid5", "lr": 0.0}, "lr must be > 0"),
+        ({"task": "grid5", "gamma": 1.5}, "gamma must be in"),
+        ({"task": "grid5", "entropy_coef": -0.1}, "entropy_coef must be >= 0"),
+        ({"task": "grid5", "seed": 1000}, "test range"),
+        ({"task": "grid5", "algo": "ppo"}, "unknown algo"),
+        ({"task": "grid5", "init_checkpoint": "x.pt"}, "a3c_init"),
+        ({"task": "grid5", "algo": "a3c_init"}, "needs init_checkpoint"),
+        ({"task": "grid5", "algo": "a3c_demos"}, "needs demo_dir"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            A3CConfig(**kwargs)
+
+
+# -- network and optimizer ------------------------------------------------------------------------
+
+
+def test_actor_critic_keeps_the_policy_probabilities_exactly():
+    torch.manual_seed(3)
+    policy = PolicyNet("fast", (84, 84, 1), 4)
+    frames = torch.randint(0, 256, (6, 84, 84, 1), dtype=torch.uint8)
+    expected = torch.softmax(policy(frames), dim=1)
+    model = ActorCritic(policy)
+    logits, values = model(frames)
+    assert torch.equal(torch.softmax(logits, dim=1), expected)
+    assert values.shape == (6,)
+    assert model.policy is policy and model.value.in_features == policy.head[0].out_features
+
+
+def _step_in_child(optimizer: SharedAdam, model: torch.nn.Module) -> None:
+    for parameter in model.parameters():
+        parameter.grad = torch.ones_like(parameter)
+    optimizer.step()
+
+
+def test_shared_adam_statistics_are_shared_with_a_spawned_process():
+    model = torch.nn.Linear(3, 2)
+    model.share_memory()
+    optimizer = SharedAdam(model.parameters(), lr=0.1)
+    assert all(tensor.is_shared() for state in optimizer.state.values() for tensor in state.values())
+    before = model.weight.detach().clone()
+    child = mp.get_context("spawn").Process(target=_step_in_child, args=(optimizer, model))
+    child.start()
+    child.join(timeout=60)
+    assert child.exitcode == 0
+    state = optimizer.state[model.weight]
+    assert float(state["step"]) == 1.0  # the child's step is this process's statistics
+    torch.testing.assert_close(state["exp_avg"], torch.full((2, 3), 0.1))
+    torch.testing.assert_close(model.weight.detach(), before - 0.1)  # Adam's first step: lr * sign(grad)
+
+
+# -- runs -----------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """300 env steps of A3C with 2 workers on grid5, tested every 150."""
+    return train_a3c(A3CConfig(**TINY, steps=300, run_root=str(tmp_path_factory.mktemp("a3c"))), progress=False)
+
+
+def test_tiny_run_tests_each_epoch_and_leaves_a_loadable_checkpoint(tiny_run):
+    rows = rows_of(tiny_run)
+    assert list(rows[0]) == FIELDS
+    tests = phase_rows(rows)
+    assert [int(row["epoch"]) for row in tests] == [1, 2]
+    assert all(int(row["step"]) >= 150 * int(row["epoch"]) for row in tests)
+    assert [int(row["test_score"]) for row in tests] == [
+        sum(float(row["test_success"]) == 1.0 for row in tests[: i + 1]) for i in range(len(tests))
+    ]
+    training = [row for row in rows if not row["epoch"]]
+    assert training and all(row["sps"] for row in training) and any(row["entropy"] for row in training)
+    assert any(row["episode_return"] for row in training)
+
+    checkpoint = load_checkpoint(tiny_run)
+    assert checkpoint["env_steps"] >= 300 and checkpoint["epoch"] == 2 and checkpoint["algo"] == "a3c"
+    net, meta = policy_from_checkpoint(tiny_run)  # what `navsuite eval --checkpoint` loads
+    assert meta["task"] == "grid5" and meta["action_names"] == ["LEFT", "RIGHT", "FORWARD", "BACK"]
+    model = ActorCritic(PolicyNet("fast", (84, 84, 1), 4))
+    model.load_state_dict(checkpoint["actor_critic"])
+    frames = torch.randint(0, 256, (3, 84, 84, 1), dtype=torch.uint8)
+    assert torch.equal(net(frames), model(frames)[0])
+    torch.manual_seed(0)
+    untrained = ActorCritic(PolicyNet("fast", (84, 84, 1), 4))
+    assert not torch.equal(untrained.value.weight, model.value.weight)  # the workers' updates reached it
+
+
+def test_resume_continues_the_step_count_epochs_and_optimizer(tiny_run, tmp_path):
+    run = Path(shutil.copytree(tiny_run, tmp_path / "run"))
+    before, old_rows = load_checkpoint(run), rows_of(run)
+    resumed = train_a3c(A3CConfig(**TINY, steps=600, run_root=str(tmp_path)), resume=run, progress=False)
+    assert resumed == run
+    after = load_checkpoint(run)
+    assert after["env_steps"] >= 600 and after["updates"] > before["updates"]
+    new_rows = rows_of(run)[len(old_rows):]
+    assert min(int(row["step"]) for row in new_rows) > before["env_steps"]  # continues, not restarts
+    assert [int(row["epoch"]) for row in phase_rows(new_rows)] == [3, 4]
+    assert int(phase_rows(new_rows)[0]["test_score"]) >= int(phase_rows(old_rows)[-1]["test_score"])
+    step_counts = [float(state["step"]) for state in after["optimizer"]["state"].values()]
+    assert min(step_counts) > before["updates"]  # Adam's statistics continued too
+    with pytest.raises(ValueError, match="'grid5' run, not 'grid15'"):
+        train_a3c(A3CConfig(**{**TINY, "task": "grid15"}, steps=800), resume=run, progress=False)
+
+
+def test_initialised_run_pretrains_the_value_with_the_policy_frozen(tmp_path, grid5_demos):
+    _, bc_run = grid5_demos
+    config = A3CConfig(**{**TINY, "workers": 1}, steps=200, algo="a3c_init", init_checkpoint=str(bc_run), value_pretrain_steps=10_000,
+                       run_root=str(tmp_path))
+    run = train_a3c(config, progress=False)
+    bc, after = load_checkpoint(bc_run)["model"], load_checkpoint(run)
+    assert after["updates"] > 0
+    assert all(torch.equal(bc[key], after["model"][key]) for key in bc)  # every update so far was value-only
+    rows = [row for row in rows_of(run) if row["value_loss"]]
+    assert rows and all(row["policy_loss"] for row in rows)
+    refused = A3CConfig(**TINY, net="paper", algo="a3c_init", init_checkpoint=str(bc_run), run_root=str(tmp_path / "no"))
+    with pytest.raises(ValueError, match="this run needs"):
+        train_a3c(refused, progress=False)
+    assert not (tmp_path / "no").exists()  # refused before a run directory was made
+
+
+def test_demonstration_run_logs_its_loss_and_resumes(tmp_path, grid5_demos):
+    data, _ = grid5_demos
+    config = A3CConfig(**{**TINY, "workers": 1}, steps=300, algo="a3c_demos", demo_dir=str(data), demo_coef=0.5, demo_decay_steps=500,
+                       run_root=str(tmp_path))
+    run = train_a3c(config, progress=False)
+    rows = [row for row in rows_of(run) if row["demo_loss"]]
+    assert rows and all(float(row["demo_loss"]) > 0 for row in rows)
+    weights = [float(row["demo_coef"]) for row in rows]
+    assert weights == sorted(weights, reverse=True) and 0 < weights[-1] < 0.5
+    first = load_checkpoint(run)
+    train_a3c(replace(config, steps=600), resume=run, progress=False)
+    assert load_checkpoint(run)["env_steps"] >= 600 > first["env_steps"]
+    late = [row for row in rows_of(run) if row["demo_loss"] and int(row["step"]) > first["env_steps"]]
+    assert late and all(float(row["demo_coef"]) <= weights[-1] for row in late)  # the schedule continued, not restarted
+
+
+def test_a_worker_error_surfaces_in_the_main_process(tmp_path, grid5_demos):
+    _, bc_run = grid5_demos
+    broken = load_checkpoint(bc_run)
+    broken["model"]["head.2.bias"][0] = float("nan")  # the main process loads it; a worker cannot sample from it
+    save_checkpoint(tmp_path / "nan.pt", **broken)
+    config = A3CConfig(**{**TINY, "workers": 1}, steps=200, algo="a3c_init", init_checkpoint=str(tmp_path / "nan.pt"),
+                       run_root=str(tmp_path))
+    with pytest.raises(RuntimeError, match="(?s)A3C worker 0 failed:.*Traceback.*probability tensor"):
+        train_a3c(config, progress=False)
