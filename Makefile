@@ -23,7 +23,7 @@ help:
 	@echo "make eval TASK=... CHECKPOINT=runs/...  evaluate a trained policy over EPISODES rounds"
 	@echo "make teacher TASK=...     evaluate the privileged teacher"
 	@echo "make video TASK=...       one teacher episode to runs/videos/TASK.mp4"
-	@echo "make bench                environment speed benchmarks -> experiments/results/"
+	@echo "make bench                speed benchmarks (env, grid, imitation, TCP, DQN vs SB3, A3C) -> experiments/results/"
 
 # Headless OpenGL: EGL through Mesa is normally present; OSMesa is installed only when missing.
 sysdeps:
@@ -51,6 +51,9 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_grid.py --out experiments/results/bench_grid.json
 	$(BIN)/python benchmarks/bench_learn.py --out experiments/results/bench_learn.json
 	$(BIN)/python benchmarks/bench_remote.py --out experiments/results/bench_remote.json
+	@$(BIN)/python -c "import stable_baselines3" 2>/dev/null || $(BIN)/pip install -q -e '.[bench]'
+	$(BIN)/python benchmarks/bench_dqn.py --out experiments/results/bench_dqn.json
+	$(BIN)/python benchmarks/bench_a3c.py --out experiments/results/bench_a3c.json
 
 teacher: $(STAMP)
 	$(BIN)/python -m navsuite teacher --task $(TASK) --episodes $(EPISODES)

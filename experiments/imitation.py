@@ -43,7 +43,7 @@ def run_row(task: str, net: str, args: argparse.Namespace) -> dict:
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE)
     train, test = load_split(data / "train"), load_split(data / "test")
     config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, run_root=args.runs,
-                      action_names=tuple(train.manifest["action_names"]))
+                      balance_classes=args.balance_classes, action_names=tuple(train.manifest["action_names"]))
     run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions))
     checkpoint = run_dir / "checkpoints" / "last.pt"
     scales = SWEEP if task == "reach_flag" else (1.0,)
@@ -52,7 +52,7 @@ def run_row(task: str, net: str, args: argparse.Namespace) -> dict:
     return {
         "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
-        "seed": args.seed, "run_dir": str(run_dir),
+        "seed": args.seed, "balanced": args.balance_classes, "run_dir": str(run_dir),
         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
         "policy": policy["results"], "teacher": teacher["results"], "paper": PAPER[task],
     }
@@ -80,11 +80,15 @@ def write_markdown(record: dict, path: Path) -> None:
             result = f"{policy['success_rate']:.1%} ({low:.1%}–{high:.1%}) ({paper['success']} %)"
             teacher_cell = f"{teacher['success_rate']:.1%}"
             paper_error = f"{paper['test_error']} %"
-        lines.append(f"| {row['task']} | {row['net']} | {row['samples']} | {row['epochs']} | "
+        lines.append(f"| {row['task']} | {_net(row)} | {row['samples']} | {row['epochs']} | "
                      f"{row['test_error']:.2%} ({paper_error}) | {result} | {teacher_cell} | {row['episodes']} |")
     lines += ["", "Time-limit sweep on reach_flag (Fig. 11): `imitation_time_limits.png`.", "", "Rows:", ""]
-    lines += [f"- {row['task']} / {row['net']}: `{row['command']}` ({row['date']})" for row in record["rows"]]
+    lines += [f"- {row['task']} / {_net(row)}: `{row['command']}` ({row['date']})" for row in record["rows"]]
     path.write_text("\n".join(lines) + "\n")
+
+
+def _net(row: dict) -> str:
+    return f"{row['net']}, balanced loss" if row.get("balanced") else row["net"]
 
 
 def plot_sweep(record: dict, path: Path) -> None:
@@ -99,7 +103,7 @@ def plot_sweep(record: dict, path: Path) -> None:
             continue
         scales = sorted(float(s) for s in row["policy"])
         ax.plot([100 * s for s in scales], [100 * row["policy"][str(s)]["success_rate"] for s in scales],
-                marker="o", label=f"imitation ({row['net']} net)")
+                marker="o", label=f"imitation ({_net(row)})")
         ax.plot([100 * s for s in scales], [100 * row["teacher"][str(s)]["success_rate"] for s in scales],
                 marker="s", linestyle="--", label="teacher" if "teacher" not in ax.get_legend_handles_labels()[1] else None)
     ax.set_xlabel("time limit (% of the registered limit)")
@@ -124,6 +128,7 @@ def main() -> int:
     parser.add_argument("--data-root", default="data")
     parser.add_argument("--runs", default="runs/experiments/imitation")
     parser.add_argument("--out", default="experiments/results/imitation")
+    parser.add_argument("--balance-classes", action="store_true", help="class-balanced cross-entropy (BCConfig)")
     parser.add_argument("--force", action="store_true", help="recompute the chosen rows even if they are stored")
     args = parser.parse_args()
 
@@ -131,14 +136,15 @@ def main() -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     json_path = out.with_suffix(".json")
     rows = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
-    key = ("task", "net", "samples", "epochs", "episodes", "seed")
+    key = ("task", "net", "samples", "epochs", "episodes", "seed", "balanced")
     for task in args.tasks:
         for net in args.nets:
-            wanted = dict(zip(key, (task, net, args.samples, args.epochs, args.episodes, args.seed)))
-            if not args.force and any(all(row[k] == v for k, v in wanted.items()) for row in rows):
+            wanted = dict(zip(key, (task, net, args.samples, args.epochs, args.episodes, args.seed, args.balance_classes)))
+            if not args.force and any(all(row.get(k, False) == v for k, v in wanted.items()) for row in rows):
                 continue
-            rows = [r for r in rows if not (r["task"] == task and r["net"] == net)] + [run_row(task, net, args)]
-            rows.sort(key=lambda r: (MUJOCO_TASKS.index(r["task"]), NETS.index(r["net"])))
+            same = (task, net, args.balance_classes)
+            rows = [r for r in rows if (r["task"], r["net"], r.get("balanced", False)) != same] + [run_row(task, net, args)]
+            rows.sort(key=lambda r: (MUJOCO_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False)))
             write_results(json_path, {"rows": rows})
             record = json.loads(json_path.read_text())
             write_markdown(record, out.with_suffix(".md"))

@@ -1,8 +1,9 @@
 """Command line: ``python -m navsuite <command> ...`` (also installed as ``navsuite``).
 
 Commands: ``teacher`` (a task's privileged teacher), ``demos`` (teacher demonstrations), ``train``
-(imitation), ``eval`` (a policy in the simulator), ``video`` (one episode to mp4) and ``pipeline``
-(the main job: all of them in sequence).
+(imitation, active learning, DQN and A3C with their demonstration variants), ``eval`` (a policy in
+the simulator), ``video`` (one episode to mp4), ``pipeline`` (the main job: demos, imitation, active
+learning, evaluation, video) and ``serve`` (environments over TCP).
 """
 from __future__ import annotations
 
@@ -113,11 +114,17 @@ def cmd_demos(args: argparse.Namespace) -> int:
     return 0
 
 
+DQN_ALGOS = ("dqn", "dqn_init", "dqn_demos", "dqfd")
+A3C_ALGOS = ("a3c", "a3c_init", "a3c_demos")
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from navsuite.data import load_split
     from navsuite.learn.imitation import Split, train_bc
     from navsuite.learn.runs import load_checkpoint
 
+    if args.algo in DQN_ALGOS + A3C_ALGOS:
+        return _train_rl(args)
     data = Path(args.data or f"data/{args.task}")
     if args.algo == "active":
         from navsuite.learn.active import ActiveConfig, train_active
@@ -136,14 +143,42 @@ def cmd_train(args: argparse.Namespace) -> int:
         return 0
     train, test = load_split(data / "train"), load_split(data / "test")
     config = BCConfig(
-        task=args.task, net=args.net, epochs=args.epochs or BCConfig.epochs, batch_size=args.batch_size, lr=args.lr,
-        seed=args.seed, threads=args.threads, run_root=args.runs, env_kwargs=train.manifest.get("env_kwargs", {}),
+        task=args.task, net=args.net or "paper", balance_classes=args.balance_classes, epochs=args.epochs or BCConfig.epochs, batch_size=args.batch_size, lr=args.lr,
+        seed=args.seed, threads=args.threads or 2, run_root=args.runs, env_kwargs=train.manifest.get("env_kwargs", {}),
         action_names=tuple(train.manifest["action_names"]),
     )
     run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions),
                        resume=args.resume)
     metrics = load_checkpoint(run_dir)["metrics"]
     print(f"{run_dir}: training loss {metrics['train_loss']:.4f}, test error {metrics['test_error']:.2%}")
+    print(f"checkpoint: {run_dir / 'checkpoints' / 'last.pt'}")
+    return 0
+
+
+def _train_rl(args: argparse.Namespace) -> int:
+    """DQN and A3C runs. ``--init`` (the ``*_init`` variants) names an imitation checkpoint whose
+    network the run adopts; ``--data`` (``a3c_demos``) the demonstrations of the loss term."""
+    from navsuite.learn.runs import load_checkpoint
+
+    if args.algo.endswith("_init") and not (args.init or args.resume):
+        raise SystemExit(f"error: --algo {args.algo} needs --init CHECKPOINT (an imitation policy)")
+    init = args.init if args.algo.endswith("_init") or args.algo == "a3c_demos" else None
+    net = args.net or (load_checkpoint(init)["net"] if init else "fast")
+    common = dict(task=args.task, algo=args.algo, steps=args.steps, net=net, seed=args.seed, run_root=args.runs,
+                  init_checkpoint=init, env_kwargs=load_checkpoint(init).get("env_kwargs", {}) if init else {})
+    if args.algo in DQN_ALGOS:
+        from navsuite.learn.dqn import DQNConfig, train_dqn
+
+        run_dir = train_dqn(DQNConfig(**common, threads=args.threads), resume=args.resume)
+    else:
+        from navsuite.learn.a3c import A3CConfig, train_a3c
+
+        demo_dir = None
+        if args.algo == "a3c_demos":
+            demo_dir = str(Path(args.data or f"data/{args.task}") / "train")
+        run_dir = train_a3c(A3CConfig(**common, workers=args.workers, demo_dir=demo_dir), resume=args.resume)
+    state = load_checkpoint(run_dir)
+    print(f"{run_dir}: {state.get('env_steps', args.steps)} env steps")
     print(f"checkpoint: {run_dir / 'checkpoints' / 'last.pt'}")
     return 0
 
@@ -255,14 +290,18 @@ def build_parser() -> argparse.ArgumentParser:
     train = commands.add_parser("train", help="train a policy")
     train.add_argument("--task", type=_task, required=True)
     train.add_argument("--remote", type=_address, help="active rollouts on `navsuite serve` at HOST:PORT")
-    train.add_argument("--algo", choices=("bc", "active"), default="bc")
+    train.add_argument("--algo", choices=("bc", "active", *DQN_ALGOS, *A3C_ALGOS), default="bc")
     train.add_argument("--data", help="dataset directory with train/ and test/ (default data/TASK)")
-    train.add_argument("--net", choices=NETS, default="paper")
+    train.add_argument("--net", choices=NETS,
+                       help="default: paper (bc), fast (dqn, a3c), the --init checkpoint's (*_init)")
     train.add_argument("--epochs", type=_positive_int, help=f"default: {BCConfig.epochs} (bc), 3 (active fine-tuning)")
     train.add_argument("--batch-size", type=_positive_int, default=BCConfig.batch_size)
+    train.add_argument("--balance-classes", action="store_true",
+                       help="bc: weight the loss by inverse action frequency (follow_line is 90 %% GO_FORWARD)")
     train.add_argument("--lr", type=_positive_float, default=BCConfig.lr)
     train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--threads", type=_positive_int, default=2)
+    train.add_argument("--threads", type=_positive_int,
+                       help="torch threads (default 2; dqn: 1 with MuJoCo, whose envs step on the other core)")
     train.add_argument("--runs", default="runs", help="root of run directories")
     train.add_argument("--resume", help="continue this run directory")
     train.add_argument("--init", help="active: the direct-imitation checkpoint to refine")
@@ -270,6 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--rounds", type=_positive_int, default=1)
     train.add_argument("--query", choices=("entropy", "random", "dagger"), default="entropy")
     train.add_argument("--beta", type=float, help="entropy threshold in bits (default: from held-out demos)")
+    train.add_argument("--steps", type=_positive_int, default=100_000, help="dqn/a3c: env steps of interaction")
+    train.add_argument("--workers", type=_positive_int, default=8, help="a3c: worker processes (the paper's 8)")
     train.set_defaults(func=cmd_train)
 
     evaluation = commands.add_parser("eval", parents=[on_task], help="evaluate a policy in the simulator")

@@ -97,3 +97,20 @@ def test_pipeline_runs_every_stage(tmp_path, capsys):
     assert set(summary["results"]) == {"imitation", "active 10%", "teacher"}
     assert (tmp_path / "data" / "reach_flag" / "train" / "manifest.json").is_file()
     assert summary["video"].endswith("video.mp4")
+
+
+def test_train_dqn_command_then_eval_its_checkpoint(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    assert main(["train", "--task", "grid5", "--algo", "dqn", "--steps", "150", "--threads", "1", "--runs", str(runs)]) == 0
+    out = capsys.readouterr().out
+    assert "150 env steps" in out
+    checkpoint = next(runs.glob("grid5/dqn/*/checkpoints/last.pt"))
+    assert main(["eval", "--task", "grid5", "--checkpoint", str(checkpoint), "--episodes", "2", "--workers", "1"]) == 0
+    assert "success" in capsys.readouterr().out
+
+
+def test_init_variants_need_an_imitation_checkpoint():
+    import pytest
+
+    with pytest.raises(SystemExit, match="needs --init"):
+        main(["train", "--task", "grid5", "--algo", "dqn_init", "--steps", "10"])

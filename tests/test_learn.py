@@ -10,7 +10,7 @@ import torch
 
 from navsuite.data import collect_demos, load_split
 from navsuite.eval.evaluate import evaluate
-from navsuite.learn.imitation import BCConfig, Split, classification_error, train_bc
+from navsuite.learn.imitation import BCConfig, Split, class_weights, classification_error, train_bc
 from navsuite.learn.nets import PolicyNet, entropy_bits
 from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
 from navsuite.seeds import TRAIN_SEED_BASE
@@ -118,3 +118,12 @@ def test_time_limit_sweep_matches_separate_runs():
                      env_kwargs=SMALL, progress=False)
     assert long["results"]["0.2"] == short["results"]["0.2"]
     assert long["results"]["0.2"]["success_rate"] < long["results"]["1.0"]["success_rate"] == 1.0
+
+
+def test_balanced_loss_weights_are_inverse_frequencies() -> None:
+    weights = class_weights(torch.tensor([0, 0, 0, 1]), n_actions=3)
+    # N / (K * count): 4 / 9 for the common action, 4 / 3 for the rare one, 1 for an unseen one
+    assert weights.tolist() == pytest.approx([4 / 9, 4 / 3, 1.0])
+    # weighted by these, each seen class contributes the same total to the loss
+    counts = torch.tensor([3.0, 1.0])
+    assert (weights[:2] * counts).tolist() == pytest.approx([4 / 3, 4 / 3])

@@ -236,6 +236,7 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
         union = load_splits([data / "train", *(run_dir / f"round_{k}" / "samples" for k in range(1, round_index + 1))])
         bc = BCConfig(task=config.task, net=meta["net"], epochs=config.epochs, lr=config.lr, seed=config.seed,
                       algo="active", init_checkpoint=checkpoint, env_kwargs=config.env_kwargs,
+                      balance_classes=meta.get("config", {}).get("balance_classes", False),
                       action_names=tuple(meta["action_names"]))
         train_dir = train_bc(bc, Split.from_arrays(union.frames, union.actions), test_split,
                              run_dir=round_dir / "train", progress=True)

@@ -78,6 +78,8 @@ class DQNConfig:
     epsilon_end: float = 0.05
     exploration_steps: int | None = None
     """Env steps over which ε (and α) decay linearly; default a tenth of ``steps``."""
+    double_q: bool = False
+    """Double DQN targets (van Hasselt et al. 2016) instead of Mnih et al.'s max."""
     frame_stack: int = 1
     """Frames per state; the paper uses one (its MDP argument, §4.2)."""
     epoch_steps: int | None = None
@@ -161,10 +163,18 @@ def linear_schedule(start: float, end: float, duration: int, step: int) -> float
     return end + (start - end) * max(0.0, 1.0 - step / duration)
 
 
-def td_targets(batch: Batch, target_net: torch.nn.Module) -> torch.Tensor:
-    """r + γ^n max_a' Q'(s', a'), without the bootstrap where the episode terminated (Eq. 2)."""
+def td_targets(batch: Batch, target_net: torch.nn.Module, online_net: torch.nn.Module | None = None) -> torch.Tensor:
+    """r + γ^n max_a' Q'(s', a'), without the bootstrap where the episode terminated (Eq. 2).
+
+    With ``online_net`` (double DQN, van Hasselt et al. 2016) the online net picks a' and the
+    target net values it, which removes the max operator's upward bias."""
     with torch.no_grad():
-        next_values = target_net(batch.next_observations).max(dim=1).values
+        next_q = target_net(batch.next_observations)
+        if online_net is None:
+            next_values = next_q.max(dim=1).values
+        else:
+            choice = online_net(batch.next_observations).argmax(dim=1, keepdim=True)
+            next_values = next_q.gather(1, choice).squeeze(1)
     return batch.rewards + batch.discounts * (1.0 - batch.terminated) * next_values
 
 
@@ -272,7 +282,10 @@ class _Learner:
         """One step on a batch: replay only (DQN), or demonstrations mixed in (DQfD; demos only
         while pre-training, when ``replay`` is None)."""
         config = self.config
-        n_demo = config.batch_size if replay is None else round(config.batch_size * config.demo_fraction)
+        if demos is None:
+            n_demo = 0
+        else:
+            n_demo = config.batch_size if replay is None else round(config.batch_size * config.demo_fraction)
         parts = []
         if replay is not None:
             parts.append(self._sample(replay, config.batch_size - n_demo, rng))
@@ -281,11 +294,12 @@ class _Learner:
         one_step = parts[0][0] if len(parts) == 1 else concatenate(parts[0][0], parts[1][0])
         q_values = self.online(one_step.observations)
         taken = q_values.gather(1, one_step.actions[:, None]).squeeze(1)
-        loss = td_loss = F.smooth_l1_loss(taken, td_targets(one_step, self.target))
+        double = self.online if config.double_q else None
+        loss = td_loss = F.smooth_l1_loss(taken, td_targets(one_step, self.target, double))
         stats = {"td_loss": td_loss.item(), "q_mean": taken.mean().item()}
         if demos is not None:
             n_step = parts[0][1] if len(parts) == 1 else concatenate(parts[0][1], parts[1][1])
-            loss = loss + config.n_step_weight * F.smooth_l1_loss(taken, td_targets(n_step, self.target))
+            loss = loss + config.n_step_weight * F.smooth_l1_loss(taken, td_targets(n_step, self.target, double))
             demo_rows = one_step.is_demo.bool()
             if demo_rows.any():
                 supervised = margin_loss(q_values[demo_rows], one_step.actions[demo_rows], config.margin).mean()

@@ -39,6 +39,10 @@ class BCConfig:
     lr: float = 5e-4
     """Adam learning rate."""
     weight_decay: float = 0.0
+    balance_classes: bool = False
+    """Weight each action's cross-entropy by the inverse of its frequency in the training set. On
+    follow the line 9 frames in 10 say GO_FORWARD, and an unweighted net can reach 91 % accuracy by
+    never turning; weighting makes the rare corner frames count as much as the straights."""
     seed: int = 0
     """Seeds weight initialisation and the batch order."""
     threads: int = 2
@@ -90,8 +94,15 @@ def classification_error(net: PolicyNet, split: Split, batch_size: int = 512) ->
     return wrong / len(split)
 
 
+def class_weights(actions: torch.Tensor, n_actions: int) -> torch.Tensor:
+    """N / (K · count_k) per action k (1 for an action with no sample): a balanced loss."""
+    counts = torch.bincount(actions, minlength=n_actions).float()
+    return torch.where(counts > 0, len(actions) / (n_actions * counts.clamp_min(1)), torch.ones_like(counts))
+
+
 def train_epoch(
-    net: PolicyNet, optimizer: torch.optim.Optimizer, split: Split, batch_size: int, generator: torch.Generator
+    net: PolicyNet, optimizer: torch.optim.Optimizer, split: Split, batch_size: int, generator: torch.Generator,
+    weights: torch.Tensor | None = None,
 ) -> tuple[float, float, float]:
     """One pass in a random order; returns (mean loss, training error, samples/s)."""
     net.train()
@@ -101,7 +112,7 @@ def train_epoch(
         index = order[start : start + batch_size]
         logits = net(split.frames[index])
         targets = split.actions[index]
-        loss = F.cross_entropy(logits, targets)
+        loss = F.cross_entropy(logits, targets, weight=weights)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -146,6 +157,7 @@ def train_bc(
     torch.set_num_threads(config.threads)
     obs_shape = tuple(train.frames.shape[1:])
     n_actions = max(len(config.action_names), int(train.actions.max()) + 1)
+    weights = class_weights(train.actions, n_actions) if config.balance_classes else None
     torch.manual_seed(config.seed)
     net = PolicyNet(config.net, obs_shape, n_actions)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
@@ -178,7 +190,7 @@ def train_bc(
     bar = tqdm(epochs, desc=f"{config.algo} {config.task} ({config.net})", unit="epoch", disable=not progress)
     for epoch in bar:
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
-        loss, train_error, speed = train_epoch(net, optimizer, train, config.batch_size, generator)
+        loss, train_error, speed = train_epoch(net, optimizer, train, config.batch_size, generator, weights)
         test_error = classification_error(net, test)
         metrics = {"train_loss": loss, "train_error": train_error, "test_error": test_error, "samples_per_s": speed}
         metrics_log.log(epoch * len(train), epoch=epoch, **metrics)

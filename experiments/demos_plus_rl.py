@@ -1,0 +1,169 @@
+"""Combining demonstrations and experience (paper §4.2, Algorithm 2, Fig. 15), DQfD, and the
+actor-critic counterparts, at one environment-step budget.
+
+Methods: ``dqn``; ``dqn_init`` (Q-network from the imitation net); ``dqn_demos`` (Algorithm 2:
+teacher-guided episodes); ``dqfd`` (permanent demonstration buffer, margin + n-step loss,
+pre-training); ``a3c``; ``a3c_init`` (actor from the imitation net, critic pre-trained);
+``a3c_demos`` (a decaying demonstration cross-entropy term in every update). Each runs for
+``--steps`` env steps on every seed, logs a test phase every tenth of the budget, and its final
+policy is evaluated on the evaluation seeds beside direct imitation (the initialising checkpoint).
+
+The imitation checkpoint and demonstrations come from ``experiments/imitation.py`` (fast net) and
+``make demos``; on the grid the script makes its own (5 teacher episodes, as ``grid_rl.py``).
+
+    python experiments/demos_plus_rl.py --task reach_flag
+
+Results: experiments/results/demos_plus_rl.{json,md} and demos_plus_rl_<task>.png (test return and
+success against env steps, mean and range over seeds). Finished rows are kept.
+"""
+from __future__ import annotations
+
+import navsuite  # noqa: F401
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rl_runs import Rows, run_summary, train
+
+from navsuite.eval.evaluate import evaluate
+from navsuite.results import write_results
+from navsuite.seeds import EVAL_SEED_BASE
+
+METHODS = ("dqn", "dqn_init", "dqn_demos", "dqfd", "a3c", "a3c_init", "a3c_demos")
+PAPER = ("Fig. 15 (reach the flag, 100 epochs of 250 000 steps): initialised DQN and DQN with demonstrations "
+         "do no better than DQN; DQN's success rate is 6.4 % against direct imitation's 96.2 %")
+
+
+def imitation_checkpoint(task: str, imitation_json: str) -> str:
+    rows = json.loads(Path(imitation_json).read_text())["rows"]
+    row = next((r for r in rows if r["task"] == task and r["net"] == "fast"), None)
+    if row is None:
+        raise SystemExit(f"no fast-net imitation row for {task} in {imitation_json}; run experiments/imitation.py")
+    return str(Path(row["run_dir"]) / "checkpoints" / "last.pt")
+
+
+def method_config(method: str, task: str, init: str, data_root: str, args: argparse.Namespace) -> dict[str, Any]:
+    """The options each method adds to the common ones."""
+    epoch_steps = max(1, args.steps // 10)
+    config: dict[str, Any] = {"epoch_steps": epoch_steps, "test_episodes": args.test_episodes}
+    if method in ("dqn_init", "a3c_init"):
+        config["init_checkpoint"] = init
+    if method == "a3c_demos":
+        config["demo_dir"] = str(Path(data_root) / task / "train")
+        config["demo_decay_steps"] = args.steps
+    if method.startswith("a3c"):
+        config["workers"] = args.a3c_workers
+    return config
+
+
+def evaluate_policy(task: str, checkpoint: str, episodes: int) -> dict[str, Any]:
+    return evaluate(task, checkpoint, episodes=episodes, seed=EVAL_SEED_BASE)["results"]["1.0"]
+
+
+def write_markdown(record: dict, path: Path) -> None:
+    lines = ["# Demonstrations plus experience (paper §4.2, Fig. 15)", "",
+             f"Command: `{record['command']}` ({record['date']}). Every method trains for the same env-step budget; "
+             "success is measured afterwards on evaluation seeds with the greedy policy. "
+             f"Paper: {PAPER}.", "",
+             "| task | method | env steps | seeds | eval episodes | success (mean, per seed) | mean score | last test return |",
+             "|---|---|---|---|---|---|---|---|"]
+    for (task, method), group in _groups(record["rows"]).items():
+        rates = [r["eval"]["success_rate"] for r in group]
+        scores = [r["eval"]["mean_score"] for r in group]
+        last = [r["curve"][-1]["test_return"] for r in group if r.get("curve")]
+        lines.append(
+            f"| {task} | {method} | {group[0]['env_steps']} | {len(group)} | {group[0]['eval']['episodes']} | "
+            f"{100 * np.mean(rates):.1f} % ({', '.join(f'{100 * r:.1f}' for r in rates)}) | {np.mean(scores):.2f} | "
+            f"{np.mean(last):.2f} |" if last else
+            f"| {task} | {method} | – | {len(group)} | {group[0]['eval']['episodes']} | "
+            f"{100 * np.mean(rates):.1f} % | {np.mean(scores):.2f} | – |")
+    lines += ["", "Plots: `demos_plus_rl_<task>.png`.", ""]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _groups(rows: list[dict]) -> dict[tuple[str, str], list[dict]]:
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for row in rows:
+        groups.setdefault((row["task"], row["method"]), []).append(row)
+    return dict(sorted(groups.items(), key=lambda item: (item[0][0], ("imitation", *METHODS).index(item[0][1]))))
+
+
+def plot(record: dict, task: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for (row_task, method), group in _groups(record["rows"]).items():
+        if row_task != task or method == "imitation":
+            continue
+        curves = [r["curve"] for r in group if r.get("curve")]
+        length = min(len(c) for c in curves)
+        steps = [p["step"] for p in curves[0][:length]]
+        for ax, field in zip(axes, ("test_return", "test_success")):
+            values = np.array([[p[field] for p in c[:length]] for c in curves])
+            line, = ax.plot(steps, values.mean(axis=0), label=method, linestyle="-" if method.startswith("dqn") or method == "dqfd" else "--")
+            ax.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.15)
+    imitation = [r for r in record["rows"] if r["task"] == task and r["method"] == "imitation"]
+    if imitation:
+        axes[1].axhline(imitation[0]["eval"]["success_rate"], color="black", linestyle=":", label="direct imitation (eval)")
+    for ax, label in zip(axes, ("test return (mean over test episodes)", "test success rate")):
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=7)
+    fig.suptitle(f"{task}: demonstrations plus experience (mean and range over seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="reach_flag")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    parser.add_argument("--steps", type=int, default=20_000, help="env steps of interaction per run")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes per final policy")
+    parser.add_argument("--test-episodes", type=int, default=5, help="greedy episodes per test phase")
+    parser.add_argument("--a3c-workers", type=int, default=2)
+    parser.add_argument("--imitation", default="experiments/results/imitation.json")
+    parser.add_argument("--data-root", default="data")
+    parser.add_argument("--runs", default="runs/experiments/demos_plus_rl")
+    parser.add_argument("--out", default="experiments/results/demos_plus_rl")
+    args = parser.parse_args()
+
+    out = Path(args.out)
+    rows = Rows(out.with_suffix(".json"), key=("task", "method", "seed", "steps", "episodes"))
+    init = imitation_checkpoint(args.task, args.imitation)
+
+    def save() -> None:
+        path = write_results(out.with_suffix(".json"), {"paper": PAPER, "rows": rows.rows})
+        record = json.loads(path.read_text())
+        write_markdown(record, out.with_suffix(".md"))
+        for task in {r["task"] for r in rows.rows}:
+            plot(record, task, out.parent / f"{out.name}_{task}.png")
+
+    if rows.find(task=args.task, method="imitation", seed=0, steps=0, episodes=args.episodes) is None:
+        rows.add({"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes,
+                  "run_dir": str(Path(init).parent.parent), "eval": evaluate_policy(args.task, init, args.episodes)})
+        save()
+    for method in args.methods:
+        for seed in args.seeds:
+            if rows.find(task=args.task, method=method, seed=seed, steps=args.steps, episodes=args.episodes):
+                continue
+            extra = method_config(method, args.task, init, args.data_root, args)
+            run_dir = train(method, task=args.task, steps=args.steps, seed=seed, run_root=args.runs, **extra)
+            summary = run_summary(run_dir)
+            rows.add({"task": args.task, "method": method, "seed": seed, "steps": args.steps, "episodes": args.episodes,
+                      **{k: v for k, v in extra.items() if k != "init_checkpoint"}, **summary,
+                      "eval": evaluate_policy(args.task, str(run_dir / "checkpoints" / "last.pt"), args.episodes)})
+            save()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

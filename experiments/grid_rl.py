@@ -1,0 +1,150 @@
+"""DQN and A3C on the 2D grid (paper §5.1, Fig. 10), beside imitation from 5 demonstrations.
+
+The paper trains 1000 epochs of 2500 steps and, after each epoch, plays one greedy test episode;
+its Fig. 10 plots the running count of successful test episodes. Two cores do not run 2.5 M steps
+per grid per algorithm in a session, so the budget is ``--steps`` per grid (default below,
+recorded in every row); the epoch (2500 steps) and the test protocol are the paper's.
+
+    python experiments/grid_rl.py
+
+Results: experiments/results/grid_rl.{json,md} and grid_rl.png. Finished rows are kept, so an
+interrupted run resumes (``--force`` recomputes).
+"""
+from __future__ import annotations
+
+import navsuite  # noqa: F401
+
+import argparse
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from rl_runs import Rows, run_summary, train
+
+from navsuite.data import collect_split, load_split
+from navsuite.envs.registration import make_env
+from navsuite.eval.rollout import run_episode, teacher_policy
+from navsuite.learn.imitation import BCConfig, Split, train_bc
+from navsuite.learn.runs import policy_from_checkpoint
+from navsuite.results import write_results
+from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
+
+DEFAULT_STEPS = {"grid5": 50_000, "grid15": 100_000, "grid30": 100_000}
+PAPER = "DQN and A3C solve 5x5 and 15x15 (A3C later); on 30x30 A3C never succeeds (Fig. 10); imitation solves all from 5 demonstrations"
+
+
+def imitation_row(task: str, demonstrations: int, seed: int, runs: str) -> dict[str, Any]:
+    """BC on ``demonstrations`` teacher episodes (the grid is static: each is the shortest path
+    from the start), then one greedy episode from the same start."""
+    import torch
+
+    with tempfile.TemporaryDirectory() as data:
+        probe = make_env(task)
+        path_length = run_episode(probe, teacher_policy, seed=TRAIN_SEED_BASE).steps  # frames with a label
+        probe.close()
+        samples = demonstrations * path_length
+        collect_split(task, Path(data) / "train", samples=samples, seed=TRAIN_SEED_BASE, workers=1, progress=False)
+        collect_split(task, Path(data) / "test", samples=path_length, seed=TEST_SEED_BASE, workers=1, progress=False)
+        train_split, test_split = load_split(Path(data) / "train"), load_split(Path(data) / "test")
+        config = BCConfig(task=task, net="fast", epochs=60, batch_size=16, lr=5e-4, seed=seed, threads=1, run_root=runs,
+                          action_names=tuple(train_split.manifest["action_names"]))
+        run_dir = train_bc(config, Split.from_arrays(train_split.frames, train_split.actions),
+                           Split.from_arrays(test_split.frames, test_split.actions), progress=False)
+    net, _ = policy_from_checkpoint(run_dir)
+    env = make_env(task)
+
+    def greedy(observation, info) -> int:
+        with torch.no_grad():
+            return int(net(torch.from_numpy(observation[None])).argmax())
+
+    result = run_episode(env, greedy, seed=EVAL_SEED_BASE)
+    env.close()
+    return {"task": task, "algo": "imitation", "seed": seed, "steps": 0, "demonstrations": demonstrations,
+            "samples": samples, "success": result.success, "episode_steps": result.steps, "run_dir": str(run_dir)}
+
+
+def write_markdown(record: dict, path: Path) -> None:
+    lines = ["# DQN and A3C on the grid (paper §5.1, Fig. 10)", "",
+             f"Command: `{record['command']}` ({record['date']}). Test protocol: after every epoch of 2500 env "
+             "steps, one greedy episode from the start cell on test seeds; score = successful test episodes so far. "
+             f"Paper: {PAPER}.", "",
+             "| grid | method | env steps | epochs | test successes (score) | last test | first success at epoch |",
+             "|---|---|---|---|---|---|---|"]
+    for row in sorted(record["rows"], key=lambda r: (int(r["task"][4:]), r["algo"], r["seed"])):
+        if row["algo"] == "imitation":
+            lines.append(f"| {row['task']} | imitation ({row['demonstrations']} demos, {row['samples']} samples) | 0 | – | – | "
+                         f"{'success' if row['success'] else 'failure'} ({row['episode_steps']} steps) | – |")
+            continue
+        curve = row["curve"]
+        score = int(curve[-1]["test_score"]) if curve else 0
+        first = next((int(p["epoch"]) for p in curve if p["test_success"] > 0), None)
+        lines.append(f"| {row['task']} | {row['algo']} (seed {row['seed']}) | {row['env_steps']} | {len(curve)} | "
+                     f"{score} / {len(curve)} | {'success' if curve and curve[-1]['test_success'] else 'failure'} | "
+                     f"{first if first is not None else 'never'} |")
+    lines += ["", "Plot: `grid_rl.png`.", ""]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def plot(record: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = sorted({r["task"] for r in record["rows"] if r["algo"] != "imitation"}, key=lambda t: int(t[4:]))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for row in (r for r in record["rows"] if r["task"] == task and r["algo"] != "imitation"):
+            curve = row["curve"]
+            ax.plot([p["epoch"] for p in curve], [p["test_score"] for p in curve], label=f"{row['algo']} (seed {row['seed']})")
+        ax.set_title(f"{task[4:]}x{task[4:]} grid")
+        ax.set_xlabel("epoch (2500 env steps)")
+        ax.set_ylabel("score (successful test episodes)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_STEPS), choices=list(DEFAULT_STEPS))
+    parser.add_argument("--algos", nargs="+", default=["dqn", "a3c"], choices=["dqn", "a3c"])
+    parser.add_argument("--steps", type=int, help="env steps per run (default: per grid, see DEFAULT_STEPS)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--a3c-workers", type=int, default=2, help="A3C processes (the paper's 8; 2 cores here)")
+    parser.add_argument("--demonstrations", type=int, default=5)
+    parser.add_argument("--runs", default="runs/experiments/grid_rl")
+    parser.add_argument("--out", default="experiments/results/grid_rl")
+    parser.add_argument("--force", action="store_true")
+    args = parser.parse_args()
+
+    out = Path(args.out)
+    rows = Rows(out.with_suffix(".json"), key=("task", "algo", "seed", "steps"))
+
+    def save() -> None:
+        record = write_results(out.with_suffix(".json"), {"paper": PAPER, "rows": rows.rows})
+        import json
+
+        record = json.loads(record.read_text())
+        write_markdown(record, out.with_suffix(".md"))
+        plot(record, out.with_suffix(".png"))
+
+    for task in args.tasks:
+        for seed in args.seeds:
+            if args.force or rows.find(task=task, algo="imitation", seed=seed, steps=0) is None:
+                rows.add(imitation_row(task, args.demonstrations, seed, args.runs))
+                save()
+            for algo in args.algos:
+                steps = args.steps or DEFAULT_STEPS[task]
+                if not args.force and rows.find(task=task, algo=algo, seed=seed, steps=steps):
+                    continue
+                extra = {"workers": args.a3c_workers} if algo == "a3c" else {}
+                run_dir = train(algo, task=task, steps=steps, seed=seed, run_root=args.runs, **extra)
+                rows.add({"task": task, "algo": algo, "seed": seed, "steps": steps, **extra, **run_summary(run_dir)})
+                save()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

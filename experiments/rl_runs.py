@@ -1,0 +1,55 @@
+"""What the RL experiment scripts share: one entry point for every DQN/A3C variant, the test curve
+a run logged, and the rows kept in a results JSON so an interrupted experiment resumes."""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+from navsuite.learn.runs import load_checkpoint
+
+
+def train(algo: str, **config: Any) -> Path:
+    """Train a DQN-family (``dqn*``, ``dqfd``) or A3C-family (``a3c*``) run; returns its directory."""
+    if algo.startswith("a3c"):
+        from navsuite.learn.a3c import A3CConfig, train_a3c
+
+        return train_a3c(A3CConfig(algo=algo, **config))
+    from navsuite.learn.dqn import DQNConfig, train_dqn
+
+    return train_dqn(DQNConfig(algo=algo, **config))
+
+
+def read_test_curve(run_dir: Path) -> list[dict[str, float]]:
+    """The test phases of a run, in order: step, epoch, test_return, test_success, test_score."""
+    with (Path(run_dir) / "metrics.csv").open() as f:
+        rows = [row for row in csv.DictReader(f) if row.get("test_success")]
+    fields = ("step", "epoch", "test_return", "test_success", "test_score")
+    return [{name: float(row[name]) for name in fields} for row in rows]
+
+
+def run_summary(run_dir: Path) -> dict[str, Any]:
+    """Env steps and the last test phase of a finished run."""
+    state = load_checkpoint(run_dir)
+    curve = read_test_curve(run_dir)
+    return {"run_dir": str(run_dir), "env_steps": int(state["env_steps"]), "curve": curve,
+            "final_test_success": curve[-1]["test_success"] if curve else None}
+
+
+class Rows:
+    """Rows of a results JSON keyed by some of their fields; a stored row is not recomputed."""
+
+    def __init__(self, path: Path, key: tuple[str, ...]) -> None:
+        self.path = path
+        self.key = key
+        self.rows: list[dict[str, Any]] = json.loads(path.read_text())["rows"] if path.exists() else []
+
+    def find(self, **wanted: Any) -> dict[str, Any] | None:
+        for row in self.rows:
+            if all(row.get(k) == wanted[k] for k in self.key):
+                return row
+        return None
+
+    def add(self, row: dict[str, Any]) -> None:
+        self.rows = [r for r in self.rows if any(r.get(k) != row[k] for k in self.key)] + [row]
