@@ -27,8 +27,8 @@ SETTINGS = dict(batch_size=32, train_every=4, learning_starts=1_000, target_ever
 
 
 def navsuite_sps(task: str, steps: int) -> dict:
-    """With the package's defaults: on MuJoCo tasks the env steps in a subprocess during updates
-    and the learner takes one thread; on the grid it takes two."""
+    """With the package's defaults: one torch thread; on MuJoCo tasks the env steps in a
+    subprocess while the network updates."""
     with tempfile.TemporaryDirectory() as runs:
         config = DQNConfig(task=task, steps=steps, buffer_size=steps, run_root=runs,
                            epoch_steps=10 * steps, test_episodes=1, **SETTINGS)

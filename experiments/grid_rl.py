@@ -29,7 +29,7 @@ from navsuite.learn.runs import policy_from_checkpoint
 from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
-DEFAULT_STEPS = {"grid5": 50_000, "grid15": 100_000, "grid30": 100_000}
+DEFAULT_STEPS = {"grid5": 30_000, "grid15": 50_000, "grid30": 50_000}
 PAPER = "DQN and A3C solve 5x5 and 15x15 (A3C later); on 30x30 A3C never succeeds (Fig. 10); imitation solves all from 5 demonstrations"
 
 
@@ -92,6 +92,8 @@ def plot(record: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     tasks = sorted({r["task"] for r in record["rows"] if r["algo"] != "imitation"}, key=lambda t: int(t[4:]))
+    if not tasks:
+        return
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
     for ax, task in zip(axes[0], tasks):
         for row in (r for r in record["rows"] if r["task"] == task and r["algo"] != "imitation"):
@@ -139,7 +141,9 @@ def main() -> int:
                 steps = args.steps or DEFAULT_STEPS[task]
                 if not args.force and rows.find(task=task, algo=algo, seed=seed, steps=steps):
                     continue
-                extra = {"workers": args.a3c_workers} if algo == "a3c" else {}
+                # DQN's ε decays over a third of the budget: the default tenth (3000 steps on 5x5)
+                # left too little exploration at these short budgets
+                extra = {"workers": args.a3c_workers} if algo == "a3c" else {"exploration_steps": steps // 3}
                 run_dir = train(algo, task=task, steps=steps, seed=seed, run_root=args.runs, **extra)
                 rows.add({"task": task, "algo": algo, "seed": seed, "steps": steps, **extra, **run_summary(run_dir)})
                 save()

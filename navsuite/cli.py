@@ -169,7 +169,7 @@ def _train_rl(args: argparse.Namespace) -> int:
     if args.algo in DQN_ALGOS:
         from navsuite.learn.dqn import DQNConfig, train_dqn
 
-        run_dir = train_dqn(DQNConfig(**common, threads=args.threads), resume=args.resume)
+        run_dir = train_dqn(DQNConfig(**common, threads=args.threads or 1), resume=args.resume)
     else:
         from navsuite.learn.a3c import A3CConfig, train_a3c
 
@@ -301,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--lr", type=_positive_float, default=BCConfig.lr)
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--threads", type=_positive_int,
-                       help="torch threads (default 2; dqn: 1 with MuJoCo, whose envs step on the other core)")
+                       help="torch threads (default 2 for bc, 1 for dqn)")
     train.add_argument("--runs", default="runs", help="root of run directories")
     train.add_argument("--resume", help="continue this run directory")
     train.add_argument("--init", help="active: the direct-imitation checkpoint to refine")

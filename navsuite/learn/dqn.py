@@ -78,8 +78,11 @@ class DQNConfig:
     epsilon_end: float = 0.05
     exploration_steps: int | None = None
     """Env steps over which ε (and α) decay linearly; default a tenth of ``steps``."""
-    double_q: bool = False
-    """Double DQN targets (van Hasselt et al. 2016) instead of Mnih et al.'s max."""
+    double_q: bool = True
+    """Double DQN targets (van Hasselt et al. 2016) instead of Mnih et al.'s max. On by default:
+    with Mnih et al.'s targets the 5x5 grid's Q-values climbed above the largest possible return
+    (1.0) and the greedy policy, right while exploring, failed every test after ε reached its floor
+    (docs/dqn.md has the runs)."""
     frame_stack: int = 1
     """Frames per state; the paper uses one (its MDP argument, §4.2)."""
     epoch_steps: int | None = None
@@ -88,8 +91,9 @@ class DQNConfig:
     """Greedy episodes per test phase; default 1 on the grid (the paper's), 10 otherwise."""
     log_every: int = 1_000
     seed: int = 0
-    threads: int | None = None
-    """torch threads; default 1 with a subprocess env (it keeps the other core busy), else 2."""
+    threads: int = 1
+    """torch threads. One: with a subprocess env the other core renders, and with two threads a
+    batch-1 forward pass was measured 22x slower whenever another process was busy."""
     async_env: bool | None = None
     """Step the envs in a subprocess while the network updates (default: on for MuJoCo tasks)."""
     run_root: str = "runs"
@@ -121,7 +125,7 @@ class DQNConfig:
             raise ValueError(f"unknown algo {self.algo!r}; choose from {ALGOS}")
         if self.net not in NETS:
             raise ValueError(f"unknown network {self.net!r}; choose from {NETS}")
-        for name in ("steps", "n_envs", "buffer_size", "batch_size", "train_every", "target_every", "frame_stack",
+        for name in ("steps", "threads", "n_envs", "buffer_size", "batch_size", "train_every", "target_every", "frame_stack",
                      "log_every", "n_step"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -153,7 +157,6 @@ class DQNConfig:
             epoch_steps=self.epoch_steps or (2_500 if self.on_grid else 10_000),
             test_episodes=self.test_episodes or (1 if self.on_grid else 10),
             async_env=async_env,
-            threads=self.threads or (1 if async_env else 2),
         )
 
 
