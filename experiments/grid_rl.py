@@ -29,7 +29,7 @@ from navsuite.learn.runs import policy_from_checkpoint
 from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
-DEFAULT_STEPS = {"grid5": 30_000, "grid15": 50_000, "grid30": 50_000}
+DEFAULT_STEPS = {"grid5": 30_000, "grid15": 30_000, "grid30": 30_000}
 PAPER = "DQN and A3C solve 5x5 and 15x15 (A3C later); on 30x30 A3C never succeeds (Fig. 10); imitation solves all from 5 demonstrations"
 
 
@@ -78,7 +78,7 @@ def write_markdown(record: dict, path: Path) -> None:
         curve = row["curve"]
         score = int(curve[-1]["test_score"]) if curve else 0
         first = next((int(p["epoch"]) for p in curve if p["test_success"] > 0), None)
-        lines.append(f"| {row['task']} | {row['algo']} (seed {row['seed']}) | {row['env_steps']} | {len(curve)} | "
+        lines.append(f"| {row['task']} | {row['algo']} (seed {row['seed']}, γ {row.get('gamma', 0.99)}) | {row['env_steps']} | {len(curve)} | "
                      f"{score} / {len(curve)} | {'success' if curve and curve[-1]['test_success'] else 'failure'} | "
                      f"{first if first is not None else 'never'} |")
     lines += ["", "Plot: `grid_rl.png`.", ""]
@@ -98,7 +98,8 @@ def plot(record: dict, path: Path) -> None:
     for ax, task in zip(axes[0], tasks):
         for row in (r for r in record["rows"] if r["task"] == task and r["algo"] != "imitation"):
             curve = row["curve"]
-            ax.plot([p["epoch"] for p in curve], [p["test_score"] for p in curve], label=f"{row['algo']} (seed {row['seed']})")
+            ax.plot([p["epoch"] for p in curve], [p["test_score"] for p in curve],
+                    label=f"{row['algo']} (seed {row['seed']}, γ {row.get('gamma', 0.99)})")
         ax.set_title(f"{task[4:]}x{task[4:]} grid")
         ax.set_xlabel("epoch (2500 env steps)")
         ax.set_ylabel("score (successful test episodes)")
@@ -116,13 +117,16 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--a3c-workers", type=int, default=2, help="A3C processes (the paper's 8; 2 cores here)")
     parser.add_argument("--demonstrations", type=int, default=5)
+    parser.add_argument("--gamma", type=float, default=0.9,
+                        help="discount; 0.9 because at 0.99 adjacent cells' values differ by 1 %% and DQN's greedy "
+                             "policy on 5x5 broke down after learning it (the gamma 0.99 row in the results)")
     parser.add_argument("--runs", default="runs/experiments/grid_rl")
     parser.add_argument("--out", default="experiments/results/grid_rl")
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
 
     out = Path(args.out)
-    rows = Rows(out.with_suffix(".json"), key=("task", "algo", "seed", "steps"))
+    rows = Rows(out.with_suffix(".json"), key=("task", "algo", "seed", "steps", "gamma"))
 
     def save() -> None:
         record = write_results(out.with_suffix(".json"), {"paper": PAPER, "rows": rows.rows})
@@ -134,18 +138,19 @@ def main() -> int:
 
     for task in args.tasks:
         for seed in args.seeds:
-            if args.force or rows.find(task=task, algo="imitation", seed=seed, steps=0) is None:
+            if args.force or rows.find(task=task, algo="imitation", seed=seed, steps=0, gamma=None) is None:
                 rows.add(imitation_row(task, args.demonstrations, seed, args.runs))
                 save()
             for algo in args.algos:
                 steps = args.steps or DEFAULT_STEPS[task]
-                if not args.force and rows.find(task=task, algo=algo, seed=seed, steps=steps):
+                if not args.force and rows.find(task=task, algo=algo, seed=seed, steps=steps, gamma=args.gamma):
                     continue
                 # DQN's ε decays over a third of the budget: the default tenth (3000 steps on 5x5)
                 # left too little exploration at these short budgets
                 extra = {"workers": args.a3c_workers} if algo == "a3c" else {"exploration_steps": steps // 3}
-                run_dir = train(algo, task=task, steps=steps, seed=seed, run_root=args.runs, **extra)
-                rows.add({"task": task, "algo": algo, "seed": seed, "steps": steps, **extra, **run_summary(run_dir)})
+                run_dir = train(algo, task=task, steps=steps, seed=seed, run_root=args.runs, gamma=args.gamma, **extra)
+                rows.add({"task": task, "algo": algo, "seed": seed, "steps": steps, "gamma": args.gamma, **extra,
+                          **run_summary(run_dir)})
                 save()
     return 0
 

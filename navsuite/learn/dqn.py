@@ -80,9 +80,9 @@ class DQNConfig:
     """Env steps over which ε (and α) decay linearly; default a tenth of ``steps``."""
     double_q: bool = True
     """Double DQN targets (van Hasselt et al. 2016) instead of Mnih et al.'s max. On by default:
-    with Mnih et al.'s targets the 5x5 grid's Q-values climbed above the largest possible return
-    (1.0) and the greedy policy, right while exploring, failed every test after ε reached its floor
-    (docs/dqn.md has the runs)."""
+    in our debugging runs on the 5x5 grid, Mnih et al.'s targets drove Q-values above the largest
+    possible return (1.0) everywhere, and the greedy policy failed its tests from the moment ε
+    reached its floor (see docs/dqn.md)."""
     frame_stack: int = 1
     """Frames per state; the paper uses one (its MDP argument, §4.2)."""
     epoch_steps: int | None = None
