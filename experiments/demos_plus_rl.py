@@ -52,7 +52,7 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
     if method in ("dqn_init", "a3c_init"):
         config["init_checkpoint"] = init
     if method == "a3c_demos":
-        config["demo_dir"] = str(Path(data_root) / task / "train")
+        config["demo_dir"] = str(Path(data_root) / task)  # a dataset directory with train/
         config["demo_decay_steps"] = args.steps
     if method.startswith("a3c"):
         config["workers"] = args.a3c_workers

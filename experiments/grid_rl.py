@@ -99,6 +99,7 @@ def plot(record: dict, path: Path) -> None:
         for row in (r for r in record["rows"] if r["task"] == task and r["algo"] != "imitation"):
             curve = row["curve"]
             ax.plot([p["epoch"] for p in curve], [p["test_score"] for p in curve],
+                    linestyle="-" if row["algo"] == "dqn" else "--", marker="o" if row["algo"] == "dqn" else "x",
                     label=f"{row['algo']} (seed {row['seed']}, γ {row.get('gamma', 0.99)})")
         ax.set_title(f"{task[4:]}x{task[4:]} grid")
         ax.set_xlabel("epoch (2500 env steps)")

@@ -175,7 +175,7 @@ def _train_rl(args: argparse.Namespace) -> int:
 
         demo_dir = None
         if args.algo == "a3c_demos":
-            demo_dir = str(Path(args.data or f"data/{args.task}") / "train")
+            demo_dir = args.data or f"data/{args.task}"  # a dataset directory with train/
         run_dir = train_a3c(A3CConfig(**common, workers=args.workers, demo_dir=demo_dir), resume=args.resume)
     state = load_checkpoint(run_dir)
     print(f"{run_dir}: {state.get('env_steps', args.steps)} env steps")

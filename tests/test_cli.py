@@ -114,3 +114,16 @@ def test_init_variants_need_an_imitation_checkpoint():
 
     with pytest.raises(SystemExit, match="needs --init"):
         main(["train", "--task", "grid5", "--algo", "dqn_init", "--steps", "10"])
+
+
+def test_train_a3c_demos_command_reads_the_dataset_directory(tmp_path, capsys):
+    data, runs = tmp_path / "data", tmp_path / "runs"
+    assert main(["demos", "--task", "grid5", "--samples", "20", "--test-samples", "7", "--workers", "1",
+                 "--out", str(data)]) == 0
+    assert main(["train", "--task", "grid5", "--algo", "a3c_demos", "--steps", "200", "--workers", "1",
+                 "--data", str(data), "--runs", str(runs)]) == 0
+    assert "env steps" in capsys.readouterr().out
+    import csv
+
+    with (next(runs.glob("grid5/a3c_demos/*")) / "metrics.csv").open() as f:
+        assert any(row["demo_loss"] for row in csv.DictReader(f))  # the demonstrations were used
