@@ -162,6 +162,7 @@ def main() -> int:
                       **{k: v for k, v in extra.items() if k != "init_checkpoint"}, **summary,
                       "eval": evaluate_policy(args.task, str(run_dir / "checkpoints" / "last.pt"), args.episodes)})
             save()
+    save()  # also when every row was stored: the report then names this command
     return 0
 
 

@@ -81,7 +81,8 @@ def write_markdown(record: dict, path: Path) -> None:
         lines.append(f"| {row['task']} | {row['algo']} (seed {row['seed']}, γ {row.get('gamma', 0.99)}) | {row['env_steps']} | {len(curve)} | "
                      f"{score} / {len(curve)} | {'success' if curve and curve[-1]['test_success'] else 'failure'} | "
                      f"{first if first is not None else 'never'} |")
-    lines += ["", "Plot: `grid_rl.png`.", ""]
+    lines += ["", "The γ 0.99 row comes from `python experiments/grid_rl.py --tasks grid5 --algos dqn --gamma 0.99`.",
+              "", "Plot: `grid_rl.png`.", ""]
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -153,6 +154,7 @@ def main() -> int:
                 rows.add({"task": task, "algo": algo, "seed": seed, "steps": steps, "gamma": args.gamma, **extra,
                           **run_summary(run_dir)})
                 save()
+    save()  # also when every row was stored: the report then names this command
     return 0
 
 
