@@ -26,11 +26,12 @@ from navsuite.results import write_results
 SETTINGS = dict(batch_size=32, train_every=4, learning_starts=1_000, target_every=1_000)
 
 
-def navsuite_sps(task: str, steps: int) -> dict:
-    """With the package's defaults: one torch thread; on MuJoCo tasks the env steps in a
-    subprocess while the network updates."""
+def navsuite_sps(task: str, steps: int, threads: int) -> dict:
+    """With the package's defaults but ``threads``: on MuJoCo tasks the env steps in a subprocess
+    while the network updates. One thread is the default (safe when the cores are shared); two is
+    what SB3 takes on this machine."""
     with tempfile.TemporaryDirectory() as runs:
-        config = DQNConfig(task=task, steps=steps, buffer_size=steps, run_root=runs,
+        config = DQNConfig(task=task, steps=steps, buffer_size=steps, run_root=runs, threads=threads,
                            epoch_steps=10 * steps, test_episodes=1, **SETTINGS)
         start = time.perf_counter()
         train_dqn(config, progress=False)
@@ -73,13 +74,16 @@ def main() -> int:
     args = parser.parse_args()
     rows = []
     for task in args.tasks:
-        ours = navsuite_sps(task, args.steps)
+        ours = {threads: navsuite_sps(task, args.steps, threads) for threads in (1, 2)}
         theirs = sb3_sps(task, args.steps)
-        row = {"task": task, "steps": args.steps, "navsuite": ours, "sb3": theirs,
-               "ratio": ours["env_steps_per_s"] / theirs["env_steps_per_s"] if theirs else None}
+        row = {"task": task, "steps": args.steps, "navsuite_1_thread": ours[1], "navsuite_2_threads": ours[2],
+               "sb3": theirs}
+        if theirs:
+            row["ratio_1_thread"] = ours[1]["env_steps_per_s"] / theirs["env_steps_per_s"]
+            row["ratio_2_threads"] = ours[2]["env_steps_per_s"] / theirs["env_steps_per_s"]
         rows.append(row)
-        print(f"{task}: navsuite {ours['env_steps_per_s']:.0f} env steps/s"
-              + (f", SB3 {theirs['env_steps_per_s']:.0f} ({row['ratio']:.2f}x)" if theirs else ", SB3 not installed"))
+        print(f"{task}: navsuite {ours[1]['env_steps_per_s']:.0f} (1 thread) / {ours[2]['env_steps_per_s']:.0f} "
+              f"(2 threads) env steps/s" + (f", SB3 {theirs['env_steps_per_s']:.0f}" if theirs else ", SB3 not installed"))
     write_results(args.out, {"settings": SETTINGS, "goal": ">= 1.5x SB3", "rows": rows})
     return 0
 
