@@ -29,7 +29,6 @@ import numpy as np
 from rl_runs import Rows, run_summary, train
 
 from navsuite.eval.evaluate import evaluate
-from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE
 
 METHODS = ("dqn", "dqn_init", "dqn_demos", "dqfd", "a3c", "a3c_init", "a3c_demos")
@@ -141,8 +140,7 @@ def main() -> int:
     init = imitation_checkpoint(args.task, args.imitation)
 
     def save() -> None:
-        path = write_results(out.with_suffix(".json"), {"paper": PAPER, "rows": rows.rows})
-        record = json.loads(path.read_text())
+        record = rows.save(paper=PAPER)
         write_markdown(record, out.with_suffix(".md"))
         for task in {r["task"] for r in rows.rows}:
             plot(record, task, out.parent / f"{out.name}_{task}.png")

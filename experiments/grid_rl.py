@@ -26,7 +26,6 @@ from navsuite.envs.registration import make_env
 from navsuite.eval.rollout import run_episode, teacher_policy
 from navsuite.learn.imitation import BCConfig, Split, train_bc
 from navsuite.learn.runs import policy_from_checkpoint
-from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
 DEFAULT_STEPS = {"grid5": 30_000, "grid15": 30_000, "grid30": 30_000}
@@ -131,10 +130,7 @@ def main() -> int:
     rows = Rows(out.with_suffix(".json"), key=("task", "algo", "seed", "steps", "gamma"))
 
     def save() -> None:
-        record = write_results(out.with_suffix(".json"), {"paper": PAPER, "rows": rows.rows})
-        import json
-
-        record = json.loads(record.read_text())
+        record = rows.save(paper=PAPER)
         write_markdown(record, out.with_suffix(".md"))
         plot(record, out.with_suffix(".png"))
 

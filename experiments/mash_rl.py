@@ -13,14 +13,12 @@ from __future__ import annotations
 import navsuite  # noqa: F401
 
 import argparse
-import json
 from pathlib import Path
 
 from rl_runs import Rows, run_summary, train
 
 from navsuite.envs.registration import MUJOCO_TASKS
 from navsuite.eval.evaluate import evaluate
-from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE
 
 PAPER = {  # success rate in % (Table 3), disks eaten over 1000 rounds (Table 4)
@@ -98,8 +96,7 @@ def main() -> int:
                               seed=EVAL_SEED_BASE)["results"]["1.0"]
             rows.add({"task": task, "algo": algo, "seed": args.seed, "steps": args.steps, "episodes": args.episodes,
                       **extra, **run_summary(run_dir), "eval": result})
-            path = write_results(out.with_suffix(".json"), {"paper": PAPER, "rows": rows.rows})
-            record = json.loads(path.read_text())
+            record = rows.save(paper=PAPER)
             write_markdown(record, out.with_suffix(".md"))
             plot(record, out.with_suffix(".png"))
     return 0

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from navsuite.learn.runs import load_checkpoint
+from navsuite.results import write_results
 
 
 def train(algo: str, **config: Any) -> Path:
@@ -53,3 +54,8 @@ class Rows:
 
     def add(self, row: dict[str, Any]) -> None:
         self.rows = [r for r in self.rows if any(r.get(k) != row[k] for k in self.key)] + [row]
+
+    def save(self, **fields: Any) -> dict[str, Any]:
+        """Write the rows (and ``fields``) with the command and date; returns the record as stored,
+        for the Markdown and plot writers."""
+        return json.loads(write_results(self.path, {**fields, "rows": self.rows}).read_text())

@@ -162,7 +162,11 @@ def _train_rl(args: argparse.Namespace) -> int:
 
     if args.algo.endswith("_init") and not (args.init or args.resume):
         raise SystemExit(f"error: --algo {args.algo} needs --init CHECKPOINT (an imitation policy)")
-    init = args.init if args.algo.endswith("_init") or args.algo == "a3c_demos" else None
+    init = args.init
+    if init is None and args.resume:  # a resumed run keeps the checkpoint it started from
+        init = read_run_config(args.resume).get("init_checkpoint")
+    if not (args.algo.endswith("_init") or args.algo == "a3c_demos"):
+        init = None
     net = args.net or (load_checkpoint(init)["net"] if init else "fast")
     common = dict(task=args.task, algo=args.algo, steps=args.steps, net=net, seed=args.seed, run_root=args.runs,
                   init_checkpoint=init, env_kwargs=load_checkpoint(init).get("env_kwargs", {}) if init else {})

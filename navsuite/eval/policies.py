@@ -37,6 +37,8 @@ class NetPolicy:
     def __init__(self, checkpoint: str | Path, threads: int = 1) -> None:
         torch.set_num_threads(threads)
         self.net, self.meta = policy_from_checkpoint(checkpoint)
+        if self.meta.get("frame_stack", 1) != 1:
+            raise ValueError(f"{checkpoint} sees stacks of {self.meta['frame_stack']} frames; the evaluator feeds single frames")
 
     @torch.no_grad()
     def probabilities(self, observations: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -147,8 +147,6 @@ class DQNConfig:
 
     def resolved(self) -> "DQNConfig":
         """The config with every ``None`` default filled in for this task."""
-        from dataclasses import replace
-
         async_env = (not self.on_grid) if self.async_env is None else self.async_env
         return replace(
             self,
@@ -273,7 +271,7 @@ class _Learner:
         self.config = config
         self.online = PolicyNet(config.net, obs_shape, n_actions)
         self.target = PolicyNet(config.net, obs_shape, n_actions)
-        # fused: one kernel for all parameters, ~7x faster than the per-tensor loop on CPU
+        # fused: one kernel for all parameters instead of a Python loop over tensors
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=config.lr, fused=True,
                                           weight_decay=config.weight_decay if config.algo == "dqfd" else 0.0)
         self.sync_target()

@@ -16,8 +16,8 @@ call by the previous call's done flag, so no fake transition from final to reset
 ``frame_stack > 1`` builds each state from the last ``k`` frames of the same episode (the
 episode's first frame repeated before it starts), read out of the same rings at sampling time.
 
-Demonstration transitions (DQfD) live in a separate, permanent buffer of the same class that is
-never overwritten; :class:`ReplayBuffer` with ``capacity`` equal to the demonstrations' size.
+Demonstration transitions (DQfD) live in a second buffer of the same class, sized so that it
+never wraps (``is_demo=True`` marks its samples for the margin loss).
 """
 from __future__ import annotations
 
