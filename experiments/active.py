@@ -54,8 +54,10 @@ def main() -> int:
     rows = list(done)
 
     def stored(task: str, query: str, budget: float) -> bool:
-        return any((r["task"], r["net"], r["query"], r["budget"], r["episodes"]) ==
-                   (task, args.net, query, budget, args.episodes) for r in rows)
+        """A row counts only if it refined the current imitation run (a new one, e.g. after a
+        teacher change, makes every row of its task stale)."""
+        return any((r["task"], r["net"], r["query"], r["budget"], r["episodes"], r["init_run_dir"]) ==
+                   (task, args.net, query, budget, args.episodes, imitation[(task, args.net)]["run_dir"]) for r in rows)
 
     for task in args.tasks:
         base = imitation.get((task, args.net))
@@ -66,8 +68,10 @@ def main() -> int:
             # The same policy on the same seeds as imitation.py: reuse its evaluation when it has as many rounds.
             result = base["policy"]["1.0"] if base["episodes"] == args.episodes else evaluate(
                 task, init, episodes=args.episodes, seed=EVAL_SEED_BASE)["results"]["1.0"]
+            rows = [r for r in rows if r["task"] != task or r["net"] != args.net]  # stale rows of the old run
             rows.append({"task": task, "net": args.net, "query": "none", "budget": 0.0, "episodes": args.episodes,
-                         "test_error": base["test_error"], "result": result, "run_dir": base["run_dir"]})
+                         "test_error": base["test_error"], "result": result, "run_dir": base["run_dir"],
+                         "init_run_dir": base["run_dir"]})
         for query, budget in variants:
             if stored(task, query, budget):
                 continue
@@ -79,7 +83,8 @@ def main() -> int:
             metrics = (run_dir / "metrics.csv").read_text().splitlines()
             rows.append({"task": task, "net": args.net, "query": query, "budget": budget, "episodes": args.episodes,
                          "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
-                         "result": policy["results"]["1.0"], "run_dir": str(run_dir), "active_metrics": metrics})
+                         "result": policy["results"]["1.0"], "run_dir": str(run_dir), "init_run_dir": base["run_dir"],
+                         "active_metrics": metrics})
             write_results(json_path, {"rows": rows})
             record = json.loads(json_path.read_text())
             write_markdown(record, out.with_suffix(".md"))

@@ -9,9 +9,14 @@ pre-training); ``a3c``; ``a3c_init`` (actor from the imitation net, critic pre-t
 policy is evaluated on the evaluation seeds beside direct imitation (the initialising checkpoint).
 
 The imitation checkpoint and demonstrations come from ``experiments/imitation.py`` (fast net) and
-``make demos``; on the grid the script makes its own (5 teacher episodes, as ``grid_rl.py``).
+``make demos``. On a grid the script makes its own: 5 teacher episodes stored in
+``DATA_ROOT/<grid>`` and BC on them, as ``grid_rl.py``; DQfD's demonstration buffer then holds the
+same number of teacher transitions, and the grid runs use ``grid_rl.py``'s discount (0.9) and
+exploration schedule (a third of the budget). The grid is static and the policies greedy, so one
+evaluation episode is the whole evaluation there.
 
     python experiments/demos_plus_rl.py --task reach_flag
+    python experiments/demos_plus_rl.py --task grid15 --steps 30000
 
 Results: experiments/results/demos_plus_rl.{json,md} and demos_plus_rl_<task>.png (test return and
 success against env steps, mean and range over seeds). Finished rows are kept.
@@ -26,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rl_runs import Rows, run_summary, train
+from rl_runs import GRID_IMITATION_DEMOS, Rows, grid_imitation, run_summary, train
 
 from navsuite.eval.evaluate import evaluate
 from navsuite.seeds import EVAL_SEED_BASE
@@ -44,10 +49,20 @@ def imitation_checkpoint(task: str, imitation_json: str) -> str:
     return str(Path(row["run_dir"]) / "checkpoints" / "last.pt")
 
 
+def on_grid(task: str) -> bool:
+    return task.startswith("grid")
+
+
 def method_config(method: str, task: str, init: str, data_root: str, args: argparse.Namespace) -> dict[str, Any]:
     """The options each method adds to the common ones."""
     epoch_steps = max(1, args.steps // 10)
-    config: dict[str, Any] = {"epoch_steps": epoch_steps, "test_episodes": args.test_episodes}
+    config: dict[str, Any] = {"epoch_steps": epoch_steps, "test_episodes": 1 if on_grid(task) else args.test_episodes}
+    if on_grid(task):
+        config["gamma"] = 0.9  # grid_rl.py's: at 0.99 DQN's greedy policy broke down on 5x5
+        if not method.startswith("a3c"):
+            config["exploration_steps"] = args.steps // 3
+        if method == "dqfd":
+            config["demo_transitions"] = args.grid_demo_samples
     if method in ("dqn_init", "a3c_init"):
         config["init_checkpoint"] = init
     if method == "a3c_demos":
@@ -126,7 +141,7 @@ def main() -> int:
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--steps", type=int, default=5_000, help="env steps of interaction per run")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    parser.add_argument("--episodes", type=int, default=100, help="evaluation episodes per final policy")
+    parser.add_argument("--episodes", type=int, help="evaluation episodes per final policy (default 100; 1 on a grid)")
     parser.add_argument("--test-episodes", type=int, default=5, help="greedy episodes per test phase")
     parser.add_argument("--a3c-workers", type=int, default=2)
     parser.add_argument("--imitation", default="experiments/results/imitation.json")
@@ -137,7 +152,17 @@ def main() -> int:
 
     out = Path(args.out)
     rows = Rows(out.with_suffix(".json"), key=("task", "method", "seed", "steps", "episodes"))
-    init = imitation_checkpoint(args.task, args.imitation)
+    args.episodes = args.episodes or (1 if on_grid(args.task) else 100)
+    stored = rows.find(task=args.task, method="imitation", seed=0, steps=0, episodes=args.episodes)
+    if on_grid(args.task):
+        if stored and (Path(stored["run_dir"]) / "checkpoints" / "last.pt").exists():
+            run_dir, args.grid_demo_samples = Path(stored["run_dir"]), stored["samples"]
+        else:
+            run_dir, args.grid_demo_samples = grid_imitation(args.task, Path(args.data_root) / args.task, 0, args.runs)
+            stored = None  # a new imitation run gets its own row
+        init = str(run_dir / "checkpoints" / "last.pt")
+    else:
+        init = imitation_checkpoint(args.task, args.imitation)
 
     def save() -> None:
         record = rows.save(paper=PAPER)
@@ -145,8 +170,9 @@ def main() -> int:
         for task in {r["task"] for r in rows.rows}:
             plot(record, task, out.parent / f"{out.name}_{task}.png")
 
-    if rows.find(task=args.task, method="imitation", seed=0, steps=0, episodes=args.episodes) is None:
-        rows.add({"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes,
+    if stored is None:
+        extra = {"demonstrations": GRID_IMITATION_DEMOS, "samples": args.grid_demo_samples} if on_grid(args.task) else {}
+        rows.add({"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes, **extra,
                   "run_dir": str(Path(init).parent.parent), "eval": evaluate_policy(args.task, init, args.episodes)})
         save()
     for method in args.methods:

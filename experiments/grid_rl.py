@@ -15,40 +15,26 @@ from __future__ import annotations
 import navsuite  # noqa: F401
 
 import argparse
-import tempfile
 from pathlib import Path
 from typing import Any
 
-from rl_runs import Rows, run_summary, train
+from rl_runs import GRID_IMITATION_DEMOS, Rows, grid_imitation, run_summary, train
 
-from navsuite.data import collect_split, load_split
 from navsuite.envs.registration import make_env
-from navsuite.eval.rollout import run_episode, teacher_policy
-from navsuite.learn.imitation import BCConfig, Split, train_bc
+from navsuite.eval.rollout import run_episode
 from navsuite.learn.runs import policy_from_checkpoint
-from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
+from navsuite.seeds import EVAL_SEED_BASE
 
 DEFAULT_STEPS = {"grid5": 30_000, "grid15": 30_000, "grid30": 30_000}
 PAPER = "DQN and A3C solve 5x5 and 15x15 (A3C later); on 30x30 A3C never succeeds (Fig. 10); imitation solves all from 5 demonstrations"
 
 
-def imitation_row(task: str, demonstrations: int, seed: int, runs: str) -> dict[str, Any]:
-    """BC on ``demonstrations`` teacher episodes (the grid is static: each is the shortest path
-    from the start), then one greedy episode from the same start."""
+def imitation_row(task: str, demonstrations: int, seed: int, runs: str, data_root: str) -> dict[str, Any]:
+    """BC on ``demonstrations`` teacher episodes, then one greedy episode from the start."""
     import torch
 
-    with tempfile.TemporaryDirectory() as data:
-        probe = make_env(task)
-        path_length = run_episode(probe, teacher_policy, seed=TRAIN_SEED_BASE).steps  # frames with a label
-        probe.close()
-        samples = demonstrations * path_length
-        collect_split(task, Path(data) / "train", samples=samples, seed=TRAIN_SEED_BASE, workers=1, progress=False)
-        collect_split(task, Path(data) / "test", samples=path_length, seed=TEST_SEED_BASE, workers=1, progress=False)
-        train_split, test_split = load_split(Path(data) / "train"), load_split(Path(data) / "test")
-        config = BCConfig(task=task, net="fast", epochs=60, batch_size=16, lr=5e-4, seed=seed, threads=1, run_root=runs,
-                          action_names=tuple(train_split.manifest["action_names"]))
-        run_dir = train_bc(config, Split.from_arrays(train_split.frames, train_split.actions),
-                           Split.from_arrays(test_split.frames, test_split.actions), progress=False)
+    data_dir = Path(data_root) / (task if demonstrations == GRID_IMITATION_DEMOS else f"{task}-{demonstrations}demos")
+    run_dir, samples = grid_imitation(task, data_dir, seed, runs, demonstrations)
     net, _ = policy_from_checkpoint(run_dir)
     env = make_env(task)
 
@@ -117,7 +103,8 @@ def main() -> int:
     parser.add_argument("--steps", type=int, help="env steps per run (default: per grid, see DEFAULT_STEPS)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--a3c-workers", type=int, default=2, help="A3C processes (the paper's 8; 2 cores here)")
-    parser.add_argument("--demonstrations", type=int, default=5)
+    parser.add_argument("--demonstrations", type=int, default=GRID_IMITATION_DEMOS)
+    parser.add_argument("--data-root", default="data", help="the grid demonstrations go to DATA_ROOT/<grid>")
     parser.add_argument("--gamma", type=float, default=0.9,
                         help="discount; 0.9 because at 0.99 adjacent cells' values differ by 1 %% and DQN's greedy "
                              "policy on 5x5 broke down after learning it (the gamma 0.99 row in the results)")
@@ -137,7 +124,7 @@ def main() -> int:
     for task in args.tasks:
         for seed in args.seeds:
             if args.force or rows.find(task=task, algo="imitation", seed=seed, steps=0, gamma=None) is None:
-                rows.add(imitation_row(task, args.demonstrations, seed, args.runs))
+                rows.add(imitation_row(task, args.demonstrations, seed, args.runs, args.data_root))
                 save()
             for algo in args.algos:
                 steps = args.steps or DEFAULT_STEPS[task]

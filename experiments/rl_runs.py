@@ -10,6 +10,9 @@ from typing import Any
 from navsuite.learn.runs import load_checkpoint
 from navsuite.results import write_results
 
+GRID_IMITATION_DEMOS = 5
+"""Teacher episodes behind imitation on the grid (the paper's Fig. 10 setting)."""
+
 
 def train(algo: str, **config: Any) -> Path:
     """Train a DQN-family (``dqn*``, ``dqfd``) or A3C-family (``a3c*``) run; returns its directory."""
@@ -20,6 +23,33 @@ def train(algo: str, **config: Any) -> Path:
     from navsuite.learn.dqn import DQNConfig, train_dqn
 
     return train_dqn(DQNConfig(algo=algo, **config))
+
+
+def grid_imitation(task: str, data_dir: Path, seed: int, runs: str,
+                   demonstrations: int = GRID_IMITATION_DEMOS) -> tuple[Path, int]:
+    """BC (fast net) on ``demonstrations`` teacher episodes of a grid, stored as a dataset in
+    ``data_dir`` (``train/`` and a one-episode ``test/``, reused when present) so that methods
+    which read demonstrations (``a3c_demos``) see the same ones. The grid is static, so each
+    episode is the shortest path from the start. Returns the run directory and the sample count."""
+    from navsuite.data import collect_split, load_split
+    from navsuite.envs.registration import make_env
+    from navsuite.eval.rollout import run_episode, teacher_policy
+    from navsuite.learn.imitation import BCConfig, Split, train_bc
+    from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
+
+    probe = make_env(task)
+    path_length = run_episode(probe, teacher_policy, seed=TRAIN_SEED_BASE).steps  # frames with a label
+    probe.close()
+    samples = demonstrations * path_length
+    data_dir = Path(data_dir)
+    collect_split(task, data_dir / "train", samples=samples, seed=TRAIN_SEED_BASE, workers=1, progress=False)
+    collect_split(task, data_dir / "test", samples=path_length, seed=TEST_SEED_BASE, workers=1, progress=False)
+    train_split, test_split = load_split(data_dir / "train"), load_split(data_dir / "test")
+    config = BCConfig(task=task, net="fast", epochs=60, batch_size=16, lr=5e-4, seed=seed, threads=1, run_root=runs,
+                      action_names=tuple(train_split.manifest["action_names"]))
+    run_dir = train_bc(config, Split.from_arrays(train_split.frames, train_split.actions),
+                       Split.from_arrays(test_split.frames, test_split.actions), progress=False)
+    return run_dir, samples
 
 
 def read_test_curve(run_dir: Path) -> list[dict[str, float]]:

@@ -62,3 +62,34 @@ def test_teacher_is_a_function_of_the_current_state(mujoco_task):
             break
         clone = pickle.loads(pickle.dumps(env.unwrapped))
         assert clone.teacher_action() == info["teacher_action"] == env.unwrapped.teacher_action()
+
+
+def test_follow_line_teacher_pivots_before_each_corner():
+    """The follow-the-line teacher turns toward the next leg in one run of turns when the robot
+    comes within PIVOT_BEFORE of a corner, rather than in single turns spread along a curve."""
+    import numpy as np
+
+    from navsuite.sim.robot import Action
+    from navsuite.tasks.follow_line import PIVOT_BEFORE
+
+    env = small_env("follow_line")
+    task = env.unwrapped.task
+    for seed in range(EVAL_SEED_BASE, EVAL_SEED_BASE + 3):
+        _, info = env.reset(seed=seed)
+        legs = np.diff(task.path, axis=0)
+        pending = list(zip(task._corners, np.sign(legs[:-1, 0] * legs[1:, 1] - legs[:-1, 1] * legs[1:, 0])))
+        done, runs = False, []
+        while not done:
+            arc = task.progress(task.robot.pose(env.unwrapped.data))
+            if pending and arc >= pending[0][0] - PIVOT_BEFORE:
+                _, side = pending.pop(0)
+                runs.append((side, []))
+            action = int(info["teacher_action"])
+            if runs and len(runs[-1][1]) < 4:
+                runs[-1][1].append(action)
+            _, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        assert info["is_success"] and len(runs) == 2, f"seed {seed}: teacher did not reach the flag past two corners"
+        for side, actions in runs:
+            toward = Action.TURN_LEFT if side > 0 else Action.TURN_RIGHT
+            assert actions == [toward] * 4, f"seed {seed}: expected four {toward.name} at the pivot, got {actions}"

@@ -6,13 +6,21 @@ episode (MASH's ``createSimpleLine``). The robot starts at the band's dead end f
 first leg; a flag (red or blue) stands at the far end. +10 and success at the flag; -10 and failure
 as soon as the robot's centre leaves the band; -1 per new wall contact.
 
-Teacher: pure pursuit on the band's centre line. It projects the robot onto the centre line, aims
-at the point ``LOOKAHEAD`` metres further along it (clipped at the flag) and steers there; when that
-point is out of view it turns toward it by the shorter way. The lookahead (3.5 m) is longer than
-the nearest floor the camera sees (2.35 m = 1.5 m / tan 32.5°), so the corner that makes the teacher
-turn is in the frame; with 2 m the turns began where the corner was already below the image. MASH's teacher is a state machine over
-two waypoints; pursuit needs no state, so it can label any state a student reaches, and from the
-band's centre it drives the same path.
+Teacher: MASH's shape (drive along a leg, pivot before the corner, cut it along a chord), but
+without MASH's state machine: the mode follows from the robot's progress along the centre line,
+so the teacher can label any state a student reaches (active learning, DAgger).
+
+- On a leg, it steers at the point ``LOOKAHEAD`` metres ahead on that leg's centre line, which
+  holds the robot on the centre line and brings it back when off it.
+- From ``PIVOT_BEFORE`` metres before a corner to ``CHORD_END`` metres after it, it steers at one
+  fixed point ``CHORD_AIM`` metres down the next leg: it turns in place when the window opens,
+  then drives straight along the chord.
+
+Pure pursuit around the corner (the previous teacher) interleaved single turns with forward steps
+at a rate set by the exact bearing, which a memoryless student cannot read off the image: the
+unweighted student learned never to turn. Here every turn comes in a run of the same label where
+the corner is still in view (5.9 m ahead when the pivot starts; the nearest visible floor is
+2.35 m = 1.5 m / tan 32.5°).
 """
 from __future__ import annotations
 
@@ -36,7 +44,17 @@ MIN_LEG = 8.0
 START_SLACK = 0.4
 """Band behind the start position (MASH: 1-2 cells)."""
 REACH_RADIUS = 0.6
-LOOKAHEAD = 3.5
+LOOKAHEAD = 3.0
+"""Distance ahead on the centre line that the teacher steers at, at most PIVOT_BEFORE so that the
+point stays on the current leg."""
+PIVOT_BEFORE = 3.0
+"""The teacher leaves the centre line this far before a corner. The corner must be in view then
+(the band ends PIVOT_BEFORE + BAND_HALF_WIDTH ahead) and the chord must keep clear of the band's
+inner edge (it passes 2 m from it)."""
+CHORD_AIM = 3.5
+CHORD_END = 2.0
+"""The chord aims CHORD_AIM past the corner and hands back to the leg rule CHORD_END past it,
+before the fixed aim point is so near that its bearing swings."""
 FLAG_COLOURS = {"red": (0.83, 0.39, 0.29, 1.0), "blue": (0.35, 0.42, 0.62, 1.0)}
 BAND_HEIGHT = 0.003
 
@@ -53,6 +71,8 @@ class FollowLineTask(Task):
         self.rects = np.zeros((3, 4))
         self._rect_list: list[tuple[float, ...]] = []
         self._legs: list[tuple[tuple[float, float], tuple[float, float], float]] = []
+        self._corners: list[float] = []
+        """Arc lengths of the two corners along the centre line."""
         self.flag_colour = "red"
 
     def sample_layout(self, data: mujoco.MjData, rng: np.random.Generator) -> None:
@@ -71,6 +91,7 @@ class FollowLineTask(Task):
         self._rect_list = [tuple(map(float, rect)) for rect in self.rects]
         points = [tuple(map(float, point)) for point in self.path]
         self._legs = [(a, b, math.dist(a, b)) for a, b in zip(points[:-1], points[1:])]
+        self._corners = [self._legs[0][2], self._legs[0][2] + self._legs[1][2]]
         for geom, (x0, x1, y0, y1) in zip(self._band_geoms, self.rects):
             self.model.geom_pos[geom] = ((x0 + x1) / 2, (y0 + y1) / 2, BAND_HEIGHT)
             self.model.geom_size[geom, :2] = ((x1 - x0) / 2, (y1 - y0) / 2)
@@ -126,10 +147,17 @@ class FollowLineTask(Task):
             arc -= length
         return self._legs[-1][1]
 
+    def teacher_aim(self, pose: Pose) -> tuple[float, float]:
+        """The point the teacher steers at from ``pose`` (see the module docstring)."""
+        arc = self.progress(pose)
+        for corner in self._corners:
+            if corner - PIVOT_BEFORE <= arc < corner + CHORD_END:
+                return self.point_at(corner + CHORD_AIM)
+        return self.point_at(arc + LOOKAHEAD)  # on the current leg: LOOKAHEAD <= PIVOT_BEFORE
+
     def teacher_action(self, data: mujoco.MjData) -> Action:
         pose = self.robot.pose(data)
-        aim = self.point_at(self.progress(pose) + LOOKAHEAD)
-        angle = bearing(pose, aim)
+        angle = bearing(pose, self.teacher_aim(pose))
         if not self.view.sees(angle):
             return Action.TURN_LEFT if angle > 0 else Action.TURN_RIGHT
         return steer(angle, self.view.tolerance)
