@@ -21,10 +21,18 @@ from navsuite.envs.registration import MUJOCO_TASKS
 from navsuite.eval.evaluate import evaluate
 from navsuite.learn.active import ActiveConfig, train_active
 from navsuite.learn.runs import load_checkpoint
-from navsuite.results import write_results
+from navsuite.results import command_line, write_results
 from navsuite.seeds import EVAL_SEED_BASE
 
 VARIANTS = (("entropy", 0.05), ("entropy", 0.10), ("random", 0.10), ("dagger", 0.10))
+
+
+def parse_variant(text: str) -> tuple[str, float, int]:
+    """``QUERY:BUDGET[:ROUNDS]`` -> (query, budget per round, rounds)."""
+    parts = text.split(":")
+    if len(parts) not in (2, 3):
+        raise SystemExit(f"variant {text!r}: expected QUERY:BUDGET or QUERY:BUDGET:ROUNDS")
+    return parts[0], float(parts[1]), int(parts[2]) if len(parts) == 3 else 1
 
 
 def score(summary: dict, task: str) -> float:
@@ -38,14 +46,16 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--epochs", type=int, default=ActiveConfig.epochs)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2, help="torch threads for training (1 when the other core is busy)")
     parser.add_argument("--imitation", default="experiments/results/imitation.json")
     parser.add_argument("--data-root", default="data")
     parser.add_argument("--runs", default="runs/experiments/active")
     parser.add_argument("--out", default="experiments/results/active")
     parser.add_argument("--variants", default=",".join(f"{q}:{b}" for q, b in VARIANTS),
-                        help="comma-separated QUERY:BUDGET pairs (default: all four)")
+                        help="comma-separated QUERY:BUDGET[:ROUNDS] (default: the four above, one round each); "
+                             "ROUNDS rounds of BUDGET each")
     args = parser.parse_args()
-    variants = [(part.split(":")[0], float(part.split(":")[1])) for part in args.variants.split(",")]
+    variants = [parse_variant(part) for part in args.variants.split(",")]
 
     imitation = {(r["task"], r["net"]): r for r in json.loads(Path(args.imitation).read_text())["rows"]}
     out = Path(args.out)
@@ -53,11 +63,12 @@ def main() -> int:
     done = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
     rows = list(done)
 
-    def stored(task: str, query: str, budget: float) -> bool:
+    def stored(task: str, query: str, budget: float, rounds: int = 1) -> bool:
         """A row counts only if it refined the current imitation run (a new one, e.g. after a
         teacher change, makes every row of its task stale)."""
-        return any((r["task"], r["net"], r["query"], r["budget"], r["episodes"], r["init_run_dir"]) ==
-                   (task, args.net, query, budget, args.episodes, imitation[(task, args.net)]["run_dir"]) for r in rows)
+        wanted = (task, args.net, query, budget, rounds, args.episodes, imitation[(task, args.net)]["run_dir"])
+        return any((r["task"], r["net"], r["query"], r["budget"], r.get("active_rounds", 1), r["episodes"],
+                    r["init_run_dir"]) == wanted for r in rows)
 
     for task in args.tasks:
         base = imitation.get((task, args.net))
@@ -71,20 +82,23 @@ def main() -> int:
             rows = [r for r in rows if r["task"] != task or r["net"] != args.net]  # stale rows of the old run
             rows.append({"task": task, "net": args.net, "query": "none", "budget": 0.0, "episodes": args.episodes,
                          "test_error": base["test_error"], "result": result, "run_dir": base["run_dir"],
-                         "init_run_dir": base["run_dir"]})
-        for query, budget in variants:
-            if stored(task, query, budget):
+                         "init_run_dir": base["run_dir"], "command": command_line()})
+        for query, budget, rounds in variants:
+            if stored(task, query, budget, rounds):
                 continue
             config = ActiveConfig(task=task, init_checkpoint=init, data_dir=str(Path(args.data_root) / task),
-                                  budget=budget, query=query, epochs=args.epochs, seed=args.seed, run_root=args.runs)
+                                  budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
+                                  threads=args.threads,
+                                  run_root=args.runs)
             run_dir = train_active(config)
             checkpoint = run_dir / "checkpoints" / "last.pt"
             policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE)
             metrics = (run_dir / "metrics.csv").read_text().splitlines()
-            rows.append({"task": task, "net": args.net, "query": query, "budget": budget, "episodes": args.episodes,
+            rows.append({"task": task, "net": args.net, "query": query, "budget": budget, "active_rounds": rounds,
+                         "episodes": args.episodes,
                          "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
                          "result": policy["results"]["1.0"], "run_dir": str(run_dir), "init_run_dir": base["run_dir"],
-                         "active_metrics": metrics})
+                         "command": command_line(), "active_metrics": metrics})
             write_results(json_path, {"rows": rows})
             record = json.loads(json_path.read_text())
             write_markdown(record, out.with_suffix(".md"))
@@ -98,7 +112,7 @@ def write_markdown(record: dict, path: Path) -> None:
              f"`{record['command']}` — {record['date']}. Evaluation seeds {EVAL_SEED_BASE}+; active rollouts use "
              "training-range seeds 500 000+; β = 90th percentile of the initial policy's entropy on held-out "
              "demonstrations; random querying uses the rate at which that β queries those frames.", "",
-             "| task | net | method | labels (of training set) | test error | success (95 % CI) or disks | rounds |",
+             "| task | net | method | labels (of training set) | test error | success (95 % CI) or disks | evaluation rounds |",
              "|---|---|---|---|---|---|---|"]
     for row in record["rows"]:
         result = row["result"]
@@ -107,10 +121,14 @@ def write_markdown(record: dict, path: Path) -> None:
         else:
             low, high = result["success_rate_ci95"]
             outcome = f"{result['success_rate']:.1%} ({low:.1%}–{high:.1%})"
-        method = "direct imitation" if row["query"] == "none" else row["query"]
-        lines.append(f"| {row['task']} | {row['net']} | {method} | {row['budget']:.0%} | {row['test_error']:.2%} | "
+        rounds = row.get("active_rounds", 1)
+        method = "direct imitation" if row["query"] == "none" else row["query"] + (f", {rounds} rounds" if rounds > 1 else "")
+        lines.append(f"| {row['task']} | {row['net']} | {method} | {rounds * row['budget']:.0%} | {row['test_error']:.2%} | "
                      f"{outcome} | {row['episodes']} |")
-    lines += ["", "Paper (follow the line): 40.7 % by direct imitation, rising with the active-set size (Fig. 14)."]
+    lines += ["", "Paper (follow the line): 40.7 % by direct imitation, rising with the active-set size (Fig. 14).", "",
+              "Each row's command (rows without one were made by the command above):", ""]
+    lines += [f"- {row['task']} / {row['query']} {row['budget']:g} x{row.get('active_rounds', 1)}: `{row['command']}`"
+              for row in record["rows"] if "command" in row]
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -121,10 +139,10 @@ def plot(record: dict, directory: Path, task: str) -> None:
     import matplotlib.pyplot as plt
 
     rows = sorted((r for r in record["rows"] if r["task"] == task and r["query"] in ("none", "entropy")),
-                  key=lambda r: r["budget"])
+                  key=lambda r: r["budget"] * r.get("active_rounds", 1))
     if len(rows) < 2:
         return
-    sizes = [100 * r["budget"] for r in rows]
+    sizes = [100 * r["budget"] * r.get("active_rounds", 1) for r in rows]
     fig, left = plt.subplots(figsize=(5, 3.5))
     left.plot(sizes, [score(r["result"], task) * (1 if task == "eat_all_disks" else 100) for r in rows],
               marker="o", color="tab:blue")

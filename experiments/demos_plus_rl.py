@@ -34,6 +34,7 @@ import numpy as np
 from rl_runs import GRID_IMITATION_DEMOS, Rows, grid_imitation, run_summary, train
 
 from navsuite.eval.evaluate import evaluate
+from navsuite.results import command_line
 from navsuite.seeds import EVAL_SEED_BASE
 
 METHODS = ("dqn", "dqn_init", "dqn_demos", "dqfd", "a3c", "a3c_init", "a3c_demos")
@@ -94,7 +95,10 @@ def write_markdown(record: dict, path: Path) -> None:
             f"{np.mean(last):.2f} |" if last else
             f"| {task} | {method} | – | {len(group)} | {group[0]['eval']['episodes']} | "
             f"{100 * np.mean(rates):.1f} % | {np.mean(scores):.2f} | – |")
-    lines += ["", "Plots: `demos_plus_rl_<task>.png`.", ""]
+    lines += ["", "Plots: `demos_plus_rl_<task>.png`.", "", "Commands that made the rows (the header names the latest):", ""]
+    commands = {(row["task"], row["command"]): None for row in record["rows"] if "command" in row}
+    lines += [f"- {task}: `{command}`" for task, command in commands]
+    lines.append("")
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -173,6 +177,7 @@ def main() -> int:
     if stored is None:
         extra = {"demonstrations": GRID_IMITATION_DEMOS, "samples": args.grid_demo_samples} if on_grid(args.task) else {}
         rows.add({"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes, **extra,
+                  "command": command_line(),
                   "run_dir": str(Path(init).parent.parent), "eval": evaluate_policy(args.task, init, args.episodes)})
         save()
     for method in args.methods:
@@ -183,6 +188,7 @@ def main() -> int:
             run_dir = train(method, task=args.task, steps=args.steps, seed=seed, run_root=args.runs, **extra)
             summary = run_summary(run_dir)
             rows.add({"task": args.task, "method": method, "seed": seed, "steps": args.steps, "episodes": args.episodes,
+                      "command": command_line(),
                       **{k: v for k, v in extra.items() if k != "init_checkpoint"}, **summary,
                       "eval": evaluate_policy(args.task, str(run_dir / "checkpoints" / "last.pt"), args.episodes)})
             save()

@@ -42,7 +42,7 @@ def run_row(task: str, net: str, args: argparse.Namespace) -> dict:
     data = Path(args.data_root) / task
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE)
     train, test = load_split(data / "train"), load_split(data / "test")
-    config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, run_root=args.runs,
+    config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, threads=args.threads, run_root=args.runs,
                       balance_classes=args.balance_classes, action_names=tuple(train.manifest["action_names"]))
     run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions))
     checkpoint = run_dir / "checkpoints" / "last.pt"
@@ -125,6 +125,7 @@ def main() -> int:
     parser.add_argument("--epochs", type=int, default=BCConfig.epochs)
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2, help="torch threads for training (1 when the other core is busy)")
     parser.add_argument("--data-root", default="data")
     parser.add_argument("--runs", default="runs/experiments/imitation")
     parser.add_argument("--out", default="experiments/results/imitation")

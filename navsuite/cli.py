@@ -135,7 +135,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         config = ActiveConfig(
             task=args.task, init_checkpoint=init, data_dir=str(data), budget=args.budget, rounds=args.rounds,
             query=args.query, beta=args.beta, epochs=args.epochs or ActiveConfig.epochs, seed=args.seed,
-            run_root=args.runs, env_kwargs=load_checkpoint(init).get("env_kwargs", {}),
+            threads=args.threads or ActiveConfig.threads, run_root=args.runs,
+            env_kwargs=load_checkpoint(init).get("env_kwargs", {}),
         )
         run_dir = train_active(config, resume=args.resume)
         print(f"{run_dir}: test error {load_checkpoint(run_dir)['metrics']['test_error']:.2%}")
@@ -305,7 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--lr", type=_positive_float, default=BCConfig.lr)
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--threads", type=_positive_int,
-                       help="torch threads (default 2 for bc, 1 for dqn)")
+                       help="torch threads (default 2 for bc and active fine-tuning, 1 for dqn)")
     train.add_argument("--runs", default="runs", help="root of run directories")
     train.add_argument("--resume", help="continue this run directory")
     train.add_argument("--init", help="active: the direct-imitation checkpoint to refine")

@@ -71,6 +71,8 @@ class ActiveConfig:
     lr: float = 2.5e-4
     seed: int = 0
     workers: int = 2
+    threads: int = 2
+    """torch threads of the fine-tuning; use 1 when another process is busy on the other core."""
     run_root: str = "runs"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
@@ -235,7 +237,7 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
                               ACTIVE_SEED_BASE + 10_000 * round_index, meta)
         union = load_splits([data / "train", *(run_dir / f"round_{k}" / "samples" for k in range(1, round_index + 1))])
         bc = BCConfig(task=config.task, net=meta["net"], epochs=config.epochs, lr=config.lr, seed=config.seed,
-                      algo="active", init_checkpoint=checkpoint, env_kwargs=config.env_kwargs,
+                      algo="active", init_checkpoint=checkpoint, env_kwargs=config.env_kwargs, threads=config.threads,
                       balance_classes=meta.get("config", {}).get("balance_classes", False),
                       action_names=tuple(meta["action_names"]))
         train_dir = train_bc(bc, Split.from_arrays(union.frames, union.actions), test_split,
