@@ -88,8 +88,7 @@ def main() -> int:
                 continue
             config = ActiveConfig(task=task, init_checkpoint=init, data_dir=str(Path(args.data_root) / task),
                                   budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
-                                  threads=args.threads,
-                                  run_root=args.runs)
+                                  threads=args.threads, run_root=args.runs)
             run_dir = train_active(config)
             checkpoint = run_dir / "checkpoints" / "last.pt"
             policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE)
