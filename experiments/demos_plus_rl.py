@@ -54,8 +54,10 @@ def on_grid(task: str) -> bool:
     return task.startswith("grid")
 
 
-def method_config(method: str, task: str, init: str, data_root: str, args: argparse.Namespace) -> dict[str, Any]:
-    """The options each method adds to the common ones."""
+def method_config(method: str, task: str, init: str, data_root: str, args: argparse.Namespace,
+                  grid_demo_samples: int = 0) -> dict[str, Any]:
+    """The options each method adds to the common ones (``grid_demo_samples``: the grid imitation's
+    demonstration count, which DQfD's buffer matches)."""
     epoch_steps = max(1, args.steps // 10)
     config: dict[str, Any] = {"epoch_steps": epoch_steps, "test_episodes": 1 if on_grid(task) else args.test_episodes}
     if on_grid(task):
@@ -63,7 +65,7 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
         if not method.startswith("a3c"):
             config["exploration_steps"] = args.steps // 3
         if method == "dqfd":
-            config["demo_transitions"] = args.grid_demo_samples
+            config["demo_transitions"] = grid_demo_samples
     if method in ("dqn_init", "a3c_init"):
         config["init_checkpoint"] = init
     if method == "a3c_demos":
@@ -160,13 +162,13 @@ def main() -> int:
     stored = rows.find(task=args.task, method="imitation", seed=0, steps=0, episodes=args.episodes)
     if on_grid(args.task):
         if stored and (Path(stored["run_dir"]) / "checkpoints" / "last.pt").exists():
-            run_dir, args.grid_demo_samples = Path(stored["run_dir"]), stored["samples"]
+            run_dir, grid_demo_samples = Path(stored["run_dir"]), stored["samples"]
         else:
-            run_dir, args.grid_demo_samples = grid_imitation(args.task, Path(args.data_root) / args.task, 0, args.runs)
+            run_dir, grid_demo_samples = grid_imitation(args.task, Path(args.data_root) / args.task, 0, args.runs)
             stored = None  # a new imitation run gets its own row
         init = str(run_dir / "checkpoints" / "last.pt")
     else:
-        init = imitation_checkpoint(args.task, args.imitation)
+        init, grid_demo_samples = imitation_checkpoint(args.task, args.imitation), 0
 
     def save() -> None:
         record = rows.save(paper=PAPER)
@@ -175,7 +177,7 @@ def main() -> int:
             plot(record, task, out.parent / f"{out.name}_{task}.png")
 
     if stored is None:
-        extra = {"demonstrations": GRID_IMITATION_DEMOS, "samples": args.grid_demo_samples} if on_grid(args.task) else {}
+        extra = {"demonstrations": GRID_IMITATION_DEMOS, "samples": grid_demo_samples} if on_grid(args.task) else {}
         rows.add({"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes, **extra,
                   "command": command_line(),
                   "run_dir": str(Path(init).parent.parent), "eval": evaluate_policy(args.task, init, args.episodes)})
@@ -184,7 +186,7 @@ def main() -> int:
         for seed in args.seeds:
             if rows.find(task=args.task, method=method, seed=seed, steps=args.steps, episodes=args.episodes):
                 continue
-            extra = method_config(method, args.task, init, args.data_root, args)
+            extra = method_config(method, args.task, init, args.data_root, args, grid_demo_samples)
             run_dir = train(method, task=args.task, steps=args.steps, seed=seed, run_root=args.runs, **extra)
             summary = run_summary(run_dir)
             rows.add({"task": args.task, "method": method, "seed": seed, "steps": args.steps, "episodes": args.episodes,
