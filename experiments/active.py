@@ -17,6 +17,7 @@ import argparse
 import json
 from pathlib import Path
 
+from navsuite.data import dataset_dir
 from navsuite.envs.registration import MUJOCO_TASKS
 from navsuite.eval.evaluate import evaluate
 from navsuite.learn.active import ActiveConfig, train_active
@@ -49,6 +50,8 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=2, help="torch threads for training (1 when the other core is busy)")
     parser.add_argument("--imitation", default="experiments/results/imitation.json")
     parser.add_argument("--data-root", default="data")
+    parser.add_argument("--frame-stack", type=int, default=1,
+                        help="refine the imitation row of this frame stack (experiments/imitation.py --frame-stack)")
     parser.add_argument("--runs", default="runs/experiments/active")
     parser.add_argument("--out", default="experiments/results/active")
     parser.add_argument("--variants", default=",".join(f"{q}:{b}" for q, b in VARIANTS),
@@ -57,7 +60,8 @@ def main() -> int:
     args = parser.parse_args()
     variants = [parse_variant(part) for part in args.variants.split(",")]
 
-    imitation = {(r["task"], r["net"]): r for r in json.loads(Path(args.imitation).read_text())["rows"]}
+    imitation = {(r["task"], r["net"]): r for r in json.loads(Path(args.imitation).read_text())["rows"]
+                 if not r.get("balanced") and r.get("frame_stack", 1) == args.frame_stack}
     out = Path(args.out)
     json_path = out.with_suffix(".json")
     done = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
@@ -66,9 +70,10 @@ def main() -> int:
     def stored(task: str, query: str, budget: float, rounds: int = 1) -> bool:
         """A row counts only if it refined the current imitation run (a new one, e.g. after a
         teacher change, makes every row of its task stale)."""
-        wanted = (task, args.net, query, budget, rounds, args.episodes, imitation[(task, args.net)]["run_dir"])
-        return any((r["task"], r["net"], r["query"], r["budget"], r.get("active_rounds", 1), r["episodes"],
-                    r["init_run_dir"]) == wanted for r in rows)
+        wanted = (task, args.net, args.frame_stack, query, budget, rounds, args.episodes,
+                  imitation[(task, args.net)]["run_dir"])
+        return any((r["task"], r["net"], r.get("frame_stack", 1), r["query"], r["budget"], r.get("active_rounds", 1),
+                    r["episodes"], r["init_run_dir"]) == wanted for r in rows)
 
     for task in args.tasks:
         base = imitation.get((task, args.net))
@@ -79,21 +84,24 @@ def main() -> int:
             # The same policy on the same seeds as imitation.py: reuse its evaluation when it has as many rounds.
             result = base["policy"]["1.0"] if base["episodes"] == args.episodes else evaluate(
                 task, init, episodes=args.episodes, seed=EVAL_SEED_BASE)["results"]["1.0"]
-            rows = [r for r in rows if r["task"] != task or r["net"] != args.net]  # stale rows of the old run
-            rows.append({"task": task, "net": args.net, "query": "none", "budget": 0.0, "episodes": args.episodes,
+            # stale rows of the old run
+            rows = [r for r in rows if (r["task"], r["net"], r.get("frame_stack", 1)) != (task, args.net, args.frame_stack)]
+            rows.append({"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": "none", "budget": 0.0, "episodes": args.episodes,
                          "test_error": base["test_error"], "result": result, "run_dir": base["run_dir"],
                          "init_run_dir": base["run_dir"], "command": command_line()})
         for query, budget, rounds in variants:
             if stored(task, query, budget, rounds):
                 continue
-            config = ActiveConfig(task=task, init_checkpoint=init, data_dir=str(Path(args.data_root) / task),
+            config = ActiveConfig(task=task, init_checkpoint=init, data_dir=str(dataset_dir(args.data_root, task, args.frame_stack)),
                                   budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
-                                  threads=args.threads, run_root=args.runs)
+                                  threads=args.threads, run_root=args.runs,
+                                  env_kwargs=load_checkpoint(init).get("env_kwargs", {}))
             run_dir = train_active(config)
             checkpoint = run_dir / "checkpoints" / "last.pt"
             policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE)
             metrics = (run_dir / "metrics.csv").read_text().splitlines()
-            rows.append({"task": task, "net": args.net, "query": query, "budget": budget, "active_rounds": rounds,
+            rows.append({"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": query,
+                         "budget": budget, "active_rounds": rounds,
                          "episodes": args.episodes,
                          "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
                          "result": policy["results"]["1.0"], "run_dir": str(run_dir), "init_run_dir": base["run_dir"],
@@ -122,7 +130,8 @@ def write_markdown(record: dict, path: Path) -> None:
             outcome = f"{result['success_rate']:.1%} ({low:.1%}–{high:.1%})"
         rounds = row.get("active_rounds", 1)
         method = "direct imitation" if row["query"] == "none" else row["query"] + (f", {rounds} rounds" if rounds > 1 else "")
-        lines.append(f"| {row['task']} | {row['net']} | {method} | {rounds * row['budget']:.0%} | {row['test_error']:.2%} | "
+        net = row["net"] + (f", {row['frame_stack']} frames" if row.get("frame_stack", 1) > 1 else "")
+        lines.append(f"| {row['task']} | {net} | {method} | {rounds * row['budget']:.0%} | {row['test_error']:.2%} | "
                      f"{outcome} | {row['episodes']} |")
     lines += ["", "Paper (follow the line): 40.7 % by direct imitation, rising with the active-set size (Fig. 14).", "",
               "Each row's command (rows without one were made by the command above):", ""]

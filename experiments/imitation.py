@@ -19,7 +19,7 @@ import json
 from datetime import datetime, timezone
 from pathlib import Path
 
-from navsuite.data import collect_demos, load_split
+from navsuite.data import collect_demos, dataset_dir, load_split
 from navsuite.envs.registration import MUJOCO_TASKS
 from navsuite.eval.evaluate import evaluate
 from navsuite.learn.imitation import BCConfig, Split, train_bc
@@ -39,11 +39,14 @@ SWEEP = (0.5, 1.0, 1.5, 2.0)
 
 
 def run_row(task: str, net: str, args: argparse.Namespace) -> dict:
-    data = Path(args.data_root) / task
-    collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE)
+    data = dataset_dir(args.data_root, task, args.frame_stack)
+    env_kwargs = {"frame_stack": args.frame_stack} if args.frame_stack > 1 else None
+    collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
+                  test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs)
     train, test = load_split(data / "train"), load_split(data / "test")
     config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, threads=args.threads, run_root=args.runs,
-                      balance_classes=args.balance_classes, action_names=tuple(train.manifest["action_names"]))
+                      balance_classes=args.balance_classes, action_names=tuple(train.manifest["action_names"]),
+                      env_kwargs=train.manifest["env_kwargs"])
     run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions))
     checkpoint = run_dir / "checkpoints" / "last.pt"
     scales = SWEEP if task == "reach_flag" else (1.0,)
@@ -52,7 +55,7 @@ def run_row(task: str, net: str, args: argparse.Namespace) -> dict:
     return {
         "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
-        "seed": args.seed, "balanced": args.balance_classes, "run_dir": str(run_dir),
+        "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack, "run_dir": str(run_dir),
         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
         "policy": policy["results"], "teacher": teacher["results"], "paper": PAPER[task],
     }
@@ -88,7 +91,13 @@ def write_markdown(record: dict, path: Path) -> None:
 
 
 def _net(row: dict) -> str:
-    return f"{row['net']}, balanced loss" if row.get("balanced") else row["net"]
+    label = row["net"] + (f", {row['frame_stack']} frames" if row.get("frame_stack", 1) > 1 else "")
+    return f"{label}, balanced loss" if row.get("balanced") else label
+
+
+def variant(row: dict) -> tuple:
+    """What tells two rows of a task apart; a new row replaces the stored one of the same variant."""
+    return row["task"], row["net"], row.get("balanced", False), row.get("frame_stack", 1)
 
 
 def plot_sweep(record: dict, path: Path) -> None:
@@ -131,21 +140,31 @@ def main() -> int:
     parser.add_argument("--out", default="experiments/results/imitation")
     parser.add_argument("--balance-classes", action="store_true", help="class-balanced cross-entropy (BCConfig)")
     parser.add_argument("--force", action="store_true", help="recompute the chosen rows even if they are stored")
+    parser.add_argument("--frame-stack", type=int, default=1,
+                        help="observations of the last K frames (navsuite.envs.frame_stack); its own rows and dataset")
     args = parser.parse_args()
 
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     json_path = out.with_suffix(".json")
-    rows = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
-    key = ("task", "net", "samples", "epochs", "episodes", "seed", "balanced")
+
+    def stored_rows() -> list[dict]:
+        return json.loads(json_path.read_text())["rows"] if json_path.exists() else []
+
+    key = ("task", "net", "samples", "epochs", "episodes", "seed", "balanced", "frame_stack")
     for task in args.tasks:
         for net in args.nets:
-            wanted = dict(zip(key, (task, net, args.samples, args.epochs, args.episodes, args.seed, args.balance_classes)))
-            if not args.force and any(all(row.get(k, False) == v for k, v in wanted.items()) for row in rows):
+            wanted = dict(zip(key, (task, net, args.samples, args.epochs, args.episodes, args.seed, args.balance_classes,
+                                    args.frame_stack)))
+            defaults = {"balanced": False, "frame_stack": 1}
+            if not args.force and any(all(row.get(k, defaults.get(k)) == v for k, v in wanted.items())
+                                      for row in stored_rows()):
                 continue
-            same = (task, net, args.balance_classes)
-            rows = [r for r in rows if (r["task"], r["net"], r.get("balanced", False)) != same] + [run_row(task, net, args)]
-            rows.sort(key=lambda r: (MUJOCO_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False)))
+            row = run_row(task, net, args)
+            # Read the file again: another run of this script may have added rows meanwhile.
+            rows = [r for r in stored_rows() if variant(r) != variant(row)] + [row]
+            rows.sort(key=lambda r: (MUJOCO_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
+                                     r.get("frame_stack", 1)))
             write_results(json_path, {"rows": rows})
             record = json.loads(json_path.read_text())
             write_markdown(record, out.with_suffix(".md"))

@@ -48,6 +48,8 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         if args.task != "reach_correct_object":
             raise SystemExit("error: --teacher applies to reach_correct_object only")
         kwargs["teacher"] = args.teacher
+    if getattr(args, "frame_stack", 1) > 1:  # 1 is the default env: left out, so older datasets still match
+        kwargs["frame_stack"] = args.frame_stack
     return kwargs
 
 
@@ -223,7 +225,7 @@ def cmd_pipeline(args: argparse.Namespace) -> int:
     config = PipelineConfig(
         task=args.task, samples=args.samples, test_samples=args.test_samples, net=args.net, epochs=args.epochs,
         episodes=args.episodes, seed=args.seed, data_root=args.data_root, run_root=args.runs,
-        active_budget=args.active_budget, active_epochs=args.active_epochs,
+        active_budget=args.active_budget, active_epochs=args.active_epochs, frame_stack=args.frame_stack,
     )
     run_pipeline(config)
     return 0
@@ -290,6 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
     demos.add_argument("--test-seed", type=int, default=TEST_SEED_BASE, help="first test episode seed")
     demos.add_argument("--workers", type=_positive_int, default=2)
     demos.add_argument("--out", help="dataset directory (default data/TASK)")
+    demos.add_argument("--frame-stack", type=_positive_int, default=1,
+                       help="observations of the last K frames (docs/imitation.md); training and evaluation follow the dataset")
     demos.set_defaults(func=cmd_demos)
 
     train = commands.add_parser("train", help="train a policy")
@@ -342,6 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
                           help="active samples / training set; 0 skips active learning")
     pipeline.add_argument("--active-epochs", type=_positive_int, default=PipelineConfig.active_epochs)
     pipeline.add_argument("--seed", type=int, default=0)
+    pipeline.add_argument("--frame-stack", type=_positive_int, default=PipelineConfig.frame_stack,
+                          help="observations of the last K frames (data in DATA_ROOT/TASK-stackK)")
     pipeline.add_argument("--data-root", default="data")
     pipeline.add_argument("--runs", default="runs")
     pipeline.set_defaults(func=cmd_pipeline)

@@ -10,9 +10,8 @@ from __future__ import annotations
 import json
 import logging
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
-from navsuite.data import collect_demos, load_split
+from navsuite.data import collect_demos, dataset_dir, load_split
 from navsuite.eval.evaluate import evaluate
 from navsuite.eval.policies import NetPolicy
 from navsuite.eval.video import record_episode
@@ -39,16 +38,20 @@ class PipelineConfig:
     active_epochs: int = ActiveConfig.epochs
     episodes: int = 200
     """Evaluation rounds (the paper: 1000)."""
+    frame_stack: int = 1
+    """Observations of the last k frames (``navsuite.envs.frame_stack``); its data lives in
+    ``DATA_ROOT/TASK-stackK``, beside the single-frame dataset."""
     seed: int = 0
     data_root: str = "data"
     run_root: str = "runs"
 
 
 def run_pipeline(config: PipelineConfig) -> dict:
-    data = Path(config.data_root) / config.task
+    stacked = config.frame_stack > 1
+    data = dataset_dir(config.data_root, config.task, config.frame_stack)
     collect_demos(
         config.task, data, samples=config.samples, test_samples=config.test_samples,
-        seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE,
+        seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE, env_kwargs={"frame_stack": config.frame_stack} if stacked else None,
     )
     train, test = load_split(data / "train"), load_split(data / "test")
     bc = BCConfig(
@@ -69,7 +72,7 @@ def run_pipeline(config: PipelineConfig) -> dict:
     final = list(agents.values())[-1]
     (final.parent.parent / "eval.json").write_text(json.dumps(reports) + "\n")
     video_path = final.parent.parent / "video.mp4"
-    video = record_episode(config.task, NetPolicy(final), EVAL_SEED_BASE, video_path)
+    video = record_episode(config.task, NetPolicy(final), EVAL_SEED_BASE, video_path, **bc.env_kwargs)
     summary = {
         "config": asdict(config),
         "runs": {name: str(path.parent.parent) for name, path in agents.items()},

@@ -60,6 +60,12 @@ class DatasetError(ValueError):
     names the offending file."""
 
 
+def dataset_dir(root: str | Path, task: str, frame_stack: int = 1) -> Path:
+    """Where a task's demonstrations live by default: ``ROOT/TASK``, and ``ROOT/TASK-stackK`` for
+    observations of K frames, so both datasets can sit side by side."""
+    return Path(root) / (f"{task}-stack{frame_stack}" if frame_stack > 1 else task)
+
+
 def episode_filename(seed: int) -> str:
     """The file of the episode with ``seed`` (zero-padded so names sort in seed order)."""
     return f"episode_{seed:08d}.npz"

@@ -13,6 +13,8 @@ from typing import Any
 
 import gymnasium
 
+from navsuite.envs.frame_stack import stack_frames
+
 
 @dataclass(frozen=True)
 class TaskSpec:
@@ -76,10 +78,17 @@ def task_spec(task: str) -> TaskSpec:
 
 
 def make_env(
-    task: str, *, time_limit_scale: float = 1.0, max_episode_steps: int | None = None, **kwargs: Any
+    task: str,
+    *,
+    time_limit_scale: float = 1.0,
+    max_episode_steps: int | None = None,
+    frame_stack: int = 1,
+    **kwargs: Any,
 ) -> gymnasium.Env:
     """``gymnasium.make`` for a task slug or id. The time limit is the registered one scaled by
-    ``time_limit_scale``, or ``max_episode_steps`` when given.
+    ``time_limit_scale``, or ``max_episode_steps`` when given. ``frame_stack=k`` makes each
+    observation the last ``k`` frames as channels (:mod:`navsuite.envs.frame_stack`); it is an env
+    option like the others, so datasets and checkpoints record it in their ``env_kwargs``.
 
     With ``NAVSUITE_REMOTE=HOST:PORT`` in the environment (what the CLI's ``--remote`` sets), the env
     is a client of ``python -m navsuite serve`` there instead: demonstrations, evaluation and
@@ -90,16 +99,23 @@ def make_env(
     if remote:
         from navsuite.remote.client import make_remote_env
 
-        return make_remote_env(remote, spec.slug, max_episode_steps=steps, **kwargs)
-    return gymnasium.make(spec.env_id, max_episode_steps=steps, **kwargs)
+        # Stacking happens here, on the agent's side: the server sends single frames.
+        return stack_frames(make_remote_env(remote, spec.slug, max_episode_steps=steps, **kwargs), frame_stack)
+    return stack_frames(gymnasium.make(spec.env_id, max_episode_steps=steps, **kwargs), frame_stack)
 
 
 def make_local_env(
-    task: str, *, time_limit_scale: float = 1.0, max_episode_steps: int | None = None, **kwargs: Any
+    task: str,
+    *,
+    time_limit_scale: float = 1.0,
+    max_episode_steps: int | None = None,
+    frame_stack: int = 1,
+    **kwargs: Any,
 ) -> gymnasium.Env:
     """:func:`make_env` in this process, whatever ``NAVSUITE_REMOTE`` says (the server's factory)."""
     spec = task_spec(task)
-    return gymnasium.make(spec.env_id, max_episode_steps=_time_limit(spec, time_limit_scale, max_episode_steps), **kwargs)
+    steps = _time_limit(spec, time_limit_scale, max_episode_steps)
+    return stack_frames(gymnasium.make(spec.env_id, max_episode_steps=steps, **kwargs), frame_stack)
 
 
 def _time_limit(spec: TaskSpec, time_limit_scale: float, max_episode_steps: int | None) -> int:

@@ -129,8 +129,14 @@ def evaluate(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` (``teacher``, ``random`` or a checkpoint) on ``episodes`` seeds from
-    ``seed``. Learned policies must use evaluation seeds, disjoint from every demonstration seed."""
+    ``seed``. Learned policies must use evaluation seeds, disjoint from every demonstration seed.
+    A checkpoint is evaluated in the env it was trained in (its ``env_kwargs``, e.g. a frame stack)
+    unless ``env_kwargs`` says otherwise."""
     spec = task_spec(task)
+    if env_kwargs is None and policy not in ("teacher", "random"):
+        from navsuite.learn.runs import load_checkpoint
+
+        env_kwargs = dict(load_checkpoint(policy).get("env_kwargs", {}))
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if not time_limit_scales or min(time_limit_scales) <= 0:
