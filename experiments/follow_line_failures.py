@@ -1,0 +1,122 @@
+"""Where and how follow-the-line policies fail: for each checkpoint, every evaluation episode's
+outcome (success, off the band, time limit), the stretch of the line where it ended (a leg, or
+within ``CORNER`` metres of a corner) and how often the policy reversed a turn in place (a
+TURN_LEFT right after a TURN_RIGHT, or the other way round: the dithering of a memoryless policy
+that cannot tell a pivot from a heading correction).
+
+    python experiments/follow_line_failures.py --checkpoints NAME=PATH [NAME=PATH ...] --episodes 50
+
+Results: experiments/results/follow_line_failures.{json,md}; rows of other names are kept.
+"""
+from __future__ import annotations
+
+import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
+
+import argparse
+import json
+from collections import Counter
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from navsuite.envs.registration import make_env
+from navsuite.eval.policies import NetPolicy
+from navsuite.results import command_line, write_results
+from navsuite.seeds import EVAL_SEED_BASE
+from navsuite.sim.robot import Action
+
+CORNER = 3.0
+"""Metres of centre line on either side of a corner that count as "at the corner"."""
+STRETCHES = ("leg 1", "corner 1", "leg 2", "corner 2", "leg 3")
+TURNS = {Action.TURN_LEFT.value, Action.TURN_RIGHT.value}
+
+
+def stretch(arc: float, corners: list[float]) -> str:
+    first, second = corners
+    if arc < first - CORNER:
+        return "leg 1"
+    if arc < first + CORNER:
+        return "corner 1"
+    if arc < second - CORNER:
+        return "leg 2"
+    return "corner 2" if arc < second + CORNER else "leg 3"
+
+
+def episode(env, policy: NetPolicy, seed: int) -> dict:
+    observation, info = env.reset(seed=seed)
+    task = env.unwrapped.task
+    actions: list[int] = []
+    while True:
+        action = int(policy.act(observation[None], [info])[0])
+        actions.append(action)
+        observation, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    arc = task.progress(task.robot.pose(env.unwrapped.data))
+    reversals = sum(a != b and a in TURNS and b in TURNS for a, b in zip(actions, actions[1:]))
+    outcome = "success" if info["is_success"] else "off the band" if terminated else "time limit"
+    return {"seed": seed, "outcome": outcome, "where": stretch(arc, task._corners), "steps": len(actions),
+            "turn_reversals": reversals}
+
+
+def summarise(name: str, checkpoint: str, episodes: list[dict]) -> dict:
+    counts = Counter((e["outcome"], e["where"]) for e in episodes if e["outcome"] != "success")
+    return {
+        "name": name, "checkpoint": checkpoint, "episodes": len(episodes),
+        "success_rate": float(np.mean([e["outcome"] == "success" for e in episodes])),
+        "failures": {f"{outcome} at {where}": n for (outcome, where), n in sorted(counts.items())},
+        "mean_turn_reversals": float(np.mean([e["turn_reversals"] for e in episodes])),
+        "per_episode": episodes,
+    }
+
+
+def write_markdown(record: dict, path: Path) -> None:
+    kinds = sorted({kind for row in record["rows"] for kind in row["failures"]})
+    lines = ["# Follow the line: where policies fail", "",
+             f"`python experiments/follow_line_failures.py` (each row's command below). Evaluation seeds "
+             f"{EVAL_SEED_BASE}+; \"corner\" is within {CORNER:g} m of centre line of a corner; a turn reversal is a "
+             "TURN_LEFT right after a TURN_RIGHT or the other way round.", "",
+             "| policy | episodes | success | turn reversals per episode | " + " | ".join(kinds) + " |",
+             "|---|---|---|---|" + "---|" * len(kinds)]
+    for row in record["rows"]:
+        cells = " | ".join(str(row["failures"].get(kind, 0)) for kind in kinds)
+        lines.append(f"| {row['name']} | {row['episodes']} | {row['success_rate']:.0%} | "
+                     f"{row['mean_turn_reversals']:.1f} | {cells} |")
+    lines += ["", "Rows:", ""] + [f"- {row['name']}: `{row['command']}` ({row['date']}), `{row['checkpoint']}`"
+                                  for row in record["rows"]]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoints", nargs="+", required=True, metavar="NAME=PATH")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
+    parser.add_argument("--out", default="experiments/results/follow_line_failures")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    out = Path(args.out)
+    json_path = out.with_suffix(".json")
+    for item in args.checkpoints:
+        name, _, checkpoint = item.partition("=")
+        if not checkpoint:
+            raise SystemExit(f"expected NAME=PATH, got {item!r}")
+        policy = NetPolicy(checkpoint)
+        if policy.meta["task"] != "follow_line":
+            raise SystemExit(f"{checkpoint} was trained on {policy.meta['task']}, not follow_line")
+        env = make_env("follow_line", **policy.meta.get("env_kwargs", {}))
+        row = summarise(name, checkpoint, [episode(env, policy, args.seed + i) for i in range(args.episodes)])
+        row.update(command=command_line(), date=datetime.now(timezone.utc).isoformat(timespec="seconds"))
+        rows = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
+        rows = [r for r in rows if r["name"] != name] + [row]
+        write_results(json_path, {"rows": rows})
+        write_markdown(json.loads(json_path.read_text()), out.with_suffix(".md"))
+        print(f"{name}: {row['success_rate']:.0%} success; failures {row['failures']}; "
+              f"{row['mean_turn_reversals']:.1f} turn reversals per episode", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
