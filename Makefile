@@ -11,6 +11,9 @@ TEST_SAMPLES ?= $(SAMPLES)
 NET ?= fast
 EPOCHS ?= 8
 EPISODES ?= 200
+FRAME_STACK ?= 1
+QUERY ?= entropy
+ROUNDS ?= 1
 SEED ?= 0
 export MUJOCO_GL ?= egl
 
@@ -64,7 +67,8 @@ video: $(STAMP)
 
 train: $(STAMP)
 	$(BIN)/python -m navsuite pipeline --task $(TASK) --samples $(SAMPLES) --test-samples $(TEST_SAMPLES) \
-		--net $(NET) --epochs $(EPOCHS) --episodes $(EPISODES) --seed $(SEED)
+		--net $(NET) --epochs $(EPOCHS) --episodes $(EPISODES) --seed $(SEED) --frame-stack $(FRAME_STACK) \
+		--active-query $(QUERY) --active-rounds $(ROUNDS)
 
 demos: $(STAMP)
 	@for task in $(TASKS); do \

@@ -226,6 +226,7 @@ def cmd_pipeline(args: argparse.Namespace) -> int:
         task=args.task, samples=args.samples, test_samples=args.test_samples, net=args.net, epochs=args.epochs,
         episodes=args.episodes, seed=args.seed, data_root=args.data_root, run_root=args.runs,
         active_budget=args.active_budget, active_epochs=args.active_epochs, frame_stack=args.frame_stack,
+        active_query=args.active_query, active_rounds=args.active_rounds,
     )
     run_pipeline(config)
     return 0
@@ -344,6 +345,8 @@ def build_parser() -> argparse.ArgumentParser:
     pipeline.add_argument("--episodes", type=_positive_int, default=PipelineConfig.episodes)
     pipeline.add_argument("--active-budget", type=float, default=PipelineConfig.active_budget,
                           help="active samples / training set; 0 skips active learning")
+    pipeline.add_argument("--active-query", choices=("entropy", "random", "dagger"), default=PipelineConfig.active_query)
+    pipeline.add_argument("--active-rounds", type=_positive_int, default=PipelineConfig.active_rounds)
     pipeline.add_argument("--active-epochs", type=_positive_int, default=PipelineConfig.active_epochs)
     pipeline.add_argument("--seed", type=int, default=0)
     pipeline.add_argument("--frame-stack", type=_positive_int, default=PipelineConfig.frame_stack,

@@ -35,6 +35,9 @@ class PipelineConfig:
     epochs: int = BCConfig.epochs
     active_budget: float = 0.10
     """Active samples as a fraction of the training set (the paper: 5 % and 10 %); 0 skips it."""
+    active_query: str = "entropy"
+    """``entropy`` (Algorithm 1), ``random`` or ``dagger``."""
+    active_rounds: int = 1
     active_epochs: int = ActiveConfig.epochs
     episodes: int = 200
     """Evaluation rounds (the paper: 1000)."""
@@ -63,9 +66,10 @@ def run_pipeline(config: PipelineConfig) -> dict:
     if config.active_budget > 0:
         active_dir = train_active(ActiveConfig(
             task=config.task, init_checkpoint=str(agents["imitation"]), data_dir=str(data), budget=config.active_budget,
-            epochs=config.active_epochs, seed=config.seed, run_root=config.run_root, env_kwargs=bc.env_kwargs,
+            query=config.active_query, rounds=config.active_rounds, epochs=config.active_epochs, seed=config.seed, run_root=config.run_root, env_kwargs=bc.env_kwargs,
         ))
-        agents[f"active {config.active_budget:.0%}"] = active_dir / "checkpoints" / "last.pt"
+        rounds = f" x{config.active_rounds}" if config.active_rounds > 1 else ""
+        agents[f"{config.active_query} {config.active_budget:.0%}{rounds}"] = active_dir / "checkpoints" / "last.pt"
     reports = {name: evaluate(config.task, str(path), episodes=config.episodes, seed=EVAL_SEED_BASE)
                for name, path in agents.items()}
     reports["teacher"] = evaluate(config.task, "teacher", episodes=config.episodes, seed=EVAL_SEED_BASE)

@@ -91,10 +91,10 @@ def test_pipeline_runs_every_stage(tmp_path, capsys):
             "--data-root", str(tmp_path / "data"), "--runs", str(tmp_path / "runs")]
     assert main(args) == 0
     out = capsys.readouterr().out
-    for row in ("| imitation |", "| active 10% |", "| teacher |"):
+    for row in ("| imitation |", "| entropy 10% |", "| teacher |"):
         assert row in out
     summary = json.loads(next((tmp_path / "runs" / "reach_flag" / "active").glob("*/summary.json")).read_text())
-    assert set(summary["results"]) == {"imitation", "active 10%", "teacher"}
+    assert set(summary["results"]) == {"imitation", "entropy 10%", "teacher"}
     assert (tmp_path / "data" / "reach_flag" / "train" / "manifest.json").is_file()
     assert summary["video"].endswith("video.mp4")
 
