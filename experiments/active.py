@@ -15,13 +15,14 @@ import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is import
 
 import argparse
 import json
+import shutil
 from pathlib import Path
 
 from navsuite.data import dataset_dir
 from navsuite.envs.registration import MUJOCO_TASKS
 from navsuite.eval.evaluate import evaluate
 from navsuite.learn.active import ActiveConfig, train_active
-from navsuite.learn.runs import load_checkpoint
+from navsuite.learn.runs import load_checkpoint, new_run_dir, write_config
 from navsuite.results import command_line, write_results
 from navsuite.seeds import EVAL_SEED_BASE
 
@@ -34,6 +35,17 @@ def parse_variant(text: str) -> tuple[str, float, int]:
     if len(parts) not in (2, 3):
         raise SystemExit(f"variant {text!r}: expected QUERY:BUDGET or QUERY:BUDGET:ROUNDS")
     return parts[0], float(parts[1]), int(parts[2]) if len(parts) == 3 else 1
+
+
+def shorter_run(rows: list[dict], task: str, args: argparse.Namespace, query: str, budget: float, rounds: int,
+                 init_run_dir: str) -> str | None:
+    """The run directory of the longest stored run of the same variant with fewer rounds, if any.
+    Active learning's round k depends only on rounds 1..k-1, so that run is a prefix of this one."""
+    candidates = [r for r in rows if (r["task"], r["net"], r.get("frame_stack", 1), r["query"], r["budget"],
+                                      r["init_run_dir"]) == (task, args.net, args.frame_stack, query, budget, init_run_dir)
+                  and r.get("active_rounds", 1) < rounds and r.get("epochs", ActiveConfig.epochs) == args.epochs and r.get("seed", 0) == args.seed
+                  and Path(r["run_dir"], "config.json").is_file()]
+    return max(candidates, key=lambda r: r.get("active_rounds", 1))["run_dir"] if candidates else None
 
 
 def score(summary: dict, task: str) -> float:
@@ -96,13 +108,20 @@ def main() -> int:
                                   budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
                                   threads=args.threads, run_root=args.runs,
                                   env_kwargs=load_checkpoint(init).get("env_kwargs", {}))
-            run_dir = train_active(config)
+            shorter = shorter_run(rows, task, args, query, budget, rounds, base["run_dir"])
+            if shorter is None:
+                run_dir = train_active(config)
+            else:  # its rounds are this run's first rounds: copy them, then run the rest
+                run_dir = new_run_dir(args.runs, task, "active", args.seed)
+                shutil.copytree(shorter, run_dir, dirs_exist_ok=True, ignore=shutil.ignore_patterns("events.out.tfevents.*"))
+                write_config(run_dir, config)
+                run_dir = train_active(config, resume=run_dir)
             checkpoint = run_dir / "checkpoints" / "last.pt"
             policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE)
             metrics = (run_dir / "metrics.csv").read_text().splitlines()
             rows.append({"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": query,
                          "budget": budget, "active_rounds": rounds,
-                         "episodes": args.episodes,
+                         "episodes": args.episodes, "epochs": args.epochs, "seed": args.seed,
                          "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
                          "result": policy["results"]["1.0"], "run_dir": str(run_dir), "init_run_dir": base["run_dir"],
                          "command": command_line(), "active_metrics": metrics})

@@ -2,7 +2,8 @@
 outcome (success, off the band, time limit), the stretch of the line where it ended (a leg, or
 within ``CORNER`` metres of a corner) and how often the policy reversed a turn in place (a
 TURN_LEFT right after a TURN_RIGHT, or the other way round: the dithering of a memoryless policy
-that cannot tell a pivot from a heading correction).
+that cannot tell a pivot from a heading correction), with success split by the sense of the first
+corner (layouts along the room's x axis turn left first, the others right).
 
     python experiments/follow_line_failures.py --checkpoints NAME=PATH [NAME=PATH ...] --episodes 50
 
@@ -44,9 +45,16 @@ def stretch(arc: float, corners: list[float]) -> str:
     return "corner 2" if arc < second + CORNER else "leg 3"
 
 
+def first_turn(path: np.ndarray) -> str:
+    """``left`` or ``right``: the sense of the first corner (the second turns the other way)."""
+    (ax, ay), (bx, by) = path[1] - path[0], path[2] - path[1]
+    return "left" if ax * by - ay * bx > 0 else "right"
+
+
 def episode(env, policy: NetPolicy, seed: int) -> dict:
     observation, info = env.reset(seed=seed)
     task = env.unwrapped.task
+    turn = first_turn(task.path)
     actions: list[int] = []
     while True:
         action = int(policy.act(observation[None], [info])[0])
@@ -57,8 +65,8 @@ def episode(env, policy: NetPolicy, seed: int) -> dict:
     arc = task.progress(task.robot.pose(env.unwrapped.data))
     reversals = sum(a != b and a in TURNS and b in TURNS for a, b in zip(actions, actions[1:]))
     outcome = "success" if info["is_success"] else "off the band" if terminated else "time limit"
-    return {"seed": seed, "outcome": outcome, "where": stretch(arc, task._corners), "steps": len(actions),
-            "turn_reversals": reversals}
+    return {"seed": seed, "first_turn": turn, "outcome": outcome, "where": stretch(arc, task._corners),
+            "steps": len(actions), "turn_reversals": reversals}
 
 
 def summarise(name: str, checkpoint: str, episodes: list[dict]) -> dict:
@@ -66,6 +74,9 @@ def summarise(name: str, checkpoint: str, episodes: list[dict]) -> dict:
     return {
         "name": name, "checkpoint": checkpoint, "episodes": len(episodes),
         "success_rate": float(np.mean([e["outcome"] == "success" for e in episodes])),
+        "success_by_first_turn": {
+            turn: [sum(e["outcome"] == "success" for e in episodes if e["first_turn"] == turn),
+                   sum(e["first_turn"] == turn for e in episodes)] for turn in ("left", "right")},
         "failures": {f"{outcome} at {where}": n for (outcome, where), n in sorted(counts.items())},
         "mean_turn_reversals": float(np.mean([e["turn_reversals"] for e in episodes])),
         "per_episode": episodes,
@@ -78,11 +89,13 @@ def write_markdown(record: dict, path: Path) -> None:
              f"`python experiments/follow_line_failures.py` (each row's command below). Evaluation seeds "
              f"{EVAL_SEED_BASE}+; \"corner\" is within {CORNER:g} m of centre line of a corner; a turn reversal is a "
              "TURN_LEFT right after a TURN_RIGHT or the other way round.", "",
-             "| policy | episodes | success | turn reversals per episode | " + " | ".join(kinds) + " |",
-             "|---|---|---|---|" + "---|" * len(kinds)]
+             "| policy | episodes | success | first turn left | first turn right | turn reversals per episode | "
+             + " | ".join(kinds) + " |",
+             "|---|---|---|---|---|---|" + "---|" * len(kinds)]
     for row in record["rows"]:
         cells = " | ".join(str(row["failures"].get(kind, 0)) for kind in kinds)
-        lines.append(f"| {row['name']} | {row['episodes']} | {row['success_rate']:.0%} | "
+        by_turn = " | ".join(f"{won}/{of}" for won, of in (row["success_by_first_turn"][t] for t in ("left", "right")))
+        lines.append(f"| {row['name']} | {row['episodes']} | {row['success_rate']:.0%} | {by_turn} | "
                      f"{row['mean_turn_reversals']:.1f} | {cells} |")
     lines += ["", "Rows:", ""] + [f"- {row['name']}: `{row['command']}` ({row['date']}), `{row['checkpoint']}`"
                                   for row in record["rows"]]

@@ -112,3 +112,17 @@ def test_resume_after_an_interrupted_round(demos_and_policy):
     np.testing.assert_array_equal(again.actions, reference.actions)
     np.testing.assert_array_equal(again.frames, reference.frames)
     assert (run / "checkpoints" / "last.pt").is_file()
+
+
+def test_more_rounds_extend_a_finished_run(demos_and_policy):
+    """Resuming with a larger ``rounds`` keeps the finished rounds and logs each round once."""
+    root, data, init = demos_and_policy
+    config = ActiveConfig(task="reach_flag", init_checkpoint=init, data_dir=str(data), budget=0.1, query="dagger",
+                          epochs=1, workers=1, run_root=str(root / "extend"), env_kwargs=SMALL)
+    run = train_active(config)
+    first = load_split(run / "round_1" / "samples")
+    train_active(ActiveConfig(**{**config.__dict__, "rounds": 2}), resume=run)
+    with (run / "metrics.csv").open() as rows:
+        assert [int(row["round"]) for row in csv.DictReader(rows)] == [1, 2]
+    np.testing.assert_array_equal(load_split(run / "round_1" / "samples").actions, first.actions)
+    assert load_split(run / "round_2" / "samples").manifest["complete"]

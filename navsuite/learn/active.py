@@ -24,6 +24,7 @@ output is complete, so ``--resume`` continues an interrupted run.
 """
 from __future__ import annotations
 
+import csv
 import itertools
 import logging
 import multiprocessing as mp
@@ -227,6 +228,8 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
     rate = float(np.mean(entropies > beta))  # what the entropy rule queries on demonstration frames
     metrics = MetricsLog(run_dir, ["round", "step", "query", "beta", "active_samples", "query_rate", "mean_entropy",
                                    "test_error"])
+    with metrics.path.open() as rows:  # rounds a resumed run has already logged
+        logged = {int(row["round"]) for row in csv.DictReader(rows)}
     target = max(1, round(config.budget * len(demos)))
     checkpoint = config.init_checkpoint
     test_split = Split.from_arrays(test.frames, test.actions)
@@ -243,6 +246,8 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
         train_dir = train_bc(bc, Split.from_arrays(union.frames, union.actions), test_split,
                              run_dir=round_dir / "train", progress=True)
         checkpoint = str(train_dir / "checkpoints" / "last.pt")
+        if round_index in logged:
+            continue
         net, _ = policy_from_checkpoint(checkpoint)
         metrics.log(round_index, round=round_index, query=config.query, beta=beta, active_samples=target * round_index,
                     query_rate=stats["queries"] / max(1, stats["steps"]),
