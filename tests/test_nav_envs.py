@@ -71,6 +71,17 @@ def test_same_seed_same_episode(mujoco_task):
     assert first[3] == second[3]  # layout and final pose
 
 
+
+def test_an_episode_does_not_depend_on_the_episodes_before_it(mujoco_task):
+    """Workers reuse one env for many episodes, so seed 7's frames must be the same after another
+    layout has been rendered (follow_line's resized band planes once kept the first shape)."""
+    used = small_env(mujoco_task)
+    rollout(used, seed=3)
+    after, fresh = rollout(used, seed=7), rollout(small_env(mujoco_task), seed=7)
+    np.testing.assert_array_equal(after[0], fresh[0])
+    assert after[3] == fresh[3]
+
+
 def test_layout_differs_across_seeds(mujoco_task):
     env = small_env(mujoco_task)
     layouts = []
