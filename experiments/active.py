@@ -76,16 +76,35 @@ def main() -> int:
                  if not r.get("balanced") and r.get("frame_stack", 1) == args.frame_stack}
     out = Path(args.out)
     json_path = out.with_suffix(".json")
-    done = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
-    rows = list(done)
+
+    def stored_rows() -> list[dict]:
+        """Read at every use: another run of this script (another frame stack, say) may have added rows."""
+        return json.loads(json_path.read_text())["rows"] if json_path.exists() else []
+
+    def identity(row: dict) -> tuple:
+        return (row["task"], row["net"], row.get("frame_stack", 1), row["query"], row["budget"],
+                row.get("active_rounds", 1), row["episodes"])
 
     def stored(task: str, query: str, budget: float, rounds: int = 1) -> bool:
         """A row counts only if it refined the current imitation run (a new one, e.g. after a
         teacher change, makes every row of its task stale)."""
-        wanted = (task, args.net, args.frame_stack, query, budget, rounds, args.episodes,
-                  imitation[(task, args.net)]["run_dir"])
-        return any((r["task"], r["net"], r.get("frame_stack", 1), r["query"], r["budget"], r.get("active_rounds", 1),
-                    r["episodes"], r["init_run_dir"]) == wanted for r in rows)
+        wanted = (task, args.net, args.frame_stack, query, budget, rounds, args.episodes)
+        current = imitation[(task, args.net)]["run_dir"]
+        return any(identity(r) == wanted and r["init_run_dir"] == current for r in stored_rows())
+
+    def save(row: dict) -> None:
+        """Add ``row``, replacing the stored row of the same variant and dropping rows of its task,
+        net and frame stack that refined an older imitation run."""
+        scope = (row["task"], row["net"], row["frame_stack"])
+        kept = [r for r in stored_rows() if identity(r) != identity(row) and not (
+            (r["task"], r["net"], r.get("frame_stack", 1)) == scope and r["init_run_dir"] != row["init_run_dir"])]
+        order = {"none": 0, "entropy": 1, "random": 2, "dagger": 3}
+        rows = sorted(kept + [row], key=lambda r: (MUJOCO_TASKS.index(r["task"]), r.get("frame_stack", 1),
+                                                   r["budget"] * r.get("active_rounds", 1), order[r["query"]]))
+        write_results(json_path, {"rows": rows})
+        record = json.loads(json_path.read_text())
+        write_markdown(record, out.with_suffix(".md"))
+        plot(record, out.parent, row["task"])
 
     for task in args.tasks:
         base = imitation.get((task, args.net))
@@ -96,11 +115,9 @@ def main() -> int:
             # The same policy on the same seeds as imitation.py: reuse its evaluation when it has as many rounds.
             result = base["policy"]["1.0"] if base["episodes"] == args.episodes else evaluate(
                 task, init, episodes=args.episodes, seed=EVAL_SEED_BASE)["results"]["1.0"]
-            # stale rows of the old run
-            rows = [r for r in rows if (r["task"], r["net"], r.get("frame_stack", 1)) != (task, args.net, args.frame_stack)]
-            rows.append({"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": "none", "budget": 0.0, "episodes": args.episodes,
-                         "test_error": base["test_error"], "result": result, "run_dir": base["run_dir"],
-                         "init_run_dir": base["run_dir"], "command": command_line()})
+            save({"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": "none", "budget": 0.0,
+                  "episodes": args.episodes, "test_error": base["test_error"], "result": result,
+                  "run_dir": base["run_dir"], "init_run_dir": base["run_dir"], "command": command_line()})
         for query, budget, rounds in variants:
             if stored(task, query, budget, rounds):
                 continue
@@ -108,7 +125,7 @@ def main() -> int:
                                   budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
                                   threads=args.threads, run_root=args.runs,
                                   env_kwargs=load_checkpoint(init).get("env_kwargs", {}))
-            shorter = shorter_run(rows, task, args, query, budget, rounds, base["run_dir"])
+            shorter = shorter_run(stored_rows(), task, args, query, budget, rounds, base["run_dir"])
             if shorter is None:
                 run_dir = train_active(config)
             else:  # its rounds are this run's first rounds: copy them, then run the rest
@@ -119,16 +136,11 @@ def main() -> int:
             checkpoint = run_dir / "checkpoints" / "last.pt"
             policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE)
             metrics = (run_dir / "metrics.csv").read_text().splitlines()
-            rows.append({"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": query,
-                         "budget": budget, "active_rounds": rounds,
-                         "episodes": args.episodes, "epochs": args.epochs, "seed": args.seed,
-                         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
-                         "result": policy["results"]["1.0"], "run_dir": str(run_dir), "init_run_dir": base["run_dir"],
-                         "command": command_line(), "active_metrics": metrics})
-            write_results(json_path, {"rows": rows})
-            record = json.loads(json_path.read_text())
-            write_markdown(record, out.with_suffix(".md"))
-            plot(record, out.parent, task)
+            save({"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": query, "budget": budget,
+                  "active_rounds": rounds, "episodes": args.episodes, "epochs": args.epochs, "seed": args.seed,
+                  "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
+                  "result": policy["results"]["1.0"], "run_dir": str(run_dir), "init_run_dir": base["run_dir"],
+                  "command": command_line(), "active_metrics": metrics})
     print(out.with_suffix(".md").read_text())
     return 0
 
@@ -160,25 +172,38 @@ def write_markdown(record: dict, path: Path) -> None:
 
 
 def plot(record: dict, directory: Path, task: str) -> None:
+    """Fig. 14 for ``task``: success (or disks) and test error against the labels asked for, one
+    line per query rule and observation (each starts at its direct-imitation row)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = sorted((r for r in record["rows"] if r["task"] == task and r["query"] in ("none", "entropy")),
-                  key=lambda r: r["budget"] * r.get("active_rounds", 1))
-    if len(rows) < 2:
+    rows = [r for r in record["rows"] if r["task"] == task]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.5))
+    for frames in sorted({r.get("frame_stack", 1) for r in rows}):
+        base = [r for r in rows if r["query"] == "none" and r.get("frame_stack", 1) == frames]
+        for query in ("entropy", "random", "dagger"):
+            series = sorted((r for r in rows if r["query"] == query and r.get("frame_stack", 1) == frames),
+                            key=lambda r: r["budget"] * r.get("active_rounds", 1))
+            if not series:
+                continue
+            series = base + series
+            sizes = [100 * r["budget"] * r.get("active_rounds", 1) for r in series]
+            label = f"{query}, {frames} frame{'s' if frames > 1 else ''}"
+            scale = 1 if task == "eat_all_disks" else 100
+            left.plot(sizes, [score(r["result"], task) * scale for r in series], marker="o", label=label)
+            right.plot(sizes, [100 * r["test_error"] for r in series], marker="s", label=label)
+    if not left.lines:
+        plt.close(fig)
         return
-    sizes = [100 * r["budget"] * r.get("active_rounds", 1) for r in rows]
-    fig, left = plt.subplots(figsize=(5, 3.5))
-    left.plot(sizes, [score(r["result"], task) * (1 if task == "eat_all_disks" else 100) for r in rows],
-              marker="o", color="tab:blue")
-    left.set_xlabel("active samples (% of the training set)")
-    left.set_ylabel("disks eaten" if task == "eat_all_disks" else "success rate (%)", color="tab:blue")
-    right = left.twinx()
-    right.plot(sizes, [100 * r["test_error"] for r in rows], marker="s", color="tab:red")
-    right.set_ylabel("test error (%)", color="tab:red")
-    left.set_title(f"{task}: entropy-based active learning")
+    for axis, ylabel in ((left, "disks eaten" if task == "eat_all_disks" else "success rate (%)"),
+                         (right, "test error (%)")):
+        axis.set_xlabel("labels asked for (% of the training set)")
+        axis.set_ylabel(ylabel)
+        axis.grid(alpha=0.3)
+    left.legend(fontsize=8)
+    fig.suptitle(f"{task}: active learning (evaluation rounds: {rows[0]['episodes']})")
     fig.tight_layout()
     fig.savefig(directory / f"active_{task}.png", dpi=120)
     plt.close(fig)
