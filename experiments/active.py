@@ -39,11 +39,13 @@ def parse_variant(text: str) -> tuple[str, float, int]:
 
 def shorter_run(rows: list[dict], task: str, args: argparse.Namespace, query: str, budget: float, rounds: int,
                  init_run_dir: str) -> str | None:
-    """The run directory of the longest stored run of the same variant with fewer rounds, if any.
-    Active learning's round k depends only on rounds 1..k-1, so that run is a prefix of this one."""
+    """The run directory of the longest stored run of the same variant with at most ``rounds``
+    rounds, if any (evaluated on any number of episodes). Active learning's round k depends only
+    on rounds 1..k-1, so that run is a prefix of this one: a copy resumed with ``rounds`` runs only
+    the missing rounds, and none when it has them all (a row with more evaluation rounds)."""
     candidates = [r for r in rows if (r["task"], r["net"], r.get("frame_stack", 1), r["query"], r["budget"],
                                       r["init_run_dir"]) == (task, args.net, args.frame_stack, query, budget, init_run_dir)
-                  and r.get("active_rounds", 1) < rounds and r.get("epochs", ActiveConfig.epochs) == args.epochs and r.get("seed", 0) == args.seed
+                  and r.get("active_rounds", 1) <= rounds and r.get("epochs", ActiveConfig.epochs) == args.epochs and r.get("seed", 0) == args.seed
                   and Path(r["run_dir"], "config.json").is_file()]
     return max(candidates, key=lambda r: r.get("active_rounds", 1))["run_dir"] if candidates else None
 
@@ -128,7 +130,7 @@ def main() -> int:
             shorter = shorter_run(stored_rows(), task, args, query, budget, rounds, base["run_dir"])
             if shorter is None:
                 run_dir = train_active(config)
-            else:  # its rounds are this run's first rounds: copy them, then run the rest
+            else:  # its rounds are this run's first rounds: copy them, then run the rest (if any)
                 run_dir = new_run_dir(args.runs, task, "active", args.seed)
                 shutil.copytree(shorter, run_dir, dirs_exist_ok=True, ignore=shutil.ignore_patterns("events.out.tfevents.*"))
                 write_config(run_dir, config)

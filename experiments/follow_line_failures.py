@@ -87,7 +87,8 @@ def write_markdown(record: dict, path: Path) -> None:
     kinds = sorted({kind for row in record["rows"] for kind in row["failures"]})
     lines = ["# Follow the line: where policies fail", "",
              f"`python experiments/follow_line_failures.py` (each row's command below). Evaluation seeds "
-             f"{EVAL_SEED_BASE}+; \"corner\" is within {CORNER:g} m of centre line of a corner; a turn reversal is a "
+             f"{EVAL_SEED_BASE}+; \"corner\" is within {CORNER:g} m of a corner along the centre line; \"first turn left/right\": "
+             "successes / episodes whose first corner turns that way; a turn reversal is a "
              "TURN_LEFT right after a TURN_RIGHT or the other way round.", "",
              "| policy | episodes | success | first turn left | first turn right | turn reversals per episode | "
              + " | ".join(kinds) + " |",

@@ -17,9 +17,9 @@ so the teacher can label any state a student reaches (active learning, DAgger).
   then drives straight along the chord.
 
 Pure pursuit around the corner (the previous teacher) interleaved single turns with forward steps
-at a rate set by the exact bearing, which a memoryless student cannot read off the image: the
-unweighted student learned never to turn. Here every turn comes in a run of the same label where
-the corner is still in view (5.9 m ahead when the pivot starts; the nearest visible floor is
+at a rate set by the exact bearing, which a memoryless student cannot read off the image; its
+cloned student never turned (measured while the band was still drawn wrongly, see docs/tasks.md).
+Here every turn comes in a run of the same label where the corner is still in view (5.9 m ahead when the pivot starts; the nearest visible floor is
 2.35 m = 1.5 m / tan 32.5°).
 """
 from __future__ import annotations
