@@ -1,10 +1,9 @@
 """A short memory for memoryless policies: the observation is the last ``k`` frames, oldest first,
 as channels of one ``(H, W, k·C)`` image.
 
-Why: on follow the line a single frame does not say whether the robot has just turned. Turning
-toward the next leg makes the end of the band look farther away, so a one-frame student that began
-a pivot reads the next frame as "on the leg, yawed off it" and turns back: it dithers left/right
-in place (the paper's future work asks for memory for this reason). Two frames show the motion.
+Why: one frame does not show motion (whether the robot has just turned, say), and the paper's
+future work asks for memory. It is not a free gain: on follow the line two frames did worse than
+one by direct imitation (docs/imitation.md).
 
 Gymnasium's ``FrameStackObservation`` does the stacking (it repeats the reset frame before the
 episode starts); this module only moves its stack axis into the channels, so the networks, the
