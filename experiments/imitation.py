@@ -20,6 +20,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from navsuite.data import collect_demos, dataset_dir, load_split
+from navsuite.envs.frame_stack import frame_stack_kwargs
 from navsuite.envs.registration import MUJOCO_TASKS
 from navsuite.eval.evaluate import evaluate
 from navsuite.learn.imitation import BCConfig, Split, train_bc
@@ -40,9 +41,8 @@ SWEEP = (0.5, 1.0, 1.5, 2.0)
 
 def run_row(task: str, net: str, args: argparse.Namespace) -> dict:
     data = dataset_dir(args.data_root, task, args.frame_stack)
-    env_kwargs = {"frame_stack": args.frame_stack} if args.frame_stack > 1 else None
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
-                  test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs)
+                  test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(args.frame_stack))
     train, test = load_split(data / "train"), load_split(data / "test")
     config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, threads=args.threads, run_root=args.runs,
                       balance_classes=args.balance_classes, action_names=tuple(train.manifest["action_names"]),

@@ -43,14 +43,14 @@ def _positive_float(value: str) -> float:
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    from navsuite.envs.frame_stack import frame_stack_kwargs
+
     kwargs: dict[str, Any] = {}
     if getattr(args, "teacher", None) is not None:
         if args.task != "reach_correct_object":
             raise SystemExit("error: --teacher applies to reach_correct_object only")
         kwargs["teacher"] = args.teacher
-    if getattr(args, "frame_stack", 1) > 1:  # 1 is the default env: left out, so older datasets still match
-        kwargs["frame_stack"] = args.frame_stack
-    return kwargs
+    return {**kwargs, **frame_stack_kwargs(getattr(args, "frame_stack", 1))}
 
 
 def cmd_teacher(args: argparse.Namespace) -> int:

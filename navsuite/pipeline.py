@@ -12,6 +12,7 @@ import logging
 from dataclasses import asdict, dataclass
 
 from navsuite.data import collect_demos, dataset_dir, load_split
+from navsuite.envs.frame_stack import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
 from navsuite.eval.policies import NetPolicy
 from navsuite.eval.video import record_episode
@@ -50,11 +51,10 @@ class PipelineConfig:
 
 
 def run_pipeline(config: PipelineConfig) -> dict:
-    stacked = config.frame_stack > 1
     data = dataset_dir(config.data_root, config.task, config.frame_stack)
     collect_demos(
         config.task, data, samples=config.samples, test_samples=config.test_samples,
-        seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE, env_kwargs={"frame_stack": config.frame_stack} if stacked else None,
+        seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(config.frame_stack),
     )
     train, test = load_split(data / "train"), load_split(data / "test")
     bc = BCConfig(

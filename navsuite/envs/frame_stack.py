@@ -37,6 +37,12 @@ def stack_frames(env: gymnasium.Env, frames: int) -> gymnasium.Env:
     return TransformObservation(stacked, _channels_last, stacked_space)
 
 
+def frame_stack_kwargs(frames: int) -> dict[str, int]:
+    """The env kwargs that ask for ``frames``-frame observations. One frame is the default env and
+    is left out, so single-frame datasets keep the ``env_kwargs`` they were collected with."""
+    return {"frame_stack": frames} if frames > 1 else {}
+
+
 def _channels_last(stack: np.ndarray) -> np.ndarray:
     """(k, H, W, C) -> (H, W, k·C), oldest frame first."""
     frames, height, width, channels = stack.shape
