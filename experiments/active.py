@@ -85,12 +85,12 @@ def main() -> int:
 
     def identity(row: dict) -> tuple:
         return (row["task"], row["net"], row.get("frame_stack", 1), row["query"], row["budget"],
-                row.get("active_rounds", 1), row["episodes"])
+                row.get("active_rounds", 1), row["episodes"], row.get("seed", 0) if row["query"] != "none" else 0)
 
     def stored(task: str, query: str, budget: float, rounds: int = 1) -> bool:
         """A row counts only if it refined the current imitation run (a new one, e.g. after a
         teacher change, makes every row of its task stale)."""
-        wanted = (task, args.net, args.frame_stack, query, budget, rounds, args.episodes)
+        wanted = (task, args.net, args.frame_stack, query, budget, rounds, args.episodes, args.seed if query != "none" else 0)
         current = imitation[(task, args.net)]["run_dir"]
         return any(identity(r) == wanted and r["init_run_dir"] == current for r in stored_rows())
 
@@ -102,7 +102,8 @@ def main() -> int:
             (r["task"], r["net"], r.get("frame_stack", 1)) == scope and r["init_run_dir"] != row["init_run_dir"])]
         order = {"none": 0, "entropy": 1, "random": 2, "dagger": 3}
         rows = sorted(kept + [row], key=lambda r: (MUJOCO_TASKS.index(r["task"]), r.get("frame_stack", 1),
-                                                   r["budget"] * r.get("active_rounds", 1), order[r["query"]]))
+                                                   r["budget"] * r.get("active_rounds", 1), order[r["query"]],
+                                                   r["episodes"], r.get("seed", 0)))
         write_results(json_path, {"rows": rows})
         record = json.loads(json_path.read_text())
         write_markdown(record, out.with_suffix(".md"))
@@ -143,6 +144,11 @@ def main() -> int:
                   "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
                   "result": policy["results"]["1.0"], "run_dir": str(run_dir), "init_run_dir": base["run_dir"],
                   "command": command_line(), "active_metrics": metrics})
+    # Redraw from the stored rows, so a run with nothing left to do still refreshes the files.
+    record = json.loads(json_path.read_text())
+    write_markdown(record, out.with_suffix(".md"))
+    for task in args.tasks:
+        plot(record, out.parent, task)
     print(out.with_suffix(".md").read_text())
     return 0
 
@@ -152,8 +158,8 @@ def write_markdown(record: dict, path: Path) -> None:
              f"`{record['command']}` — {record['date']}. Evaluation seeds {EVAL_SEED_BASE}+; active rollouts use "
              "training-range seeds 500 000+; β = 90th percentile of the initial policy's entropy on held-out "
              "demonstrations; random querying uses the rate at which that β queries those frames.", "",
-             "| task | net | method | labels (of training set) | test error | success (95 % CI) or disks | evaluation rounds |",
-             "|---|---|---|---|---|---|---|"]
+             "| task | net | method | labels (of training set) | seed | test error | success (95 % CI) or disks | evaluation rounds |",
+             "|---|---|---|---|---|---|---|---|"]
     for row in record["rows"]:
         result = row["result"]
         if row["task"] == "eat_all_disks":
@@ -162,10 +168,11 @@ def write_markdown(record: dict, path: Path) -> None:
             low, high = result["success_rate_ci95"]
             outcome = f"{result['success_rate']:.1%} ({low:.1%}–{high:.1%})"
         rounds = row.get("active_rounds", 1)
-        method = "direct imitation" if row["query"] == "none" else row["query"] + (f", {rounds} rounds" if rounds > 1 else "")
+        method = method_label(row)
         net = row["net"] + (f", {row['frame_stack']} frames" if row.get("frame_stack", 1) > 1 else "")
-        lines.append(f"| {row['task']} | {net} | {method} | {rounds * row['budget']:.0%} | {row['test_error']:.2%} | "
-                     f"{outcome} | {row['episodes']} |")
+        lines.append(f"| {row['task']} | {net} | {method} | {rounds * row['budget']:.0%} | {row.get('seed', 0)} | "
+                     f"{row['test_error']:.2%} | {outcome} | {row['episodes']} |")
+    lines += seed_summary(record["rows"])
     lines += ["", "Paper (follow the line): 40.7 % by direct imitation, rising with the active-set size (Fig. 14).", "",
               "Each row's command (rows without one were made by the command above):", ""]
     lines += [f"- {row['task']} / {row['query']} {row['budget']:g} x{row.get('active_rounds', 1)}: `{row['command']}`"
@@ -173,29 +180,74 @@ def write_markdown(record: dict, path: Path) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+def method_label(row: dict) -> str:
+    rounds = row.get("active_rounds", 1)
+    return "direct imitation" if row["query"] == "none" else row["query"] + (f", {rounds} rounds" if rounds > 1 else "")
+
+
+def seed_groups(rows: list[dict]) -> dict[tuple, list[dict]]:
+    """Rows that differ only in the active-learning seed (its rollouts and fine-tuning batches)."""
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        if row["query"] != "none":
+            key = (row["task"], row["net"], row.get("frame_stack", 1), row["query"], row["budget"],
+                   row.get("active_rounds", 1), row["episodes"])
+            groups.setdefault(key, []).append(row)
+    return groups
+
+
+def seed_summary(rows: list[dict]) -> list[str]:
+    """Mean and range over seeds for every variant run with more than one: one seed's row can be
+    several points off another's, more than a 1000-round interval suggests."""
+    groups = {key: group for key, group in seed_groups(rows).items() if len(group) > 1}
+    if not groups:
+        return []
+    lines = ["", "Over active-learning seeds (same direct-imitation policy; seeds change the rollouts and the "
+             "fine-tuning batches):", "", "| task | method | labels | evaluation rounds | seeds | mean | min – max |",
+             "|---|---|---|---|---|---|---|"]
+    for (task, *_), group in groups.items():
+        scores = [score(r["result"], task) for r in group]
+        fmt = (lambda v: f"{v:.0f} disks") if task == "eat_all_disks" else (lambda v: f"{v:.1%}")
+        row = group[0]
+        lines.append(f"| {task} | {method_label(row)} | {row.get('active_rounds', 1) * row['budget']:.0%} | "
+                     f"{row['episodes']} | {', '.join(str(r.get('seed', 0)) for r in group)} | "
+                     f"{fmt(sum(scores) / len(scores))} | {fmt(min(scores))} – {fmt(max(scores))} |")
+    return lines
+
+
 def plot(record: dict, directory: Path, task: str) -> None:
     """Fig. 14 for ``task``: success (or disks) and test error against the labels asked for, one
-    line per query rule and observation (each starts at its direct-imitation row)."""
+    line per query rule and observation (each starts at its direct-imitation row). It draws the
+    rows with the most evaluation rounds; a variant run with several seeds is drawn at its mean,
+    with its range as an error bar."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     rows = [r for r in record["rows"] if r["task"] == task]
+    if not rows:
+        return
+    rounds = max(r["episodes"] for r in rows)
+    rows = [r for r in rows if r["episodes"] == rounds]
+    scale = 1 if task == "eat_all_disks" else 100
     fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.5))
     for frames in sorted({r.get("frame_stack", 1) for r in rows}):
-        base = [r for r in rows if r["query"] == "none" and r.get("frame_stack", 1) == frames]
+        base = [[r] for r in rows if r["query"] == "none" and r.get("frame_stack", 1) == frames]
         for query in ("entropy", "random", "dagger"):
-            series = sorted((r for r in rows if r["query"] == query and r.get("frame_stack", 1) == frames),
-                            key=lambda r: r["budget"] * r.get("active_rounds", 1))
-            if not series:
+            groups = sorted((group for (_, _, stack, rule, *_), group in seed_groups(rows).items()
+                             if rule == query and stack == frames),
+                            key=lambda group: group[0]["budget"] * group[0].get("active_rounds", 1))
+            if not groups:
                 continue
-            series = base + series
-            sizes = [100 * r["budget"] * r.get("active_rounds", 1) for r in series]
+            groups = base + groups
+            sizes = [100 * group[0]["budget"] * group[0].get("active_rounds", 1) for group in groups]
             label = f"{query}, {frames} frame{'s' if frames > 1 else ''}"
-            scale = 1 if task == "eat_all_disks" else 100
-            left.plot(sizes, [score(r["result"], task) * scale for r in series], marker="o", label=label)
-            right.plot(sizes, [100 * r["test_error"] for r in series], marker="s", label=label)
+            for axis, values in ((left, [[score(r["result"], task) * scale for r in group] for group in groups]),
+                                 (right, [[100 * r["test_error"] for r in group] for group in groups])):
+                means = [sum(v) / len(v) for v in values]
+                spread = [[m - min(v) for m, v in zip(means, values)], [max(v) - m for m, v in zip(means, values)]]
+                axis.errorbar(sizes, means, yerr=spread, marker="o" if axis is left else "s", capsize=3, label=label)
     if not left.lines:
         plt.close(fig)
         return
@@ -205,7 +257,7 @@ def plot(record: dict, directory: Path, task: str) -> None:
         axis.set_ylabel(ylabel)
         axis.grid(alpha=0.3)
     left.legend(fontsize=8)
-    fig.suptitle(f"{task}: active learning (evaluation rounds: {rows[0]['episodes']})")
+    fig.suptitle(f"{task}: active learning (evaluation rounds: {rounds}; bars: range over seeds)")
     fig.tight_layout()
     fig.savefig(directory / f"active_{task}.png", dpi=120)
     plt.close(fig)

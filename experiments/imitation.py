@@ -8,7 +8,9 @@ on the same seeds as the reference row, and for reach_flag the time-limit sweep 
     python experiments/imitation.py --tasks reach_flag --nets fast --episodes 200
 
 Results: experiments/results/imitation.{json,md} and imitation_time_limits.png. Rows already in
-the JSON (same task, net, samples, epochs, episodes) are kept, so an interrupted run resumes.
+the JSON (same task, net, samples, epochs, episodes) are kept, so an interrupted run resumes; the
+teacher's reference results are reused from a stored row of the same task and rounds (``--force``
+runs everything again).
 """
 from __future__ import annotations
 
@@ -39,7 +41,23 @@ PAPER = {
 SWEEP = (0.5, 1.0, 1.5, 2.0)
 
 
-def run_row(task: str, net: str, args: argparse.Namespace) -> dict:
+def stored_teacher(task: str, args: argparse.Namespace, scales: tuple[float, ...], rows: list[dict]) -> dict | None:
+    """The teacher's results from a stored row on the same evaluation episodes, unless ``--force``.
+
+    The teacher reads the privileged state, never the frames, and is deterministic, so its results
+    depend on the task, the evaluation seeds and the time limits only: a new network's row need not
+    run it again (on eat_all_disks that is 500 000 steps).
+    """
+    if args.force:
+        return None
+    wanted = {str(scale) for scale in scales}
+    for row in rows:
+        if row["task"] == task and row["episodes"] == args.episodes and set(row["teacher"]) == wanted:
+            return row["teacher"]
+    return None
+
+
+def run_row(task: str, net: str, args: argparse.Namespace, rows: list[dict]) -> dict:
     data = dataset_dir(args.data_root, task, args.frame_stack)
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
                   test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(args.frame_stack))
@@ -51,13 +69,14 @@ def run_row(task: str, net: str, args: argparse.Namespace) -> dict:
     checkpoint = run_dir / "checkpoints" / "last.pt"
     scales = SWEEP if task == "reach_flag" else (1.0,)
     policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)
-    teacher = evaluate(task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)
+    teacher = stored_teacher(task, args, scales, rows) or evaluate(
+        task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)["results"]
     return {
         "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
         "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack, "run_dir": str(run_dir),
         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
-        "policy": policy["results"], "teacher": teacher["results"], "paper": PAPER[task],
+        "policy": policy["results"], "teacher": teacher, "paper": PAPER[task],
     }
 
 
@@ -160,7 +179,7 @@ def main() -> int:
             if not args.force and any(all(row.get(k, defaults.get(k)) == v for k, v in wanted.items())
                                       for row in stored_rows()):
                 continue
-            row = run_row(task, net, args)
+            row = run_row(task, net, args, stored_rows())
             # Read the file again: another run of this script may have added rows meanwhile.
             rows = [r for r in stored_rows() if variant(r) != variant(row)] + [row]
             rows.sort(key=lambda r: (MUJOCO_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
