@@ -210,7 +210,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     for scale, summary in report["results"].items():
         low, high = summary["success_rate_ci95"]
         line = (f"time limit x{scale} ({summary['time_limit']} steps): success {summary['success_rate']:.1%} "
-                f"(95% CI {low:.1%}-{high:.1%}), mean score {summary['mean_score']:.2f}, mean steps {summary['mean_steps']:.1f}")
+                f"(95% CI {low:.1%}-{high:.1%}), failure {summary['failure_rate']:.1%}, mean score {summary['mean_score']:.2f}, "
+                f"mean steps {summary['mean_steps']:.1f}")
         if "disks_eaten_total" in summary:
             line += f", disks {summary['disks_eaten_total']} ({summary['disks_eaten_per_episode']:.2f} per round)"
         print(line)

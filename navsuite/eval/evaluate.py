@@ -51,6 +51,9 @@ def _summary_at(traces: Sequence[EpisodeTrace], limit: int, counts_disks: bool) 
         "episodes": len(traces),
         "success_rate": successes / len(traces),
         "success_rate_ci95": list(wilson_interval(successes, len(traces))),
+        # Ended by the task's failure event (the wrong object on reach_correct_object) within the
+        # limit; the rest of the unsuccessful episodes ran out of time.
+        "failure_rate": sum(t.end == "failure" and t.steps <= limit for t in traces) / len(traces),
         "mean_score": float(np.mean([sum(r for s, r in t.rewards if s <= limit) for t in traces])),
         "mean_steps": float(np.mean([min(t.steps, limit) for t in traces])),
         "max_steps": int(max(min(t.steps, limit) for t in traces)),
