@@ -175,7 +175,8 @@ def write_markdown(record: dict, path: Path) -> None:
     lines += seed_summary(record["rows"])
     lines += ["", "Paper (follow the line): 40.7 % by direct imitation, rising with the active-set size (Fig. 14).", "",
               "Each row's command (rows without one were made by the command above):", ""]
-    lines += [f"- {row['task']} / {row['query']} {row['budget']:g} x{row.get('active_rounds', 1)}: `{row['command']}`"
+    lines += [f"- {row['task']} / {method_label(row)} {row['budget'] * row.get('active_rounds', 1):.0%}, seed "
+              f"{row.get('seed', 0)}, {row['episodes']} rounds: `{row['command']}`"
               for row in record["rows"] if "command" in row]
     path.write_text("\n".join(lines) + "\n")
 
