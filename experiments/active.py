@@ -84,8 +84,7 @@ def main() -> int:
         return json.loads(json_path.read_text())["rows"] if json_path.exists() else []
 
     def identity(row: dict) -> tuple:
-        return (row["task"], row["net"], row.get("frame_stack", 1), row["query"], row["budget"],
-                row.get("active_rounds", 1), row["episodes"], row.get("seed", 0) if row["query"] != "none" else 0)
+        return variant_key(row) + (row.get("seed", 0) if row["query"] != "none" else 0,)
 
     def stored(task: str, query: str, budget: float, rounds: int = 1) -> bool:
         """A row counts only if it refined the current imitation run (a new one, e.g. after a
@@ -186,14 +185,18 @@ def method_label(row: dict) -> str:
     return "direct imitation" if row["query"] == "none" else row["query"] + (f", {rounds} rounds" if rounds > 1 else "")
 
 
+def variant_key(row: dict) -> tuple:
+    """What makes a row's variant, evaluated on its number of rounds: everything but the seed."""
+    return (row["task"], row["net"], row.get("frame_stack", 1), row["query"], row["budget"],
+            row.get("active_rounds", 1), row["episodes"])
+
+
 def seed_groups(rows: list[dict]) -> dict[tuple, list[dict]]:
     """Rows that differ only in the active-learning seed (its rollouts and fine-tuning batches)."""
     groups: dict[tuple, list[dict]] = {}
     for row in rows:
         if row["query"] != "none":
-            key = (row["task"], row["net"], row.get("frame_stack", 1), row["query"], row["budget"],
-                   row.get("active_rounds", 1), row["episodes"])
-            groups.setdefault(key, []).append(row)
+            groups.setdefault(variant_key(row), []).append(row)
     return groups
 
 

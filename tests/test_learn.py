@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from navsuite.data import collect_demos, load_split
-from navsuite.eval.evaluate import EpisodeTrace, _summary_at, evaluate
+from navsuite.eval.evaluate import EpisodeTrace, summary_at, evaluate
 from navsuite.learn.imitation import BCConfig, Split, class_weights, classification_error, train_bc
 from navsuite.learn.nets import PolicyNet, entropy_bits
 from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
@@ -123,9 +123,9 @@ def test_time_limit_sweep_matches_separate_runs():
 def test_summary_separates_failures_from_time_outs():
     traces = [EpisodeTrace(seed=0, steps=5, end="success"), EpisodeTrace(seed=1, steps=10, end="failure"),
               EpisodeTrace(seed=2, steps=20, end="truncated"), EpisodeTrace(seed=3, steps=12, end="success")]
-    late = _summary_at(traces, limit=20, counts_disks=False)
+    late = summary_at(traces, limit=20, counts_disks=False)
     assert (late["success_rate"], late["failure_rate"]) == (0.5, 0.25)
-    early = _summary_at(traces, limit=8, counts_disks=False)  # the failure at step 10 has not happened yet
+    early = summary_at(traces, limit=8, counts_disks=False)  # the failure at step 10 has not happened yet
     assert (early["success_rate"], early["failure_rate"]) == (0.25, 0.0)
 
 

@@ -43,7 +43,8 @@ class EpisodeTrace:
     """Steps at which a disk was eaten."""
 
 
-def _summary_at(traces: Sequence[EpisodeTrace], limit: int, counts_disks: bool) -> dict[str, Any]:
+def summary_at(traces: Sequence[EpisodeTrace], limit: int, counts_disks: bool) -> dict[str, Any]:
+    """The report of ``traces`` cut at ``limit`` steps (one entry of a time-limit sweep)."""
     success = [t.end == "success" and t.steps <= limit for t in traces]
     successes = int(sum(success))
     summary = {
@@ -168,7 +169,7 @@ def evaluate(
         "episodes": episodes,
         "env_kwargs": env_kwargs or {},
         "results": {
-            str(scale): _summary_at(traces, limit, spec.slug == "eat_all_disks") for scale, limit in limits.items()
+            str(scale): summary_at(traces, limit, spec.slug == "eat_all_disks") for scale, limit in limits.items()
         },
         "traces": [asdict(t) for t in traces],
     }
