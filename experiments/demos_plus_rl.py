@@ -87,7 +87,7 @@ def write_markdown(record: dict, path: Path) -> None:
              f"Paper: {PAPER}.", "",
              "| task | method | env steps | seeds | eval episodes | success (mean, per seed) | mean score | last test return |",
              "|---|---|---|---|---|---|---|---|"]
-    for (task, method), group in _groups(record["rows"]).items():
+    for (task, _, method), group in _groups(record["rows"]).items():
         rates = [r["eval"]["success_rate"] for r in group]
         scores = [r["eval"]["mean_score"] for r in group]
         last = [r["curve"][-1]["test_return"] for r in group if r.get("curve")]
@@ -104,41 +104,51 @@ def write_markdown(record: dict, path: Path) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-def _groups(rows: list[dict]) -> dict[tuple[str, str], list[dict]]:
-    groups: dict[tuple[str, str], list[dict]] = {}
+def _groups(rows: list[dict]) -> dict[tuple[str, int, str], list[dict]]:
+    """Rows by (task, step budget, method): runs at different budgets are different experiments.
+    Sorted by task, budget (imitation's 0 first), then method in ``METHODS`` order."""
+    groups: dict[tuple[str, int, str], list[dict]] = {}
     for row in rows:
-        groups.setdefault((row["task"], row["method"]), []).append(row)
-    return dict(sorted(groups.items(), key=lambda item: (item[0][0], ("imitation", *METHODS).index(item[0][1]))))
+        groups.setdefault((row["task"], row["steps"], row["method"]), []).append(row)
+    order = ("imitation", *METHODS)
+    return dict(sorted(groups.items(), key=lambda item: (item[0][0], item[0][1], order.index(item[0][2]))))
 
 
 def plot(record: dict, task: str, path: Path) -> None:
+    """One row of panels (test return, test success against env steps) per step budget."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for (row_task, method), group in _groups(record["rows"]).items():
-        if row_task != task or method == "imitation":
-            continue
-        curves = [r["curve"] for r in group if r.get("curve")]
-        length = min(len(c) for c in curves)
-        steps = [p["step"] for p in curves[0][:length]]
-        for ax, field in zip(axes, ("test_return", "test_success")):
-            values = np.array([[p[field] for p in c[:length]] for c in curves])
-            line, = ax.plot(steps, values.mean(axis=0), label=method, linestyle="-" if method.startswith("dqn") or method == "dqfd" else "--")
-            ax.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.15)
-    imitation = [r for r in record["rows"] if r["task"] == task and r["method"] == "imitation"]
-    if imitation:
-        axes[1].axhline(imitation[0]["eval"]["success_rate"], color="black", linestyle=":", label="direct imitation (eval)")
-    for ax, label in zip(axes, ("test return (mean over test episodes)", "test success rate")):
-        ax.set_xlabel("env steps")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=7)
+    groups = {key: group for key, group in _groups(record["rows"]).items() if key[0] == task}
+    budgets = sorted({steps for (_, steps, method) in groups if method != "imitation"})
+    imitation = next((group[0] for (_, _, method), group in groups.items() if method == "imitation"), None)
+    fig, axes = plt.subplots(len(budgets), 2, figsize=(10, 3.6 * len(budgets)), squeeze=False)
+    for panels, budget in zip(axes, budgets):
+        for (_, steps, method), group in groups.items():
+            curves = [r["curve"] for r in group if r.get("curve")]
+            if steps != budget or not curves:
+                continue
+            length = min(len(c) for c in curves)
+            x = [p["step"] for p in curves[0][:length]]
+            for ax, field in zip(panels, ("test_return", "test_success")):
+                values = np.array([[p[field] for p in c[:length]] for c in curves])
+                line, = ax.plot(x, values.mean(axis=0), label=f"{method} ({len(curves)} seeds)",
+                                linestyle="-" if method.startswith("dqn") or method == "dqfd" else "--")
+                ax.fill_between(x, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.15)
+        if imitation:
+            panels[1].axhline(imitation["eval"]["success_rate"], color="black", linestyle=":", label="direct imitation (eval)")
+        for ax, label in zip(panels, ("test return (mean over test episodes)", "test success rate")):
+            ax.set_xlabel("env steps")
+            ax.set_ylabel(label)
+            ax.set_title(f"budget {budget} env steps", fontsize=9)
+            ax.grid(alpha=0.3)
+        panels[1].legend(fontsize=7)
     fig.suptitle(f"{task}: demonstrations plus experience (mean and range over seeds)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def main() -> int:

@@ -3,6 +3,7 @@ a run logged, and the rows kept in a results JSON so an interrupted experiment r
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
 from pathlib import Path
 from typing import Any
@@ -69,12 +70,26 @@ def run_summary(run_dir: Path) -> dict[str, Any]:
 
 
 class Rows:
-    """Rows of a results JSON keyed by some of their fields; a stored row is not recomputed."""
+    """Rows of a results JSON keyed by some of their fields; a stored row is not recomputed.
+
+    Several experiment processes may share one file (DQN runs use one core each, so two run side
+    by side on 2 cores): :meth:`save` re-reads the file under a lock and applies only the rows this
+    process added, so neither process drops the other's rows."""
 
     def __init__(self, path: Path, key: tuple[str, ...]) -> None:
-        self.path = path
+        self.path = Path(path)
         self.key = key
-        self.rows: list[dict[str, Any]] = json.loads(path.read_text())["rows"] if path.exists() else []
+        self.rows: list[dict[str, Any]] = self._read()
+        self._added: list[dict[str, Any]] = []
+
+    def _read(self) -> list[dict[str, Any]]:
+        return json.loads(self.path.read_text())["rows"] if self.path.exists() else []
+
+    def _same(self, a: dict[str, Any], b: dict[str, Any]) -> bool:
+        return all(a.get(k) == b.get(k) for k in self.key)
+
+    def _merge(self, rows: list[dict[str, Any]], row: dict[str, Any]) -> list[dict[str, Any]]:
+        return [r for r in rows if not self._same(r, row)] + [row]
 
     def find(self, **wanted: Any) -> dict[str, Any] | None:
         for row in self.rows:
@@ -83,9 +98,17 @@ class Rows:
         return None
 
     def add(self, row: dict[str, Any]) -> None:
-        self.rows = [r for r in self.rows if any(r.get(k) != row[k] for k in self.key)] + [row]
+        self.rows = self._merge(self.rows, row)
+        self._added.append(row)
 
     def save(self, **fields: Any) -> dict[str, Any]:
         """Write the rows (and ``fields``) with the command and date; returns the record as stored,
         for the Markdown and plot writers."""
-        return json.loads(write_results(self.path, {**fields, "rows": self.rows}).read_text())
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path.with_name(self.path.name + ".lock"), "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            rows = self._read()
+            for row in self._added:
+                rows = self._merge(rows, row)
+            self.rows = rows
+            return json.loads(write_results(self.path, {**fields, "rows": rows}).read_text())
