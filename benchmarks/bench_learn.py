@@ -3,6 +3,12 @@ and batch (target >= 95 %: the data pipeline must not be the bottleneck), and ev
 of a network policy beside the env with the teacher acting (target >= 70 %), for the paper's
 network and the fast one.
 
+Evaluation is compute-bound: each worker process alternates one batched forward pass and a step of
+each of its envs, on its own core. So the bench also times the forward pass alone (one thread, the
+evaluator's batch) and reports the bound it implies, ``workers / (env ms + forward ms)`` per
+step: a network whose forward pass costs more than the env's step cannot reach 70 % however the
+evaluator is organised.
+
     python benchmarks/bench_learn.py --out experiments/results/bench_learn.json
 """
 from __future__ import annotations
@@ -19,6 +25,7 @@ import torch
 import torch.nn.functional as F
 
 from navsuite.eval.evaluate import evaluate
+from navsuite.eval.policies import NetPolicy
 from navsuite.learn.imitation import Split, train_epoch
 from navsuite.learn.nets import NETS, PolicyNet
 from navsuite.learn.runs import save_checkpoint
@@ -26,6 +33,8 @@ from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE
 
 OBS_SHAPE = (90, 120, 1)
+EVAL_WORKERS, EVAL_ENVS_PER_WORKER = 2, 4
+"""The evaluator's layout (``evaluate``'s defaults), used by the eval timing."""
 
 
 def bare_loop_sps(net: PolicyNet, batch: int, batches: int) -> float:
@@ -51,9 +60,24 @@ def trainer_sps(net: PolicyNet, batch: int, batches: int) -> float:
     return train_epoch(net, optimizer, split, batch, torch.Generator().manual_seed(0))[2]
 
 
+def forward_ms_per_sample(checkpoint: Path, batch: int, seconds: float = 3.0) -> float:
+    """One evaluation worker's forward pass (``NetPolicy``, one thread) per observation."""
+    policy = NetPolicy(checkpoint)
+    observations = np.random.default_rng(0).integers(0, 256, (batch, *OBS_SHAPE), dtype=np.uint8)
+    policy.act(observations, [{}] * batch)  # warm up
+    calls, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        policy.act(observations, [{}] * batch)
+        calls += 1
+    elapsed = time.perf_counter() - start
+    torch.set_num_threads(2)  # NetPolicy set one; the training loops here use two
+    return 1000 * elapsed / (calls * batch)
+
+
 def eval_steps_per_s(task: str, policy: str, episodes: int) -> float:
     start = time.perf_counter()
-    report = evaluate(task, policy, episodes=episodes, seed=EVAL_SEED_BASE, progress=False)
+    report = evaluate(task, policy, episodes=episodes, seed=EVAL_SEED_BASE, workers=EVAL_WORKERS,
+                      envs_per_worker=EVAL_ENVS_PER_WORKER, progress=False)
     steps = sum(trace["steps"] for trace in report["traces"])
     return steps / (time.perf_counter() - start)
 
@@ -81,6 +105,9 @@ def main() -> int:
             save_checkpoint(checkpoint, net=name, obs_shape=list(OBS_SHAPE), n_actions=3, task=args.task,
                             model=net.state_dict(), env_kwargs={})
             policy_sps = eval_steps_per_s(args.task, str(checkpoint), args.episodes)
+            forward_ms = forward_ms_per_sample(checkpoint, EVAL_ENVS_PER_WORKER)
+        env_ms = 1000 * EVAL_WORKERS / teacher_sps  # one worker's time per env step, teacher acting
+        bound = 1000 * EVAL_WORKERS / (env_ms + forward_ms)
         rows[name] = {
             "bare_torch_samples_per_s": round(bare, 1),
             "trainer_samples_per_s": round(ours, 1),
@@ -88,14 +115,22 @@ def main() -> int:
             "eval_steps_per_s": round(policy_sps, 1),
             "teacher_eval_steps_per_s": round(teacher_sps, 1),
             "eval_vs_teacher": round(policy_sps / teacher_sps, 3),
+            "forward_ms_per_sample": round(forward_ms, 2),
+            "env_ms_per_step": round(env_ms, 2),
+            "eval_compute_bound_steps_per_s": round(bound, 1),
+            "eval_bound_vs_teacher": round(bound / teacher_sps, 3),
         }
         print(f"{name:6s} train {ours:7.1f} samples/s vs bare torch {bare:7.1f} ({ours / bare:.0%}) | "
-              f"eval {policy_sps:7.1f} steps/s vs teacher {teacher_sps:7.1f} ({policy_sps / teacher_sps:.0%})", flush=True)
+              f"eval {policy_sps:7.1f} steps/s vs teacher {teacher_sps:7.1f} ({policy_sps / teacher_sps:.0%}); "
+              f"forward {forward_ms:.2f} ms + env {env_ms:.2f} ms per step: bound {bound:.0f} steps/s "
+              f"({bound / teacher_sps:.0%})", flush=True)
     record = {
         "seed": EVAL_SEED_BASE,
         "batch": args.batch,
         "task": args.task,
         "torch_threads": 2,
+        "eval_workers": EVAL_WORKERS,
+        "eval_envs_per_worker": EVAL_ENVS_PER_WORKER,
         "targets": {"trainer_vs_bare": 0.95, "eval_vs_teacher": 0.7},
         "nets": rows,
     }
