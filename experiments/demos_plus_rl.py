@@ -4,7 +4,8 @@ actor-critic counterparts, at one environment-step budget.
 Methods: ``dqn``; ``dqn_init`` (Q-network from the imitation net); ``dqn_demos`` (Algorithm 2:
 teacher-guided episodes); ``dqfd`` (permanent demonstration buffer, margin + n-step loss,
 pre-training); ``a3c``; ``a3c_init`` (actor from the imitation net, critic pre-trained);
-``a3c_demos`` (a decaying demonstration cross-entropy term in every update). Each runs for
+``a3c_demos`` (a decaying demonstration cross-entropy term in every update); ``a3c_init_demos``
+(both: the imitation actor, kept near the teacher by the demonstration term). Each runs for
 ``--steps`` env steps on every seed, logs a test phase every tenth of the budget, and its final
 policy is evaluated on the evaluation seeds beside direct imitation (the initialising checkpoint).
 
@@ -37,7 +38,10 @@ from navsuite.eval.evaluate import evaluate
 from navsuite.results import command_line
 from navsuite.seeds import EVAL_SEED_BASE
 
-METHODS = ("dqn", "dqn_init", "dqn_demos", "dqfd", "a3c", "a3c_init", "a3c_demos")
+METHODS = ("dqn", "dqn_init", "dqn_demos", "dqfd", "a3c", "a3c_init", "a3c_demos", "a3c_init_demos")
+ALGO = {"a3c_init_demos": "a3c_demos"}
+"""Methods that are another method's algo with an extra option: ``a3c_init_demos`` is ``a3c_demos``
+started from the imitation checkpoint."""
 PAPER = ("Fig. 15 (reach the flag, 100 epochs of 250 000 steps): initialised DQN and DQN with demonstrations "
          "do no better than DQN; DQN's success rate is 6.4 % against direct imitation's 96.2 %")
 
@@ -66,9 +70,9 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
             config["exploration_steps"] = args.steps // 3
         if method == "dqfd":
             config["demo_transitions"] = grid_demo_samples
-    if method in ("dqn_init", "a3c_init"):
+    if method in ("dqn_init", "a3c_init", "a3c_init_demos"):
         config["init_checkpoint"] = init
-    if method == "a3c_demos":
+    if method in ("a3c_demos", "a3c_init_demos"):
         config["demo_dir"] = str(Path(data_root) / task)  # a dataset directory with train/
         config["demo_decay_steps"] = args.steps
     if method.startswith("a3c"):
@@ -197,7 +201,7 @@ def main() -> int:
             if rows.find(task=args.task, method=method, seed=seed, steps=args.steps, episodes=args.episodes):
                 continue
             extra = method_config(method, args.task, init, args.data_root, args, grid_demo_samples)
-            run_dir = train(method, task=args.task, steps=args.steps, seed=seed, run_root=args.runs, **extra)
+            run_dir = train(ALGO.get(method, method), task=args.task, steps=args.steps, seed=seed, run_root=args.runs, **extra)
             summary = run_summary(run_dir)
             rows.add({"task": args.task, "method": method, "seed": seed, "steps": args.steps, "episodes": args.episodes,
                       "command": command_line(),
