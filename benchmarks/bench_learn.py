@@ -3,11 +3,12 @@ and batch (target >= 95 %: the data pipeline must not be the bottleneck), and ev
 of a network policy beside the env with the teacher acting (target >= 70 %), for the paper's
 network and the fast one.
 
-Evaluation is compute-bound: each worker process alternates one batched forward pass and a step of
-each of its envs, on its own core. So the bench also times the forward pass alone (one thread, the
-evaluator's batch) and reports the bound it implies, ``workers / (env ms + forward ms)`` per
-step: a network whose forward pass costs more than the env's step cannot reach 70 % however the
-evaluator is organised.
+Evaluation is timed twice. ``eval_steps_per_s``: ``evaluate`` end to end (2 worker processes,
+their start-up included, which weighs on short episodes such as the teacher's). ``worker_steps_per_s``:
+one worker's steady state, ``evaluate``'s own chunk loop in this process after a warm-up chunk,
+which is what a 1000-round evaluation runs at per core; the 70 % target is read there. The
+forward pass alone (one thread, the worker's batch) is timed too: with the env's step per worker
+it says where a worker's time goes.
 
     python benchmarks/bench_learn.py --out experiments/results/bench_learn.json
 """
@@ -24,7 +25,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from navsuite.eval.evaluate import evaluate
+from navsuite.envs.registration import task_spec
+from navsuite.eval.evaluate import evaluate, run_traces
 from navsuite.eval.policies import NetPolicy
 from navsuite.learn.imitation import Split, train_epoch
 from navsuite.learn.nets import NETS, PolicyNet
@@ -75,11 +77,29 @@ def forward_ms_per_sample(checkpoint: Path, batch: int, seconds: float = 3.0) ->
 
 
 def eval_steps_per_s(task: str, policy: str, episodes: int) -> float:
+    """``evaluate`` end to end, worker start-up included."""
     start = time.perf_counter()
     report = evaluate(task, policy, episodes=episodes, seed=EVAL_SEED_BASE, workers=EVAL_WORKERS,
                       envs_per_worker=EVAL_ENVS_PER_WORKER, progress=False)
     steps = sum(trace["steps"] for trace in report["traces"])
     return steps / (time.perf_counter() - start)
+
+
+def worker_steps_per_s(task: str, policy: str, episodes: int) -> float:
+    """One evaluation worker in steady state: ``run_traces`` in this process (so no start-up in
+    the clock), timed from the end of its first chunk of ``EVAL_ENVS_PER_WORKER`` episodes."""
+    max_steps = task_spec(task).max_episode_steps
+    traces = run_traces(task, policy, range(EVAL_SEED_BASE, EVAL_SEED_BASE + episodes), max_steps=max_steps,
+                        workers=1, envs_per_worker=EVAL_ENVS_PER_WORKER)
+    steps, start = 0, None
+    for i, trace in enumerate(traces, start=1):
+        if start is not None:
+            steps += trace.steps
+        if i == EVAL_ENVS_PER_WORKER:  # the warm-up chunk is done
+            start = time.perf_counter()
+    elapsed = time.perf_counter() - start
+    torch.set_num_threads(2)  # a network policy set one
+    return steps / elapsed
 
 
 def main() -> int:
@@ -88,12 +108,13 @@ def main() -> int:
     parser.add_argument("--batch", type=int, default=64)
     parser.add_argument("--batches", type=int, default=30)
     parser.add_argument("--task", default="reach_flag")
-    parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--episodes", type=int, default=64)
     args = parser.parse_args()
     torch.set_num_threads(2)
 
     rows: dict[str, dict[str, float]] = {}
     teacher_sps = eval_steps_per_s(args.task, "teacher", args.episodes)
+    teacher_worker_sps = worker_steps_per_s(args.task, "teacher", args.episodes)
     for name in NETS:
         torch.manual_seed(0)
         net = PolicyNet(name, OBS_SHAPE, 3)
@@ -105,9 +126,8 @@ def main() -> int:
             save_checkpoint(checkpoint, net=name, obs_shape=list(OBS_SHAPE), n_actions=3, task=args.task,
                             model=net.state_dict(), env_kwargs={})
             policy_sps = eval_steps_per_s(args.task, str(checkpoint), args.episodes)
+            worker_sps = worker_steps_per_s(args.task, str(checkpoint), args.episodes)
             forward_ms = forward_ms_per_sample(checkpoint, EVAL_ENVS_PER_WORKER)
-        env_ms = 1000 * EVAL_WORKERS / teacher_sps  # one worker's time per env step, teacher acting
-        bound = 1000 * EVAL_WORKERS / (env_ms + forward_ms)
         rows[name] = {
             "bare_torch_samples_per_s": round(bare, 1),
             "trainer_samples_per_s": round(ours, 1),
@@ -115,15 +135,16 @@ def main() -> int:
             "eval_steps_per_s": round(policy_sps, 1),
             "teacher_eval_steps_per_s": round(teacher_sps, 1),
             "eval_vs_teacher": round(policy_sps / teacher_sps, 3),
+            "worker_steps_per_s": round(worker_sps, 1),
+            "teacher_worker_steps_per_s": round(teacher_worker_sps, 1),
+            "worker_vs_teacher": round(worker_sps / teacher_worker_sps, 3),
             "forward_ms_per_sample": round(forward_ms, 2),
-            "env_ms_per_step": round(env_ms, 2),
-            "eval_compute_bound_steps_per_s": round(bound, 1),
-            "eval_bound_vs_teacher": round(bound / teacher_sps, 3),
+            "teacher_worker_ms_per_step": round(1000 / teacher_worker_sps, 2),
         }
         print(f"{name:6s} train {ours:7.1f} samples/s vs bare torch {bare:7.1f} ({ours / bare:.0%}) | "
-              f"eval {policy_sps:7.1f} steps/s vs teacher {teacher_sps:7.1f} ({policy_sps / teacher_sps:.0%}); "
-              f"forward {forward_ms:.2f} ms + env {env_ms:.2f} ms per step: bound {bound:.0f} steps/s "
-              f"({bound / teacher_sps:.0%})", flush=True)
+              f"eval {policy_sps:7.1f} steps/s vs teacher {teacher_sps:7.1f} ({policy_sps / teacher_sps:.0%}) | "
+              f"one worker {worker_sps:6.1f} vs teacher {teacher_worker_sps:6.1f} ({worker_sps / teacher_worker_sps:.0%}); "
+              f"forward {forward_ms:.2f} ms/sample, teacher worker {1000 / teacher_worker_sps:.2f} ms/step", flush=True)
     record = {
         "seed": EVAL_SEED_BASE,
         "batch": args.batch,
@@ -131,7 +152,7 @@ def main() -> int:
         "torch_threads": 2,
         "eval_workers": EVAL_WORKERS,
         "eval_envs_per_worker": EVAL_ENVS_PER_WORKER,
-        "targets": {"trainer_vs_bare": 0.95, "eval_vs_teacher": 0.7},
+        "targets": {"trainer_vs_bare": 0.95, "worker_vs_teacher": 0.7},
         "nets": rows,
     }
     print(f"wrote {write_results(args.out, record, indent=2)}")
