@@ -35,9 +35,9 @@ class NetPolicy:
     """A trained network acting greedily. One torch thread: evaluation runs a policy per core.
 
     The weights are held channels-last: the observations already are (the net's NHWC -> NCHW
-    permute is a view), and oneDNN's convolutions then skip a layout conversion. The outputs are
-    the same to the bit and the paper's net infers about 20 % faster (training gains nothing,
-    so only the evaluator does this)."""
+    permute is a view), and oneDNN's convolutions then skip a layout conversion. The outputs do
+    not change (tested); the forward pass gets faster (``make bench``: ``bench_learn.json``
+    times both layouts). Training gains nothing from it, so only the evaluator does this."""
 
     def __init__(self, checkpoint: str | Path, threads: int = 1) -> None:
         torch.set_num_threads(threads)
