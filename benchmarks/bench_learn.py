@@ -62,12 +62,9 @@ def trainer_sps(net: PolicyNet, batch: int, batches: int) -> float:
     return train_epoch(net, optimizer, split, batch, torch.Generator().manual_seed(0))[2]
 
 
-def forward_ms_per_sample(checkpoint: Path, batch: int, seconds: float = 3.0, channels_last: bool = True) -> float:
-    """One evaluation worker's forward pass (``NetPolicy``, one thread) per observation;
-    ``channels_last=False`` times the weights in PyTorch's default layout instead."""
+def forward_ms_per_sample(checkpoint: Path, batch: int, seconds: float = 3.0) -> float:
+    """One evaluation worker's forward pass (``NetPolicy``, one thread) per observation."""
     policy = NetPolicy(checkpoint)
-    if not channels_last:
-        policy.net = policy.net.to(memory_format=torch.contiguous_format)
     observations = np.random.default_rng(0).integers(0, 256, (batch, *OBS_SHAPE), dtype=np.uint8)
     policy.act(observations, [{}] * batch)  # warm up
     calls, start = 0, time.perf_counter()
@@ -131,7 +128,6 @@ def main() -> int:
             policy_sps = eval_steps_per_s(args.task, str(checkpoint), args.episodes)
             worker_sps = worker_steps_per_s(args.task, str(checkpoint), args.episodes)
             forward_ms = forward_ms_per_sample(checkpoint, EVAL_ENVS_PER_WORKER)
-            forward_default_ms = forward_ms_per_sample(checkpoint, EVAL_ENVS_PER_WORKER, channels_last=False)
         rows[name] = {
             "bare_torch_samples_per_s": round(bare, 1),
             "trainer_samples_per_s": round(ours, 1),
@@ -143,13 +139,12 @@ def main() -> int:
             "teacher_worker_steps_per_s": round(teacher_worker_sps, 1),
             "worker_vs_teacher": round(worker_sps / teacher_worker_sps, 3),
             "forward_ms_per_sample": round(forward_ms, 2),
-            "forward_ms_per_sample_default_layout": round(forward_default_ms, 2),
             "teacher_worker_ms_per_step": round(1000 / teacher_worker_sps, 2),
         }
         print(f"{name:6s} train {ours:7.1f} samples/s vs bare torch {bare:7.1f} ({ours / bare:.0%}) | "
               f"eval {policy_sps:7.1f} steps/s vs teacher {teacher_sps:7.1f} ({policy_sps / teacher_sps:.0%}) | "
               f"one worker {worker_sps:6.1f} vs teacher {teacher_worker_sps:6.1f} ({worker_sps / teacher_worker_sps:.0%}); "
-              f"forward {forward_ms:.2f} ms/sample ({forward_default_ms:.2f} in the default layout), teacher worker {1000 / teacher_worker_sps:.2f} ms/step", flush=True)
+              f"forward {forward_ms:.2f} ms/sample, teacher worker {1000 / teacher_worker_sps:.2f} ms/step", flush=True)
     record = {
         "seed": EVAL_SEED_BASE,
         "batch": args.batch,

@@ -136,24 +136,3 @@ def test_balanced_loss_weights_are_inverse_frequencies() -> None:
     # weighted by these, each seen class contributes the same total to the loss
     counts = torch.tensor([3.0, 1.0])
     assert (weights[:2] * counts).tolist() == pytest.approx([4 / 3, 4 / 3])
-
-
-@pytest.mark.parametrize("name", ["paper", "fast"])
-def test_evaluator_policy_matches_the_trained_net(tmp_path, name):
-    """NetPolicy holds the weights channels-last for speed; its outputs must be the net's own."""
-    from navsuite.eval.policies import NetPolicy
-    from navsuite.learn.runs import save_checkpoint
-
-    torch.manual_seed(0)
-    net = PolicyNet(name, (90, 120, 1), 3).eval()
-    checkpoint = tmp_path / "net.pt"
-    save_checkpoint(checkpoint, net=name, obs_shape=[90, 120, 1], n_actions=3, task="reach_flag",
-                    model=net.state_dict(), env_kwargs={})
-    frames = np.random.default_rng(0).integers(0, 256, (4, 90, 120, 1), dtype=np.uint8)
-    with torch.no_grad():
-        expected = torch.softmax(net(torch.from_numpy(frames)), dim=1).numpy()
-    threads = torch.get_num_threads()
-    policy = NetPolicy(checkpoint)  # sets one thread, as in an evaluation worker
-    torch.set_num_threads(threads)
-    np.testing.assert_allclose(policy.probabilities(frames), expected, rtol=0, atol=1e-6)
-    np.testing.assert_array_equal(policy.act(frames, [{}] * 4), expected.argmax(axis=1))

@@ -32,17 +32,11 @@ class RandomPolicy:
 
 
 class NetPolicy:
-    """A trained network acting greedily. One torch thread: evaluation runs a policy per core.
-
-    The weights are held channels-last: the observations already are (the net's NHWC -> NCHW
-    permute is a view), and oneDNN's convolutions then skip a layout conversion. The outputs do
-    not change (tested); the forward pass gets faster (``make bench``: ``bench_learn.json``
-    times both layouts). Training gains nothing from it, so only the evaluator does this."""
+    """A trained network acting greedily. One torch thread: evaluation runs a policy per core."""
 
     def __init__(self, checkpoint: str | Path, threads: int = 1) -> None:
         torch.set_num_threads(threads)
         self.net, self.meta = policy_from_checkpoint(checkpoint)
-        self.net = self.net.to(memory_format=torch.channels_last)
         if self.meta.get("frame_stack", 1) != 1:
             raise ValueError(f"{checkpoint} sees stacks of {self.meta['frame_stack']} frames; the evaluator feeds single frames")
 
