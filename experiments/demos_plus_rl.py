@@ -1,5 +1,6 @@
 """Combining demonstrations and experience (paper §4.2, Algorithm 2, Fig. 15), DQfD, and the
-actor-critic counterparts, at one environment-step budget.
+actor-critic counterparts, every method at the same environment-step budget (rows and plots are
+kept apart per budget).
 
 Methods: ``dqn``; ``dqn_init`` (Q-network from the imitation net); ``dqn_demos`` (Algorithm 2:
 teacher-guided episodes); ``dqfd`` (permanent demonstration buffer, margin + n-step loss,

@@ -92,10 +92,7 @@ class Rows:
         return [r for r in rows if not self._same(r, row)] + [row]
 
     def find(self, **wanted: Any) -> dict[str, Any] | None:
-        for row in self.rows:
-            if all(row.get(k) == wanted[k] for k in self.key):
-                return row
-        return None
+        return next((row for row in self.rows if self._same(row, wanted)), None)
 
     def add(self, row: dict[str, Any]) -> None:
         self.rows = self._merge(self.rows, row)
