@@ -133,13 +133,10 @@ def main() -> int:
             "trainer_samples_per_s": round(ours, 1),
             "trainer_vs_bare": round(ours / bare, 3),
             "eval_steps_per_s": round(policy_sps, 1),
-            "teacher_eval_steps_per_s": round(teacher_sps, 1),
             "eval_vs_teacher": round(policy_sps / teacher_sps, 3),
             "worker_steps_per_s": round(worker_sps, 1),
-            "teacher_worker_steps_per_s": round(teacher_worker_sps, 1),
             "worker_vs_teacher": round(worker_sps / teacher_worker_sps, 3),
             "forward_ms_per_sample": round(forward_ms, 2),
-            "teacher_worker_ms_per_step": round(1000 / teacher_worker_sps, 2),
         }
         print(f"{name:6s} train {ours:7.1f} samples/s vs bare torch {bare:7.1f} ({ours / bare:.0%}) | "
               f"eval {policy_sps:7.1f} steps/s vs teacher {teacher_sps:7.1f} ({policy_sps / teacher_sps:.0%}) | "
@@ -153,6 +150,7 @@ def main() -> int:
         "eval_workers": EVAL_WORKERS,
         "eval_envs_per_worker": EVAL_ENVS_PER_WORKER,
         "targets": {"trainer_vs_bare": 0.95, "worker_vs_teacher": 0.7},
+        "teacher": {"eval_steps_per_s": round(teacher_sps, 1), "worker_steps_per_s": round(teacher_worker_sps, 1)},
         "nets": rows,
     }
     print(f"wrote {write_results(args.out, record, indent=2)}")
