@@ -71,6 +71,8 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
             config["exploration_steps"] = args.steps // 3
         if method == "dqfd":
             config["demo_transitions"] = grid_demo_samples
+    if method == "dqn_demos":
+        config["alpha_steps"] = args.steps  # the default, written into the row
     if method in ("dqn_init", "a3c_init", "a3c_init_demos"):
         config["init_checkpoint"] = init
     if method in ("a3c_demos", "a3c_init_demos"):
@@ -102,6 +104,15 @@ def write_markdown(record: dict, path: Path) -> None:
             f"{np.mean(last):.2f} |" if last else
             f"| {task} | {method} | – | {len(group)} | {group[0]['eval']['episodes']} | "
             f"{100 * np.mean(rates):.1f} % | {np.mean(scores):.2f} | – |")
+    guided = [r for r in record["rows"] if r["method"] == "dqn_demos" and "alpha_steps" in r]
+    if guided:
+        lines += ["", "What Algorithm 2's guide injected (the teacher acts only on the ε-share of steps of the "
+                  "episodes it guides):", "",
+                  "| task | env steps | seed | α decay (env steps) | teacher-guided episodes | teacher actions |",
+                  "|---|---|---|---|---|---|"]
+        lines += [f"| {r['task']} | {r['env_steps']} | {r['seed']} | {r['alpha_steps']} | "
+                  f"{r['teacher_episodes']} of {r['train_episodes'] + 1} | {r['teacher_actions']} "
+                  f"({100 * r['teacher_actions'] / r['env_steps']:.1f} %) |" for r in guided]
     lines += ["", "Plots: `demos_plus_rl_<task>.png`.", "", "Commands that made the rows (the header names the latest):", ""]
     commands = {(row["task"], row["command"]): None for row in record["rows"] if "command" in row}
     lines += [f"- {task}: `{command}`" for task, command in commands]
@@ -169,6 +180,7 @@ def main() -> int:
     parser.add_argument("--data-root", default="data")
     parser.add_argument("--runs", default="runs/experiments/demos_plus_rl")
     parser.add_argument("--out", default="experiments/results/demos_plus_rl")
+    parser.add_argument("--force", action="store_true", help="rerun the methods' stored rows and replace them")
     args = parser.parse_args()
 
     out = Path(args.out)
@@ -199,7 +211,8 @@ def main() -> int:
         save()
     for method in args.methods:
         for seed in args.seeds:
-            if rows.find(task=args.task, method=method, seed=seed, steps=args.steps, episodes=args.episodes):
+            if not args.force and rows.find(task=args.task, method=method, seed=seed, steps=args.steps,
+                                            episodes=args.episodes):
                 continue
             extra = method_config(method, args.task, init, args.data_root, args, grid_demo_samples)
             run_dir = train(ALGO.get(method, method), task=args.task, steps=args.steps, seed=seed, run_root=args.runs, **extra)

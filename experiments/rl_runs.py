@@ -62,11 +62,15 @@ def read_test_curve(run_dir: Path) -> list[dict[str, float]]:
 
 
 def run_summary(run_dir: Path) -> dict[str, Any]:
-    """Env steps and the last test phase of a finished run."""
+    """Env steps, the last test phase and, for DQN-family runs, the episode count and how many
+    episodes and actions came from the teacher (Algorithm 2's guide)."""
     state = load_checkpoint(run_dir)
     curve = read_test_curve(run_dir)
+    teacher = {key: int(state[key]) for key in ("teacher_episodes", "teacher_actions") if key in state}
+    if teacher:
+        teacher["train_episodes"] = int(state["episodes"])  # finished ones; "episodes" in a row is the evaluation's
     return {"run_dir": str(run_dir), "env_steps": int(state["env_steps"]), "curve": curve,
-            "final_test_success": curve[-1]["test_success"] if curve else None}
+            "final_test_success": curve[-1]["test_success"] if curve else None, **teacher}
 
 
 class Rows:

@@ -68,14 +68,34 @@ def test_algorithm_2_draws_the_guide_once_per_episode() -> None:
     teacher = np.array([1])
     guided_episodes = 0
     for _ in range(200):
-        policy.start_episode(0, alpha=0.5)
-        actions = {int(policy.act(q, teacher, epsilon=1.0)[0]) for _ in range(30)}
+        guided = policy.start_episode(0, alpha=0.5)
+        steps = [policy.act(q, teacher, epsilon=1.0) for _ in range(30)]
+        actions = {int(action[0]) for action, _ in steps}
         # within an episode the guide does not change: all teacher actions, or random ones
-        assert actions == {1} or len(actions) > 1
-        guided_episodes += actions == {1}
+        assert actions == ({1} if guided else actions) and (guided or len(actions) > 1)
+        assert all(bool(from_teacher[0]) == guided for _, from_teacher in steps)
+        guided_episodes += guided
     assert 70 < guided_episodes < 130
     policy.start_episode(0, alpha=1.0)
-    assert policy.act(q, teacher, epsilon=0.0)[0] == 3  # ε = 0: greedy whatever the guide
+    action, from_teacher = policy.act(q, teacher, epsilon=0.0)
+    assert action[0] == 3 and not from_teacher[0]  # ε = 0: greedy whatever the guide
+
+
+def test_algorithm_2_alpha_decays_over_the_whole_budget(tmp_path: Path) -> None:
+    config = DQNConfig(**TINY, steps=400, algo="dqn_demos", run_root=str(tmp_path))
+    assert config.resolved().alpha_steps == 400 and config.resolved().exploration_steps == 40
+    alphas = {int(row["step"]): float(row["alpha"]) for row in _rows(train_dqn(config, progress=False)) if row["alpha"]}
+    assert alphas[200] == pytest.approx(0.25)  # 0.5 -> 0 over 400 steps, long after ε reached its floor
+
+
+def test_teacher_actions_and_guided_episodes_are_counted(tmp_path: Path) -> None:
+    always = dict(alpha_start=1.0, alpha_end=1.0, epsilon_start=1.0, epsilon_end=1.0)  # the teacher acts every step
+    state = load_checkpoint(train_dqn(DQNConfig(**TINY, steps=200, algo="dqn_demos", **always, run_root=str(tmp_path)),
+                                      progress=False))
+    assert state["teacher_actions"] == state["env_steps"] == 200
+    assert state["teacher_episodes"] == state["episodes"] + 1  # the unfinished last episode was guided too
+    plain = load_checkpoint(train_dqn(DQNConfig(**TINY, steps=100, run_root=str(tmp_path)), progress=False))
+    assert plain["teacher_episodes"] == plain["teacher_actions"] == 0
 
 
 def test_config_rejects_bad_values() -> None:
@@ -87,6 +107,8 @@ def test_config_rejects_bad_values() -> None:
         DQNConfig(task="grid5", epsilon_end=1.5)
     with pytest.raises(ValueError, match="unknown task"):
         DQNConfig(task="grid7")
+    with pytest.raises(ValueError, match="alpha_steps"):
+        DQNConfig(task="grid5", algo="dqn_demos", alpha_steps=0)
 
 
 def _rows(run_dir: Path) -> list[dict[str, str]]:

@@ -6,7 +6,9 @@ DQfD (Hester et al. 2018). One training loop; the variants differ in three place
 - ``dqn_init`` (paper §4.2, first method): the Q-network starts from an imitation checkpoint.
 - ``dqn_demos`` (paper §4.2, Algorithm 2): before each *episode* a guide is drawn — the teacher with
   probability α, otherwise uniform random — and with probability ε each step takes the guide's
-  action instead of the greedy one. ε and α decay, so control shifts to the learned Q.
+  action instead of the greedy one. ε and α decay, so control shifts to the learned Q. α decays
+  over the whole budget (``alpha_steps``), not with ε: tied to ε's short schedule it left only a
+  handful of guided episodes, and the policy matched plain DQN's action for action.
 - ``dqfd``: teacher transitions are kept in a permanent demonstration buffer, every batch mixes
   them in, and the loss adds an n-step TD term and a large-margin term on demonstrated actions
   (Hester et al. 2018, Eq. 4). The network is pre-trained on the demonstrations before interaction.
@@ -48,7 +50,7 @@ DEMO_SEED_BASE = TRAIN_SEED_BASE + 600_000
 training envs' seeds and from active learning's 500 000+)."""
 METRIC_FIELDS = [
     "step", "epoch", "episode_return", "episode_success", "episode_length", "sps", "td_loss", "margin_loss",
-    "epsilon", "alpha", "q_mean", "test_return", "test_success", "test_score",
+    "epsilon", "alpha", "q_mean", "test_return", "test_success", "test_score", "teacher_episodes", "teacher_actions",
 ]
 """Shared with A3C's metrics.csv for the columns both have, so experiments plot them together."""
 
@@ -77,7 +79,7 @@ class DQNConfig:
     epsilon_start: float = 1.0
     epsilon_end: float = 0.05
     exploration_steps: int | None = None
-    """Env steps over which ε (and α) decay linearly; default a tenth of ``steps``."""
+    """Env steps over which ε decays linearly; default a tenth of ``steps``."""
     double_q: bool = True
     """Double DQN targets (van Hasselt et al. 2016) instead of Mnih et al.'s max. On by default:
     in our debugging runs on the 5x5 grid, Mnih et al.'s targets drove Q-values above the largest
@@ -105,6 +107,9 @@ class DQNConfig:
     alpha_start: float = 0.5
     """Probability that an episode's guide is the teacher (else random), decaying to ``alpha_end``."""
     alpha_end: float = 0.0
+    alpha_steps: int | None = None
+    """Env steps over which α decays linearly; default all of ``steps``. The paper gives no
+    schedule, only that control "gradually shifts" to the learned policy."""
     # --- dqfd ---
     demo_transitions: int = 5_000
     """Teacher transitions in the permanent demonstration buffer."""
@@ -129,6 +134,8 @@ class DQNConfig:
                      "log_every", "n_step"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.alpha_steps is not None and self.alpha_steps < 1:
+            raise ValueError(f"alpha_steps must be >= 1, got {self.alpha_steps}")
         for name in ("epsilon_start", "epsilon_end", "alpha_start", "alpha_end", "demo_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -152,6 +159,7 @@ class DQNConfig:
             self,
             task=task_spec(self.task).slug,
             exploration_steps=self.exploration_steps or max(1, self.steps // 10),
+            alpha_steps=self.alpha_steps or self.steps,
             epoch_steps=self.epoch_steps or (2_500 if self.on_grid else 10_000),
             test_episodes=self.test_episodes or (1 if self.on_grid else 10),
             async_env=async_env,
@@ -199,14 +207,17 @@ class BehaviourPolicy:
         self.rng = rng
         self.teacher_guided = np.zeros(n_envs, dtype=bool)
 
-    def start_episode(self, env: int, alpha: float) -> None:
+    def start_episode(self, env: int, alpha: float) -> bool:
+        """Draw ``env``'s guide for its new episode; True when it is the teacher."""
         self.teacher_guided[env] = self.rng.random() < alpha
+        return bool(self.teacher_guided[env])
 
-    def act(self, q_values: np.ndarray, teacher_actions: np.ndarray, epsilon: float) -> np.ndarray:
+    def act(self, q_values: np.ndarray, teacher_actions: np.ndarray, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
+        """The actions, and where each came from the teacher (what Algorithm 2 actually injects)."""
         greedy = q_values.argmax(axis=1)
         guide = np.where(self.teacher_guided, teacher_actions, self.rng.integers(self.n_actions, size=len(greedy)))
         explore = self.rng.random(len(greedy)) < epsilon
-        return np.where(explore, guide, greedy).astype(np.int64)
+        return np.where(explore, guide, greedy).astype(np.int64), explore & self.teacher_guided
 
 
 # --- demonstrations for DQfD --------------------------------------------------------------------
@@ -356,13 +367,14 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
     action_names = list(getattr(test_env.unwrapped, "action_names", ()))
     learner = _Learner(config, obs_shape, n_actions)
     counters: dict[str, Any] = {"env_steps": 0, "updates": 0, "epoch": 0, "episodes": 0, "test_score": 0,
-                                "pretrained": False}
+                                "pretrained": False, "teacher_episodes": 0, "teacher_actions": 0}
     if resume is not None:
         state = load_checkpoint(run_dir)
         learner.online.load_state_dict(state["model"])
         learner.target.load_state_dict(state["target"])
         learner.optimizer.load_state_dict(state["optimizer"])
-        counters.update({key: state[key] for key in counters})
+        # checkpoints from before the teacher counts start them at 0
+        counters.update({key: state.get(key, value) for key, value in counters.items()})
         rng = np.random.default_rng([config.seed, counters["env_steps"]])
         log.info("resuming %s at env step %d", run_dir, counters["env_steps"])
     elif config.init_checkpoint:
@@ -393,7 +405,7 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
     replay.reset(observations)
     alpha = _alpha(config, counters["env_steps"])
     for env in range(config.n_envs):
-        behaviour.start_episode(env, alpha)
+        counters["teacher_episodes"] += behaviour.start_episode(env, alpha)
     returns, lengths = np.zeros(config.n_envs), np.zeros(config.n_envs, dtype=np.int64)
     resetting = np.zeros(config.n_envs, dtype=bool)
     refill_until = counters["env_steps"] + config.learning_starts
@@ -410,7 +422,7 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
                 q_values = learner.online(torch.from_numpy(states)).numpy()
             # the teacher answers -1 where no move is optimal (the grid's target, an episode's end)
             teacher_actions = np.maximum(np.asarray(infos["teacher_action"], dtype=np.int64), 0)
-            actions = behaviour.act(q_values, teacher_actions, epsilon)
+            actions, from_teacher = behaviour.act(q_values, teacher_actions, epsilon)
             if isinstance(envs, gym.vector.AsyncVectorEnv):
                 envs.step_async(actions)  # the update below runs while the envs step in their process
             if step >= refill_until and step >= config.learning_starts:
@@ -424,6 +436,7 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
             replay.add(observations, actions, rewards, terminated, truncated)
             counted = ~resetting
             counters["env_steps"] += int(counted.sum())
+            counters["teacher_actions"] += int((counted & from_teacher).sum())
             returns += np.where(counted, rewards, 0.0)
             lengths += counted
             finished = counted & (terminated | truncated)
@@ -433,7 +446,7 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
                             episode_length=int(lengths[env]))
                 counters["episodes"] += 1
                 returns[env], lengths[env] = 0.0, 0
-                behaviour.start_episode(env, _alpha(config, counters["env_steps"]))
+                counters["teacher_episodes"] += behaviour.start_episode(env, _alpha(config, counters["env_steps"]))
             resetting = finished
             new_step = counters["env_steps"]
             if new_step // config.target_every > step // config.target_every:
@@ -441,7 +454,8 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
             bar.update(new_step - step)
             if new_step // config.log_every > step // config.log_every:
                 sps = (new_step - clock_steps) / (time.perf_counter() - clock)
-                metrics.log(new_step, sps=sps, epsilon=epsilon, alpha=_alpha(config, new_step), **stats)
+                metrics.log(new_step, sps=sps, epsilon=epsilon, alpha=_alpha(config, new_step),
+                            teacher_episodes=counters["teacher_episodes"], teacher_actions=counters["teacher_actions"], **stats)
                 bar.set_postfix(eps=f"{epsilon:.2f}", sps=f"{sps:.0f}", score=counters["test_score"])
             if new_step // config.epoch_steps > step // config.epoch_steps or new_step >= config.steps:
                 counters["epoch"] += 1
@@ -465,7 +479,7 @@ def _alpha(config: DQNConfig, step: int) -> float:
     """Algorithm 2's probability of a teacher-guided episode (0 for the other variants)."""
     if config.algo != "dqn_demos":
         return 0.0
-    return linear_schedule(config.alpha_start, config.alpha_end, config.exploration_steps, step)
+    return linear_schedule(config.alpha_start, config.alpha_end, config.alpha_steps, step)
 
 
 def _due(step: int, n_envs: int, every: int) -> int:
