@@ -6,7 +6,8 @@ not depend on how long it trained, which is why such rows repeat their numbers a
 
     python experiments/greedy_actions.py --task reach_flag
 
-Results: experiments/results/greedy_actions_<task>.{json,md}.
+Results: experiments/results/greedy_actions_<task>.{json,md}. A run whose checkpoint is gone keeps
+the row measured on it before.
 """
 from __future__ import annotations
 
@@ -36,19 +37,22 @@ def main() -> int:
     frames, teacher = test.frames[: args.frames], test.actions[: args.frames]
     names = list(test.manifest["action_names"])
     rows = [r for r in json.loads(Path(args.results).read_text())["rows"] if r["task"] == args.task]
+    out = Path(args.out or f"experiments/results/greedy_actions_{args.task}")
+    stored = {r["run_dir"]: r for r in _stored_rows(out.with_suffix(".json"), len(frames), test.manifest["seed_base"])}
     out_rows = []
     for row in sorted(rows, key=lambda r: (r["steps"], r["method"], r["seed"])):
         checkpoint = Path(row["run_dir"]) / "checkpoints" / "last.pt"
         if not checkpoint.exists():
+            if row["run_dir"] in stored:  # measured earlier on the same run
+                out_rows.append(stored[row["run_dir"]])
             continue
         greedy = NetPolicy(checkpoint).act(frames, [{}] * len(frames))
         counts = np.bincount(greedy, minlength=len(names))
-        out_rows.append({"method": row["method"], "steps": row["steps"], "seed": row["seed"],
+        out_rows.append({"method": row["method"], "steps": row["steps"], "seed": row["seed"], "run_dir": row["run_dir"],
                          "greedy_action_share": {n: round(float(c) / len(frames), 3) for n, c in zip(names, counts)},
                          "agrees_with_teacher": round(float(np.mean(greedy == teacher)), 3),
                          "eval_success_rate": row["eval"]["success_rate"]})
     teacher_share = {n: round(float(c) / len(frames), 3) for n, c in zip(names, np.bincount(teacher, minlength=len(names)))}
-    out = Path(args.out or f"experiments/results/greedy_actions_{args.task}")
     record = write_results(out.with_suffix(".json"), {"task": args.task, "frames": len(frames),
                                                       "frame_seed_base": test.manifest["seed_base"],
                                                       "teacher_share": teacher_share, "rows": out_rows}, indent=1)
@@ -66,6 +70,16 @@ def main() -> int:
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
+
+
+def _stored_rows(path: Path, frames: int, seed_base: int) -> list[dict]:
+    """Rows of an earlier run on the same frames: kept for runs whose checkpoints are gone (a
+    fresh checkout has no ``runs/``). A run trained again has a new ``run_dir`` and is measured anew."""
+    if not path.exists():
+        return []
+    record = json.loads(path.read_text())
+    same_frames = (record["frames"], record["frame_seed_base"]) == (frames, seed_base)
+    return [r for r in record["rows"] if "run_dir" in r] if same_frames else []
 
 
 if __name__ == "__main__":
