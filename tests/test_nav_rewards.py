@@ -101,6 +101,15 @@ def test_correct_and_wrong_object():
     assert (reward, terminated, info["is_success"]) == (-5.0, True, False)
 
 
+def test_the_teacher_answers_on_the_distractor_centre():
+    """There the way round the distractor has no bearing; the teacher must still pick an action
+    (every step's info carries it, the episode's last included)."""
+    env = small_env("reach_correct_object")
+    env.reset(seed=9)
+    teleport(env, *env.unwrapped.task.distractor)
+    assert 0 <= env.unwrapped.teacher_action() < env.action_space.n
+
+
 def test_only_the_drawn_distractor_is_visible():
     env = small_env("reach_correct_object")
     kinds = set()

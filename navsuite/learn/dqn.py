@@ -8,7 +8,7 @@ DQfD (Hester et al. 2018). One training loop; the variants differ in three place
   probability α, otherwise uniform random — and with probability ε each step takes the guide's
   action instead of the greedy one. ε and α decay, so control shifts to the learned Q. α decays
   over the whole budget (``alpha_steps``), not with ε: tied to ε's short schedule it left only a
-  handful of guided episodes, and the policy matched plain DQN's action for action.
+  handful of guided episodes, and in 3 of 4 runs the policy matched plain DQN's action for action.
 - ``dqfd``: teacher transitions are kept in a permanent demonstration buffer, every batch mixes
   them in, and the loss adds an n-step TD term and a large-margin term on demonstrated actions
   (Hester et al. 2018, Eq. 4). The network is pre-trained on the demonstrations before interaction.

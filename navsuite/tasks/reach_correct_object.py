@@ -108,9 +108,11 @@ class ReachCorrectObjectTask(Task):
         if distance(pose, self.distractor) > distance(pose, self.trophy):
             return None
         to_distractor = self.distractor - here
+        gap = float(np.linalg.norm(to_distractor))
+        if gap < 1e-9:  # on the distractor's centre it has no bearing: any way to the trophy leads out
+            return None
         to_trophy = self.trophy - here
         side = 1.0 if to_distractor[0] * to_trophy[1] - to_distractor[1] * to_trophy[0] >= 0 else -1.0
-        gap = float(np.linalg.norm(to_distractor))
         # Tangent angle off the line to the distractor; inside the circle, head outward along it.
         offset = math.asin(min(1.0, CIRCLE_RADIUS / gap)) + max(0.0, CIRCLE_RADIUS - gap) / CIRCLE_RADIUS
         return wrap_angle(bearing(pose, self.distractor) + side * offset)
