@@ -21,7 +21,8 @@ evaluation episode is the whole evaluation there.
     python experiments/demos_plus_rl.py --task grid15 --steps 30000
 
 Results: experiments/results/demos_plus_rl.{json,md} and demos_plus_rl_<task>.png (test return and
-success against env steps, mean and range over seeds). Finished rows are kept.
+success against env steps, mean and range over seeds). Finished rows are kept; a new ``--episodes``
+evaluates the stored runs whose checkpoints are still on disk instead of training again.
 """
 from __future__ import annotations
 
@@ -81,6 +82,13 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
     if method.startswith("a3c"):
         config["workers"] = args.a3c_workers
     return config
+
+
+def trained_row(rows: list[dict], task: str, method: str, seed: int, steps: int) -> dict | None:
+    """A stored row of the same training (any evaluation length) whose checkpoint is still on disk:
+    evaluating over more episodes then needs no new run."""
+    return next((r for r in rows if (r["task"], r["method"], r["seed"], r["steps"]) == (task, method, seed, steps)
+                 and (Path(r["run_dir"]) / "checkpoints" / "last.pt").exists()), None)
 
 
 def evaluate_policy(task: str, checkpoint: str, episodes: int) -> dict[str, Any]:
@@ -214,12 +222,16 @@ def main() -> int:
             if not args.force and rows.find(task=args.task, method=method, seed=seed, steps=args.steps,
                                             episodes=args.episodes):
                 continue
-            extra = method_config(method, args.task, init, args.data_root, args, grid_demo_samples)
-            run_dir = train(ALGO.get(method, method), task=args.task, steps=args.steps, seed=seed, run_root=args.runs, **extra)
-            summary = run_summary(run_dir)
-            rows.add({"task": args.task, "method": method, "seed": seed, "steps": args.steps, "episodes": args.episodes,
-                      "command": command_line(),
-                      **{k: v for k, v in extra.items() if k != "init_checkpoint"}, **summary,
+            trained = None if args.force else trained_row(rows.rows, args.task, method, seed, args.steps)
+            if trained:
+                run_dir, fields = Path(trained["run_dir"]), {k: v for k, v in trained.items() if k not in ("eval", "command")}
+            else:
+                extra = method_config(method, args.task, init, args.data_root, args, grid_demo_samples)
+                run_dir = train(ALGO.get(method, method), task=args.task, steps=args.steps, seed=seed, run_root=args.runs,
+                                **extra)
+                fields = {**{k: v for k, v in extra.items() if k != "init_checkpoint"}, **run_summary(run_dir)}
+            rows.add({**fields, "task": args.task, "method": method, "seed": seed, "steps": args.steps,
+                      "episodes": args.episodes, "command": command_line(),
                       "eval": evaluate_policy(args.task, str(run_dir / "checkpoints" / "last.pt"), args.episodes)})
             save()
     save()  # also when every row was stored: the report then names this command

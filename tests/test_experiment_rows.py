@@ -10,6 +10,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 
+from demos_plus_rl import trained_row  # noqa: E402
 from greedy_actions import _stored_rows  # noqa: E402
 from rl_runs import Rows, run_summary  # noqa: E402
 
@@ -61,3 +62,12 @@ def test_greedy_actions_keeps_rows_only_for_the_same_frames(tmp_path: Path) -> N
     assert _stored_rows(path, 2000, 1_000_000) == rows[:1]
     assert _stored_rows(path, 1000, 1_000_000) == [] and _stored_rows(path, 2000, 5) == []
     assert _stored_rows(tmp_path / "missing.json", 2000, 1_000_000) == []
+
+
+def test_a_longer_evaluation_reuses_a_trained_run_only_while_its_checkpoint_exists(tmp_path: Path) -> None:
+    save_checkpoint(tmp_path / "kept" / "checkpoints" / "last.pt", env_steps=100)
+    rows = [{"task": "reach_flag", "method": "dqfd", "seed": 0, "steps": 100, "run_dir": str(tmp_path / "gone")},
+            {"task": "reach_flag", "method": "dqfd", "seed": 1, "steps": 100, "run_dir": str(tmp_path / "kept")}]
+    assert trained_row(rows, "reach_flag", "dqfd", 1, 100) is rows[1]
+    assert trained_row(rows, "reach_flag", "dqfd", 0, 100) is None  # its checkpoint is gone: train again
+    assert trained_row(rows, "reach_flag", "dqfd", 1, 200) is None
