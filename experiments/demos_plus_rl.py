@@ -102,7 +102,7 @@ def write_markdown(record: dict, path: Path) -> None:
              f"Paper: {PAPER}.", "",
              "| task | method | env steps | seeds | eval episodes | success (mean, per seed) | mean score | last test return |",
              "|---|---|---|---|---|---|---|---|"]
-    for (task, _, method), group in _groups(record["rows"]).items():
+    for (task, _, method, _), group in _groups(record["rows"]).items():
         rates = [r["eval"]["success_rate"] for r in group]
         scores = [r["eval"]["mean_score"] for r in group]
         last = [r["curve"][-1]["test_return"] for r in group if r.get("curve")]
@@ -128,14 +128,15 @@ def write_markdown(record: dict, path: Path) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-def _groups(rows: list[dict]) -> dict[tuple[str, int, str], list[dict]]:
-    """Rows by (task, step budget, method): runs at different budgets are different experiments.
-    Sorted by task, budget (imitation's 0 first), then method in ``METHODS`` order."""
-    groups: dict[tuple[str, int, str], list[dict]] = {}
+def _groups(rows: list[dict]) -> dict[tuple[str, int, str, int], list[dict]]:
+    """Rows by (task, step budget, method, evaluation episodes): runs at different budgets are
+    different experiments, and a longer evaluation of the same runs is a measurement of its own.
+    Sorted by task, budget (imitation's 0 first), method in ``METHODS`` order, then episodes."""
+    groups: dict[tuple[str, int, str, int], list[dict]] = {}
     for row in rows:
-        groups.setdefault((row["task"], row["steps"], row["method"]), []).append(row)
+        groups.setdefault((row["task"], row["steps"], row["method"], row["episodes"]), []).append(row)
     order = ("imitation", *METHODS)
-    return dict(sorted(groups.items(), key=lambda item: (item[0][0], item[0][1], order.index(item[0][2]))))
+    return dict(sorted(groups.items(), key=lambda item: (item[0][0], item[0][1], order.index(item[0][2]), item[0][3])))
 
 
 def plot(record: dict, task: str, path: Path) -> None:
@@ -146,14 +147,16 @@ def plot(record: dict, task: str, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     groups = {key: group for key, group in _groups(record["rows"]).items() if key[0] == task}
-    budgets = sorted({steps for (_, steps, method) in groups if method != "imitation"})
-    imitation = next((group[0] for (_, _, method), group in groups.items() if method == "imitation"), None)
+    budgets = sorted({steps for (_, steps, method, _) in groups if method != "imitation"})
+    imitation = next((group[0] for (_, _, method, _), group in groups.items() if method == "imitation"), None)
     fig, axes = plt.subplots(len(budgets), 2, figsize=(10, 3.6 * len(budgets)), squeeze=False)
     for panels, budget in zip(axes, budgets):
-        for (_, steps, method), group in groups.items():
+        drawn = set()  # a longer evaluation of the same runs has the same training curves
+        for (_, steps, method, _), group in groups.items():
             curves = [r["curve"] for r in group if r.get("curve")]
-            if steps != budget or not curves:
+            if steps != budget or not curves or method in drawn:
                 continue
+            drawn.add(method)
             length = min(len(c) for c in curves)
             x = [p["step"] for p in curves[0][:length]]
             for ax, field in zip(panels, ("test_return", "test_success")):
