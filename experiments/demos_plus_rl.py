@@ -112,7 +112,8 @@ def write_markdown(record: dict, path: Path) -> None:
             f"{np.mean(last):.2f} |" if last else
             f"| {task} | {method} | – | {len(group)} | {group[0]['eval']['episodes']} | "
             f"{100 * np.mean(rates):.1f} % | {np.mean(scores):.2f} | – |")
-    guided = [r for r in record["rows"] if r["method"] == "dqn_demos" and "alpha_steps" in r]
+    # one line per run: a longer evaluation of the same run adds a row but no teacher actions
+    guided = list({r["run_dir"]: r for r in record["rows"] if r["method"] == "dqn_demos" and "alpha_steps" in r}.values())
     if guided:
         lines += ["", "What Algorithm 2's guide injected (the teacher acts only on the ε-share of steps of the "
                   "episodes it guides):", "",
