@@ -8,12 +8,11 @@ learning, evaluation, video) and ``serve`` (environments over TCP).
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 from typing import Any, Sequence
 
 
-from navsuite.envs.registration import REMOTE_VARIABLE, task_spec
+from navsuite.envs.registration import task_spec
 from navsuite.learn.imitation import BCConfig
 from navsuite.learn.nets import NETS
 from navsuite.pipeline import PipelineConfig
@@ -43,7 +42,7 @@ def _positive_float(value: str) -> float:
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    from navsuite.envs.frame_stack import frame_stack_kwargs
+    from navsuite.envs.wrappers import frame_stack_kwargs
 
     kwargs: dict[str, Any] = {}
     if getattr(args, "teacher", None) is not None:
@@ -58,7 +57,7 @@ def cmd_teacher(args: argparse.Namespace) -> int:
 
     report = evaluate(
         args.task, "teacher", episodes=args.episodes, seed=args.seed, time_limit_scales=[args.time_limit_scale],
-        workers=args.workers, env_kwargs=_env_kwargs(args),
+        workers=args.workers, env_kwargs=_env_kwargs(args), remote=args.remote,
     )
     summary = report["results"][str(args.time_limit_scale)]
     low, high = summary["success_rate_ci95"]
@@ -81,15 +80,16 @@ def _write_json(path: str, record: dict[str, Any]) -> None:
 
 def cmd_video(args: argparse.Namespace) -> int:
     from navsuite.eval.policies import make_policy
-    from navsuite.eval.video import record_episode
+    from navsuite.eval.video import record_video
+    from navsuite.rollout import EnvFactory, action_count
 
     env_kwargs = _env_kwargs(args)
     spec = args.checkpoint or args.policy
     if args.checkpoint:
         env_kwargs = {**_checkpoint_env_kwargs(args.checkpoint, args.task), **env_kwargs}
-    n_actions = 4 if args.task.startswith("grid") else 3 + int(env_kwargs.get("backward", False))
-    policy = make_policy(spec, n_actions, args.seed)
-    result = record_episode(args.task, policy, args.seed, Path(args.out), **env_kwargs)
+    factory = EnvFactory(args.task, env_kwargs, remote=args.remote)
+    policy = make_policy(spec, action_count(factory), args.seed)
+    result = record_video(factory, policy, args.seed, Path(args.out))
     print(f"wrote {args.out}: {result.steps} steps, success {result.success}, score {result.score:.1f}")
     return 0
 
@@ -110,6 +110,7 @@ def cmd_demos(args: argparse.Namespace) -> int:
     manifests = collect_demos(
         args.task, Path(args.out or f"data/{args.task}"), samples=args.samples, test_samples=args.test_samples,
         seed=args.seed, test_seed=args.test_seed, workers=args.workers, env_kwargs=_env_kwargs(args),
+        remote=args.remote,
     )
     for split, manifest in manifests.items():
         print(f"{split}: {manifest['samples']} samples in {len(manifest['episodes'])} episodes")
@@ -138,7 +139,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             task=args.task, init_checkpoint=init, data_dir=str(data), budget=args.budget, rounds=args.rounds,
             query=args.query, beta=args.beta, epochs=args.epochs or ActiveConfig.epochs, seed=args.seed,
             threads=args.threads or ActiveConfig.threads, run_root=args.runs,
-            env_kwargs=load_checkpoint(init).get("env_kwargs", {}),
+            env_kwargs=load_checkpoint(init).get("env_kwargs", {}), remote=args.remote,
         )
         run_dir = train_active(config, resume=args.resume)
         print(f"{run_dir}: test error {load_checkpoint(run_dir)['metrics']['test_error']:.2%}")
@@ -205,7 +206,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     report = evaluate(
         args.task, args.checkpoint or args.policy, episodes=args.episodes, seed=args.seed,
         time_limit_scales=args.time_limit_scale, workers=args.workers, envs_per_worker=args.envs_per_worker,
-        env_kwargs=env_kwargs,
+        env_kwargs=env_kwargs, remote=args.remote,
     )
     for scale, summary in report["results"].items():
         low, high = summary["success_rate_ci95"]
@@ -227,7 +228,7 @@ def cmd_pipeline(args: argparse.Namespace) -> int:
         task=args.task, samples=args.samples, test_samples=args.test_samples, net=args.net, epochs=args.epochs,
         episodes=args.episodes, seed=args.seed, data_root=args.data_root, run_root=args.runs,
         active_budget=args.active_budget, active_epochs=args.active_epochs, frame_stack=args.frame_stack,
-        active_query=args.active_query, active_rounds=args.active_rounds,
+        active_query=args.active_query, active_rounds=args.active_rounds, remote=args.remote,
     )
     run_pipeline(config)
     return 0
@@ -239,7 +240,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from navsuite.remote.server import RemoteServer, ServerConfig, run_server
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    os.environ.pop(REMOTE_VARIABLE, None)  # a server runs its envs itself
     config = ServerConfig(host=args.host, port=args.port, tasks=tuple(args.task or ()), max_clients=args.max_clients,
                           idle_timeout=args.idle_timeout)
 
@@ -300,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     train = commands.add_parser("train", help="train a policy")
     train.add_argument("--task", type=_task, required=True)
-    train.add_argument("--remote", type=_address, help="active rollouts on `navsuite serve` at HOST:PORT")
+    train.add_argument("--remote", type=_address, help="active: roll out on `navsuite serve` at HOST:PORT")
     train.add_argument("--algo", choices=("bc", "active", *DQN_ALGOS, *A3C_ALGOS), default="bc")
     train.add_argument("--data", help="dataset directory with train/ and test/ (default data/TASK)")
     train.add_argument("--net", choices=NETS,
@@ -381,6 +381,4 @@ def _address(value: str) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "remote", None):
-        os.environ[REMOTE_VARIABLE] = args.remote  # inherited by every worker process
     return args.func(args)

@@ -12,13 +12,14 @@ import logging
 from dataclasses import asdict, dataclass
 
 from navsuite.data import collect_demos, dataset_dir, load_split
-from navsuite.envs.frame_stack import frame_stack_kwargs
+from navsuite.envs.wrappers import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
-from navsuite.eval.policies import NetPolicy
-from navsuite.eval.video import record_episode
+from navsuite.eval.video import record_video
 from navsuite.learn.active import ActiveConfig, train_active
 from navsuite.learn.imitation import BCConfig, Split, train_bc
+from navsuite.learn.policy import NetPolicy
 from navsuite.learn.runs import load_checkpoint
+from navsuite.rollout import EnvFactory
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
 log = logging.getLogger(__name__)
@@ -43,11 +44,13 @@ class PipelineConfig:
     episodes: int = 200
     """Evaluation rounds (the paper: 1000)."""
     frame_stack: int = 1
-    """Observations of the last k frames (``navsuite.envs.frame_stack``); its data lives in
+    """Observations of the last k frames (``navsuite.envs.wrappers``); its data lives in
     ``DATA_ROOT/TASK-stackK``, beside the single-frame dataset."""
     seed: int = 0
     data_root: str = "data"
     run_root: str = "runs"
+    remote: str | None = None
+    """Run every env on ``navsuite serve`` at ``HOST:PORT`` (demonstrations, rollouts, evaluation)."""
 
 
 def run_pipeline(config: PipelineConfig) -> dict:
@@ -55,6 +58,7 @@ def run_pipeline(config: PipelineConfig) -> dict:
     collect_demos(
         config.task, data, samples=config.samples, test_samples=config.test_samples,
         seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(config.frame_stack),
+        remote=config.remote,
     )
     train, test = load_split(data / "train"), load_split(data / "test")
     bc = BCConfig(
@@ -66,17 +70,19 @@ def run_pipeline(config: PipelineConfig) -> dict:
     if config.active_budget > 0:
         active_dir = train_active(ActiveConfig(
             task=config.task, init_checkpoint=str(agents["imitation"]), data_dir=str(data), budget=config.active_budget,
-            query=config.active_query, rounds=config.active_rounds, epochs=config.active_epochs, seed=config.seed, run_root=config.run_root, env_kwargs=bc.env_kwargs,
+            query=config.active_query, rounds=config.active_rounds, epochs=config.active_epochs, seed=config.seed, run_root=config.run_root, env_kwargs=bc.env_kwargs, remote=config.remote,
         ))
         rounds = f" x{config.active_rounds}" if config.active_rounds > 1 else ""
         agents[f"{config.active_query} {config.active_budget:.0%}{rounds}"] = active_dir / "checkpoints" / "last.pt"
-    reports = {name: evaluate(config.task, str(path), episodes=config.episodes, seed=EVAL_SEED_BASE)
+    reports = {name: evaluate(config.task, str(path), episodes=config.episodes, seed=EVAL_SEED_BASE, remote=config.remote)
                for name, path in agents.items()}
-    reports["teacher"] = evaluate(config.task, "teacher", episodes=config.episodes, seed=EVAL_SEED_BASE)
+    reports["teacher"] = evaluate(config.task, "teacher", episodes=config.episodes, seed=EVAL_SEED_BASE,
+                                  remote=config.remote)
     final = list(agents.values())[-1]
     (final.parent.parent / "eval.json").write_text(json.dumps(reports) + "\n")
     video_path = final.parent.parent / "video.mp4"
-    video = record_episode(config.task, NetPolicy(final), EVAL_SEED_BASE, video_path, **bc.env_kwargs)
+    video = record_video(EnvFactory(config.task, bc.env_kwargs, remote=config.remote), NetPolicy.from_checkpoint(final),
+                         EVAL_SEED_BASE, video_path)
     summary = {
         "config": asdict(config),
         "runs": {name: str(path.parent.parent) for name, path in agents.items()},

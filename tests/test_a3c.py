@@ -18,7 +18,6 @@ from navsuite.learn.a3c import (
     FIELDS,
     A3CConfig,
     ActorCritic,
-    FrameSkip,
     SharedAdam,
     demo_weight,
     n_step_returns,
@@ -75,8 +74,8 @@ def test_demo_weight_decays_linearly_to_zero():
     assert demo_weight(0, A3CConfig(task="grid5")) == 0.0  # no demonstrations, no demonstration loss
 
 
-def test_frame_skip_sums_rewards_counts_frames_and_stops_at_termination():
-    env = FrameSkip(make_env("grid5"), 3)
+def test_action_repeat_sums_rewards_counts_frames_and_stops_at_termination():
+    env = make_env("grid5", action_repeat=3)
     env.reset(seed=0, options={"start": 1})
     _, reward, terminated, truncated, info = env.step(0)  # LEFT into the wall three times
     assert (reward, terminated, truncated, info["frames"]) == (-3.0, False, False, 3)
@@ -85,21 +84,22 @@ def test_frame_skip_sums_rewards_counts_frames_and_stops_at_termination():
     assert (reward, terminated, info["frames"]) == (1.0, True, 1)
 
 
-def test_frame_skip_truncates_at_the_unwrapped_time_limit():
-    env = FrameSkip(make_env("grid5", max_episode_steps=7), 5)
+def test_action_repeat_counts_the_time_limit_in_decisions():
+    """The registered limit is in frames: 7 frames under repeat 5 is ceil(7 / 5) = 2 decisions."""
+    env = make_env("grid5", max_episode_steps=7, action_repeat=5)
     env.reset(seed=0)
     _, _, _, truncated, info = env.step(0)
     assert not truncated and info["frames"] == 5
     _, reward, _, truncated, info = env.step(0)
-    assert truncated and info["frames"] == 2 and reward == -2.0
+    assert truncated and info["frames"] == 5 and reward == -5.0
 
 
 def test_config_defaults_follow_the_task_and_bad_values_are_refused():
     grid, mujoco = A3CConfig(task="navsuite/Grid5-v0"), A3CConfig(task="reach_flag")
     assert grid.task == "grid5"
-    assert (grid.frame_skip, grid.n_steps, grid.epoch_steps, grid.test_episodes) == (1, 20, 2500, 1)
-    assert (mujoco.frame_skip, mujoco.n_steps, mujoco.epoch_steps, mujoco.test_episodes) == (5, 5, 25_000, 10)
-    assert A3CConfig(task="grid5", frame_skip=2).frame_skip == 2
+    assert (grid.action_repeat, grid.n_steps, grid.epoch_steps, grid.test_episodes) == (1, 20, 2500, 1)
+    assert (mujoco.action_repeat, mujoco.n_steps, mujoco.epoch_steps, mujoco.test_episodes) == (5, 5, 25_000, 10)
+    assert A3CConfig(task="grid5", action_repeat=2).action_repeat == 2
     for kwargs, message in [
         ({"task": "grid7"}, "unknown task"),
         ({"task": "grid5", "net": "resnet"}, "unknown network"),

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from navsuite.data import collect_demos, load_split
-from navsuite.eval.evaluate import EpisodeTrace, summary_at, evaluate
+from navsuite.eval.evaluate import evaluate, summary_at
+from navsuite.rollout import Episode
 from navsuite.learn.imitation import BCConfig, Split, class_weights, classification_error, train_bc
 from navsuite.learn.nets import PolicyNet, entropy_bits
 from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
@@ -121,8 +122,8 @@ def test_time_limit_sweep_matches_separate_runs():
 
 
 def test_summary_separates_failures_from_time_outs():
-    traces = [EpisodeTrace(seed=0, steps=5, end="success"), EpisodeTrace(seed=1, steps=10, end="failure"),
-              EpisodeTrace(seed=2, steps=20, end="truncated"), EpisodeTrace(seed=3, steps=12, end="success")]
+    traces = [Episode(seed=0, steps=5, end="success"), Episode(seed=1, steps=10, end="failure"),
+              Episode(seed=2, steps=20, end="truncated"), Episode(seed=3, steps=12, end="success")]
     late = summary_at(traces, limit=20, counts_disks=False)
     assert (late["success_rate"], late["failure_rate"]) == (0.5, 0.25)
     early = summary_at(traces, limit=8, counts_disks=False)  # the failure at step 10 has not happened yet

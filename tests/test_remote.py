@@ -24,7 +24,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from navsuite.envs.registration import REMOTE_ENV_ID, TASKS, make_env, make_local_env
+from navsuite.envs.registration import REMOTE_ENV_ID, TASKS, make_env
 from navsuite.remote import RemoteEnv, RemoteError, RemoteServer, ServerConfig, make_remote_env, parse_address
 from navsuite.remote.protocol import (
     MAGIC,
@@ -60,12 +60,12 @@ class _Factory:
         self.envs: list[_Recorder] = []
 
     def __call__(self, task: str, **kwargs: Any) -> gymnasium.Env:
-        env = _Recorder(make_local_env(task, **kwargs))
+        env = _Recorder(make_env(task, **kwargs))
         self.envs.append(env)
         return env
 
 
-def _start(config: ServerConfig, factory: Callable[..., gymnasium.Env] = make_local_env) -> tuple[RemoteServer, threading.Thread]:
+def _start(config: ServerConfig, factory: Callable[..., gymnasium.Env] = make_env) -> tuple[RemoteServer, threading.Thread]:
     server = RemoteServer(config, env_factory=factory)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
@@ -469,19 +469,16 @@ def test_serve_command_serves_and_stops_cleanly(stop):
             process.wait()
 
 
-def test_cli_remote_flag_runs_workers_against_the_server(server, tmp_path, monkeypatch):
+def test_cli_remote_flag_runs_workers_against_the_server(server, tmp_path):
     """``--remote`` reaches the spawned worker processes: the teacher's numbers match in-process."""
     from navsuite.cli import main
-    from navsuite.envs.registration import REMOTE_VARIABLE
 
     host, port = server.address
-    monkeypatch.setenv(REMOTE_VARIABLE, "")  # restored after the test; main() sets it
     before = len(factory_envs(server))
     remote_json, local_json = tmp_path / "remote.json", tmp_path / "local.json"
     assert main(["teacher", "--task", "reach_flag", "--episodes", "2", "--workers", "2",
                  "--remote", f"{host}:{port}", "--json", str(remote_json)]) == 0
     assert len(factory_envs(server)) > before, "the episodes ran on the server"
-    monkeypatch.setenv(REMOTE_VARIABLE, "")
     assert main(["teacher", "--task", "reach_flag", "--episodes", "2", "--workers", "1", "--json", str(local_json)]) == 0
     remote, local = json.loads(remote_json.read_text()), json.loads(local_json.read_text())
     for key in ("success_rate", "mean_score", "mean_steps"):

@@ -7,7 +7,7 @@ import pickle
 
 import pytest
 
-from navsuite.eval.rollout import run_episode, teacher_policy
+from navsuite.rollout import TeacherPolicy, run_episode
 from navsuite.seeds import EVAL_SEED_BASE
 from tests.conftest import small_env
 
@@ -25,14 +25,14 @@ EPISODES = 25
 )
 def test_teacher_success_rate(task, kwargs, min_success):
     env = small_env(task, **kwargs)
-    results = [run_episode(env, teacher_policy, EVAL_SEED_BASE + i) for i in range(EPISODES)]
+    results = [run_episode(env, TeacherPolicy(), EVAL_SEED_BASE + i) for i in range(EPISODES)]
     rate = sum(r.success for r in results) / EPISODES
     assert rate >= min_success, f"{task} {kwargs}: teacher success {rate:.0%}"
 
 
 def test_eat_all_disks_teacher_score():
     env = small_env("eat_all_disks")
-    results = [run_episode(env, teacher_policy, EVAL_SEED_BASE + i) for i in range(10)]
+    results = [run_episode(env, TeacherPolicy(), EVAL_SEED_BASE + i) for i in range(10)]
     mean = sum(r.disks_eaten for r in results) / len(results)
     assert mean >= 3.5, f"teacher ate {mean:.2f} disks per episode"
 
@@ -44,10 +44,10 @@ def test_avoiding_teacher_beats_mash_teacher_when_the_distractor_blocks():
     mash_failures = [
         seed
         for seed in range(EVAL_SEED_BASE, EVAL_SEED_BASE + 60)
-        if not run_episode(mash, teacher_policy, seed).success
+        if not run_episode(mash, TeacherPolicy(), seed).success
     ]
     assert mash_failures, "expected MASH's teacher to hit the distractor on some seeds"
-    assert all(run_episode(avoid, teacher_policy, seed).success for seed in mash_failures)
+    assert all(run_episode(avoid, TeacherPolicy(), seed).success for seed in mash_failures)
 
 
 def test_teacher_is_a_function_of_the_current_state(mujoco_task):

@@ -11,10 +11,10 @@ from navsuite.data.demos import (
     collect_demos,
     collect_split,
     dataset_dir,
+    demonstration,
     episode_filename,
     load_split,
     load_splits,
-    record_episode,
     teacher_episodes,
 )
 
@@ -25,9 +25,9 @@ __all__ = [
     "collect_demos",
     "collect_split",
     "dataset_dir",
+    "demonstration",
     "episode_filename",
     "load_split",
     "load_splits",
-    "record_episode",
     "teacher_episodes",
 ]

@@ -18,24 +18,22 @@ import copy
 import itertools
 import json
 import logging
-import multiprocessing as mp
 import os
 import tempfile
 import time
 import zipfile
 import zlib
-from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
 import navsuite
-from navsuite.envs.registration import make_env, task_spec
+from navsuite.envs.registration import task_spec
+from navsuite.rollout import EnvFactory, Episode, TeacherPolicy, episode_stream
 from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
 
 logger = logging.getLogger(__name__)
@@ -47,12 +45,9 @@ EPISODE_KEYS = frozenset({"frames", "actions", "seed"})
 _TEMP_PREFIX = ".tmp-"
 _IDENTITY = ("task", "env_id", "split", "seed_base", "image_shape", "action_names", "env_kwargs")
 """Manifest fields that define what a split contains; a writer reopening a split must agree on all."""
-_LOOKAHEAD_PER_WORKER = 2
-"""Episodes queued per worker: enough to keep every worker busy, few enough to waste little work
-when the target is reached and the pool is terminated."""
 
-Episode = tuple[int, np.ndarray, np.ndarray]
-"""(seed, frames (T,H,W,C) uint8, actions (T,) int64)."""
+Demonstration = tuple[int, np.ndarray, np.ndarray]
+"""(seed, frames (T,H,W,C) uint8, teacher actions (T,) int64)."""
 
 
 class DatasetError(ValueError):
@@ -352,71 +347,31 @@ def _actions_in_range(actions: np.ndarray, manifest: dict[str, Any]) -> bool:
 # -- collecting ---------------------------------------------------------------------------------
 
 
-def record_episode(env: gym.Env, seed: int) -> Episode:
-    """Let the teacher drive one episode and return every frame that has a valid teacher label.
+def demonstration(episode: Episode) -> Demonstration:
+    """The (frame, teacher action) pairs of a recorded teacher episode: every frame that has a
+    valid teacher label, the last one included (the teacher still has an opinion there).
 
-    Each frame is paired with the teacher action from the same ``reset``/``step`` info. Frames
-    whose label is outside the action space are skipped: the grid teacher's ``NO_ACTION`` on the
-    target, where the episode is already over.
-    """
-    n_actions = int(env.action_space.n)
-    observation, info = env.reset(seed=seed)
-    frames: list[np.ndarray] = []
-    actions: list[int] = []
-    done = False
-    while True:
-        action = int(info["teacher_action"])
-        valid = 0 <= action < n_actions
-        if valid:
-            frames.append(np.array(observation, dtype=np.uint8))
-            actions.append(action)
-        if done:
-            break
-        if not valid:
-            raise RuntimeError(f"episode {seed}: the teacher gave no valid action ({action}) before its end")
-        observation, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-    if not frames:
-        raise RuntimeError(f"episode {seed} has no frame with a valid teacher action")
-    return seed, np.stack(frames), np.asarray(actions, dtype=np.int64)
+    Frames whose label is outside the action space are skipped: the grid teacher's ``NO_ACTION``
+    on the target, where the episode is already over."""
+    assert episode.observations is not None and episode.teacher_actions is not None, "record a privileged episode"
+    labels = episode.teacher_actions
+    valid = labels >= 0
+    if not valid[:-1].all():
+        step = int(np.flatnonzero(~valid[:-1])[0])
+        raise RuntimeError(f"episode {episode.seed}: the teacher gave no valid action ({labels[step]}) before its end")
+    if not valid.any():
+        raise RuntimeError(f"episode {episode.seed} has no frame with a valid teacher action")
+    return episode.seed, episode.observations[valid], labels[valid]
 
 
-_worker_env: gym.Env | None = None
-
-
-def _init_worker(task: str, env_kwargs: dict[str, Any]) -> None:
-    """Build the worker's env once: its GL context must be created in the process that renders."""
-    global _worker_env
-    _worker_env = make_env(task, **env_kwargs)
-
-
-def _worker_episode(seed: int) -> Episode:
-    assert _worker_env is not None, "worker not initialised"
-    return record_episode(_worker_env, seed)
-
-
-def teacher_episodes(task: str, env_kwargs: dict[str, Any], first_seed: int, workers: int) -> Iterator[Episode]:
-    """Teacher episodes with seeds ``first_seed, first_seed+1, …`` in seed order, endlessly.
-
-    With several workers, a bounded window of episodes is queued on a spawn pool (``imap`` would
-    queue an endless seed stream all at once); closing the iterator terminates the pool, dropping
-    the few episodes in flight.
-    """
-    seeds = itertools.count(first_seed)
-    if workers == 1:
-        env = make_env(task, **env_kwargs)
-        try:
-            yield from (record_episode(env, seed) for seed in seeds)
-        finally:
-            env.close()
-        return
-    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(task, env_kwargs)) as pool:
-        lookahead = _LOOKAHEAD_PER_WORKER * workers
-        window = deque(pool.apply_async(_worker_episode, (next(seeds),)) for _ in range(lookahead))
-        while True:
-            episode = window.popleft().get()
-            window.append(pool.apply_async(_worker_episode, (next(seeds),)))
-            yield episode
+def teacher_episodes(factory: EnvFactory, first_seed: int, workers: int) -> Iterator[Demonstration]:
+    """Teacher demonstrations with seeds ``first_seed, first_seed+1, …`` in seed order, endlessly
+    (:func:`navsuite.rollout.episode_stream`; closing the iterator stops its workers)."""
+    stream = episode_stream(factory, TeacherPolicy, itertools.count(first_seed), workers=workers, record=True)
+    try:
+        yield from map(demonstration, stream)
+    finally:
+        stream.close()
 
 
 def collect_split(
@@ -428,6 +383,7 @@ def collect_split(
     workers: int = 2,
     env_kwargs: dict[str, Any] | None = None,
     split: str | None = None,
+    remote: str | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Record ``samples`` teacher demonstrations of ``task`` into ``directory``; returns the manifest.
@@ -442,7 +398,8 @@ def collect_split(
     _check_seed("seed", seed)
     env_kwargs = _json_normalised("env_kwargs", env_kwargs or {})
     spec = task_spec(task)
-    image_shape, action_names = _env_metadata(spec.slug, env_kwargs)
+    factory = EnvFactory(spec.slug, env_kwargs, remote=remote)
+    image_shape, action_names = _env_metadata(factory)
     writer = SplitWriter(
         directory,
         task=spec.slug,
@@ -462,24 +419,22 @@ def collect_split(
             writer.truncate(len(episodes) - 1)
             episodes.pop()
         first_seed = episodes[-1]["seed"] + 1 if episodes else int(seed)
-        _fill(writer, spec.slug, env_kwargs, first_seed, workers, progress)
+        _fill(writer, factory, first_seed, workers, progress)
     return writer.finish()
 
 
-def _fill(
-    writer: SplitWriter, task: str, env_kwargs: dict[str, Any], first_seed: int, workers: int, progress: bool
-) -> None:
+def _fill(writer: SplitWriter, factory: EnvFactory, first_seed: int, workers: int, progress: bool) -> None:
     """Add teacher episodes from ``first_seed`` on until the writer holds its target."""
     logger.info(
         "collecting %s into %s: %d/%d samples stored, next seed %d, %d worker(s)",
-        task, writer.directory, writer.samples, writer.target_samples, first_seed, workers,
+        factory.task, writer.directory, writer.samples, writer.target_samples, first_seed, workers,
     )
     start, start_samples = time.perf_counter(), writer.samples
     bar = tqdm(
         total=writer.target_samples, initial=writer.samples, unit="sample",
-        desc=f"{task}/{writer.directory.name}", disable=not progress,
+        desc=f"{factory.task}/{writer.directory.name}", disable=not progress,
     )
-    with bar, contextlib.closing(teacher_episodes(task, env_kwargs, first_seed, workers)) as stream:
+    with bar, contextlib.closing(teacher_episodes(factory, first_seed, workers)) as stream:
         for seed, frames, actions in stream:
             keep = min(len(actions), writer.target_samples - writer.samples)
             writer.add_episode(seed, frames[:keep], actions[:keep], partial=keep < len(actions))
@@ -490,10 +445,10 @@ def _fill(
     logger.info("%s: %d samples in %.1f s (%.0f samples/s)", writer.directory, added, elapsed, added / elapsed)
 
 
-def _env_metadata(task: str, env_kwargs: dict[str, Any]) -> tuple[tuple[int, ...], list[str]]:
+def _env_metadata(factory: EnvFactory) -> tuple[tuple[int, ...], list[str]]:
     """Observation shape and action names of the env; building it here also reports bad
     ``env_kwargs`` before any worker starts. Nothing is rendered, so no GL context is made."""
-    env = make_env(task, **env_kwargs)
+    env = factory.make()
     try:
         names = getattr(env.unwrapped, "action_names", None) or [str(i) for i in range(env.action_space.n)]
         return tuple(env.observation_space.shape), list(names)
@@ -511,6 +466,7 @@ def collect_demos(
     test_seed: int = TEST_SEED_BASE,
     workers: int = 2,
     env_kwargs: dict[str, Any] | None = None,
+    remote: str | None = None,
     progress: bool = True,
 ) -> dict[str, dict[str, Any]]:
     """Collect ``out_dir/train`` and the held-out ``out_dir/test`` (paper §5.2: 20 000 each).
@@ -529,7 +485,7 @@ def collect_demos(
             "may overlap; choose seeds further apart"
         )
     out = Path(out_dir)
-    common = {"workers": workers, "env_kwargs": env_kwargs, "progress": progress}
+    common = {"workers": workers, "env_kwargs": env_kwargs, "remote": remote, "progress": progress}
     return {
         "train": collect_split(task, out / "train", samples=samples, seed=seed, **common),
         "test": collect_split(task, out / "test", samples=test_samples, seed=test_seed, **common),

@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from navsuite.envs.digit_font import number_images, render_number
+from navsuite.envs.options import check_action_repeat, check_privileged
 
 LEFT, RIGHT, FORWARD, BACK = 0, 1, 2, 3
 NO_ACTION = -1
@@ -53,8 +54,9 @@ class GridNavEnv(gymnasium.Env):
     move cuts the Manhattan distance by one, so episodes take exactly that many steps.
 
     **Info.** Every ``reset`` and ``step`` returns ``cell`` (current cell number), ``is_success``
-    (on the target) and ``teacher_action`` (the teacher's action for the new state, ``-1`` on the
-    target).
+    (on the target), ``frames`` (moves made: ``action_repeat`` or fewer, 0 at reset) and, with
+    ``privileged=True`` (the default), ``teacher_action`` (the teacher's action for the new state,
+    ``-1`` on the target).
 
     **Arguments** (keyword-only).
 
@@ -65,6 +67,9 @@ class GridNavEnv(gymnasium.Env):
     - ``random_start``: draw the start uniformly from the cells other than the target at each
       reset, from ``self.np_random`` (so ``reset(seed=...)`` repeats it).
     - ``render_mode``: ``None`` or ``"rgb_array"`` (the whole grid, target green, agent blue).
+    - ``action_repeat``: moves per step, rewards summed, stopping on the target (as the MuJoCo
+      envs' option; the paper's grid runs use 1).
+    - ``privileged``: put the teacher's action in ``info`` (default ``True``).
 
     ``reset(options={"start": s, "target": t})`` overrides start and/or target for one episode.
     """
@@ -80,7 +85,11 @@ class GridNavEnv(gymnasium.Env):
         target: int | None = None,
         random_start: bool = False,
         render_mode: str | None = None,
+        action_repeat: int = 1,
+        privileged: bool = True,
     ) -> None:
+        self.action_repeat = check_action_repeat(action_repeat)
+        self.privileged = check_privileged(privileged)
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 2:
             raise ValueError(f"size must be an integer >= 2, got {size!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -120,20 +129,25 @@ class GridNavEnv(gymnasium.Env):
             start = self.default_start
         self._check_distinct(start, target)
         self._index, self._target_index = start - 1, target - 1
-        return self._images[self._index].copy(), self._info()
+        return self._images[self._index].copy(), self._info(frames=0)
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
-        """Move one cell; bumping into the border costs −1 and leaves the agent in place."""
+        """Move one cell (``action_repeat`` cells); bumping into the border costs −1 and leaves the
+        agent in place."""
         d_row, d_col = _MOVES[self._check_action(action)]
-        row, col = divmod(self._index, self.size)
-        row, col = row + d_row, col + d_col
-        if 0 <= row < self.size and 0 <= col < self.size:
-            self._index = row * self.size + col
-            terminated = self._index == self._target_index
-            reward = 1.0 if terminated else 0.0
-        else:
-            terminated, reward = False, -1.0
-        return self._images[self._index].copy(), reward, terminated, False, self._info()
+        total, terminated = 0.0, False
+        for frames in range(1, self.action_repeat + 1):
+            row, col = divmod(self._index, self.size)
+            row, col = row + d_row, col + d_col
+            if 0 <= row < self.size and 0 <= col < self.size:
+                self._index = row * self.size + col
+                terminated = self._index == self._target_index
+                total += 1.0 if terminated else 0.0
+            else:
+                total -= 1.0
+            if terminated:
+                break
+        return self._images[self._index].copy(), total, terminated, False, self._info(frames)
 
     def render(self) -> np.ndarray | None:
         """The whole grid as an RGB image: numbered cells, target green, agent a blue disc."""
@@ -181,12 +195,11 @@ class GridNavEnv(gymnasium.Env):
 
     # -- helpers ---------------------------------------------------------------------------------
 
-    def _info(self) -> dict[str, Any]:
-        return {
-            "cell": self._index + 1,
-            "is_success": self._index == self._target_index,
-            "teacher_action": self.teacher_action(),
-        }
+    def _info(self, frames: int) -> dict[str, Any]:
+        info = {"cell": self._index + 1, "is_success": self._index == self._target_index, "frames": frames}
+        if self.privileged:
+            info["teacher_action"] = self.teacher_action()
+        return info
 
     def _check_action(self, action: Any) -> int:
         """The action as a Python int in 0..3; ``ValueError`` for anything else (bools included)."""

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from navsuite.envs.options import check_action_repeat, check_privileged
 from navsuite.sim.camera import LazyRenderer, luminance, top_down_camera, top_down_option
 from navsuite.sim.model import load_model
 from navsuite.sim.robot import Action, DiffDriveRobot, RobotConfig
@@ -43,14 +44,26 @@ class NavEnv(gym.Env):
     **Rewards** — the task's goal reward plus -1 for each new wall contact;
     ``info["reward_terms"]`` has both terms.
 
-    **Info** — ``is_success``, ``reward_terms``, ``teacher_action`` (the teacher's action for the
-    returned state) and task extras (``disks_eaten``). The privileged state (robot pose and the
-    layout) comes from :meth:`privileged_state`.
+    **Info** — ``is_success``, ``reward_terms``, ``frames`` (physics actions this step simulated),
+    ``teacher_action`` (the teacher's action for the returned state; only with ``privileged=True``)
+    and task extras (``disks_eaten``). The privileged state (robot pose and the layout) comes from
+    :meth:`privileged_state`.
+
+    **Action repeat** — ``action_repeat=k`` performs the chosen action for ``k`` frames (control
+    periods) and renders once, at the end: rewards and reward terms are summed, and the repeat
+    stops at the frame that ends the episode. One frame is one physics action of
+    ``control_period`` simulated seconds; a step under ``action_repeat=k`` is one *decision* of up
+    to ``k`` frames. The time limit set at registration counts steps (decisions); ``make_env``
+    converts the registered limit, which is in frames, for ``k`` (paper §5.4: frame skip 5).
+
+    **Privileged** — ``privileged=False`` leaves ``teacher_action`` out of ``info``, so the teacher
+    (a few geometric tests per step) runs only for those who read it: demonstrations, active
+    learning and DAgger ask for it, RL and the evaluation of learned policies do not.
 
     **Arguments** — ``render_mode`` (``None`` or ``"rgb_array"``: egocentric and top-down views
     side by side, 360 px high), ``observation``, ``width``, ``height``, ``backward``,
-    ``step_length``, ``turn_angle``, ``control_period`` and task options (``teacher`` for
-    reach_correct_object). Time limits are set at registration (``max_episode_steps``).
+    ``step_length``, ``turn_angle``, ``control_period``, ``action_repeat``, ``privileged`` and task
+    options (``teacher`` for reach_correct_object). Time limits are set at registration (``max_episode_steps``).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -67,6 +80,8 @@ class NavEnv(gym.Env):
         step_length: float = RobotConfig.step_length,
         turn_angle: float = RobotConfig.turn_angle,
         control_period: float = RobotConfig.control_period,
+        action_repeat: int = 1,
+        privileged: bool = True,
         **task_options: Any,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -76,6 +91,8 @@ class NavEnv(gym.Env):
         for name, value in (("width", width), ("height", height)):
             if not isinstance(value, (int, np.integer)) or not 16 <= value <= 480:
                 raise ValueError(f"{name} must be an integer in [16, 480], got {value!r}")
+        self.action_repeat = check_action_repeat(action_repeat)
+        self.privileged = check_privileged(privileged)
         self.render_mode = render_mode
         self.observation_kind = observation
         self.model = load_model(self.task_class.arena)
@@ -103,14 +120,22 @@ class NavEnv(gym.Env):
         mujoco.mj_resetData(self.model, self.data)
         self.task.reset(self.data, self.np_random)
         mujoco.mj_forward(self.model, self.data)
-        return self._observation(), self._info(success=False, terms={"goal": 0.0, "wall": 0.0})
+        return self._observation(), self._info(success=False, terms={"goal": 0.0, "wall": 0.0}, frames=0)
 
     def step(self, action: Any):
-        self.robot.command(self.data, self._decode(action))
-        mujoco.mj_step(self.model, self.data, nstep=self.robot.substeps)
-        terms, outcome = self.task.evaluate(self.data)
-        reward = float(sum(terms.values()))
-        return self._observation(), reward, outcome.terminated, False, self._info(outcome.success, terms)
+        command = self._decode(action)
+        totals = {"goal": 0.0, "wall": 0.0}
+        for frames in range(1, self.action_repeat + 1):
+            self.robot.command(self.data, command)
+            mujoco.mj_step(self.model, self.data, nstep=self.robot.substeps)
+            terms, outcome = self.task.evaluate(self.data)
+            for name, value in terms.items():
+                totals[name] = totals.get(name, 0.0) + value
+            if outcome.terminated:
+                break
+        reward = float(sum(totals.values()))
+        info = self._info(outcome.success, totals, frames)
+        return self._observation(), reward, outcome.terminated, False, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
@@ -150,13 +175,11 @@ class NavEnv(gym.Env):
         rgb = self._ego.render(self.data, self.robot.camera_id)
         return luminance(rgb) if self.observation_kind == "luminance" else rgb
 
-    def _info(self, success: bool, terms: dict[str, float]) -> dict[str, Any]:
-        return {
-            "is_success": success,
-            "reward_terms": terms,
-            "teacher_action": self.teacher_action(),
-            **self.task.info(),
-        }
+    def _info(self, success: bool, terms: dict[str, float], frames: int) -> dict[str, Any]:
+        info = {"is_success": success, "reward_terms": terms, "frames": frames, **self.task.info()}
+        if self.privileged:
+            info["teacher_action"] = self.teacher_action()
+        return info
 
 
 class ReachFlagEnv(NavEnv):

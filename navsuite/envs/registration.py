@@ -1,24 +1,47 @@
 """The registry of navsuite tasks: one slug, three spellings (``follow_line``, ``FollowLineEnv``,
-``navsuite/FollowLine-v0``).
+``navsuite/FollowLine-v0``), and what each task *is* as data: its family (MuJoCo room or grid)
+and how it is scored (success rate, or disks eaten), so that no caller tests a slug by name.
 
-Time limits live here, at registration, as Gymnasium's ``max_episode_steps``; the paper sweeps
-them (its Fig. 11), so ``gymnasium.make(id, max_episode_steps=...)`` or
-:func:`make_env` with ``time_limit_scale`` changes them.
+Time limits live here, at registration, as Gymnasium's ``max_episode_steps`` counted in frames
+(physics actions); the paper sweeps them (its Fig. 11), so ``gymnasium.make(id,
+max_episode_steps=...)`` or :func:`make_env` with ``time_limit_scale`` changes them. Under
+``action_repeat=k`` :func:`make_env` counts the limit in decisions, ``ceil(frames / k)``.
+
+This module builds envs in this process only. Envs on a ``navsuite serve`` server are built by
+:class:`navsuite.rollout.EnvFactory` (``remote="HOST:PORT"``); there is no process-wide switch.
 """
 from __future__ import annotations
 
-import os
+import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium
 
-from navsuite.envs.frame_stack import stack_frames
+from navsuite.envs.wrappers import stack_frames
+
+
+@dataclass(frozen=True)
+class Scoring:
+    """How a task's episodes are scored in tables: the per-episode quantity, its label and the
+    format of a mean (success rate on three tasks, disks eaten on eat_all_disks, as in the paper)."""
+
+    metric: Literal["success_rate", "disks_eaten"]
+    label: str
+    format: str
+    """A ``str.format`` spec for the metric's value, e.g. ``{:.1%}``."""
+
+    def render(self, value: float) -> str:
+        return self.format.format(value)
+
+
+SUCCESS_RATE = Scoring("success_rate", "success rate", "{:.1%}")
+DISKS_EATEN = Scoring("disks_eaten", "disks eaten", "{:.0f}")
 
 
 @dataclass(frozen=True)
 class TaskSpec:
-    """How one task is registered."""
+    """How one task is registered, and what kind of task it is."""
 
     slug: str
     """Module / ``TASK=`` / data-folder name, e.g. ``follow_line``."""
@@ -27,28 +50,34 @@ class TaskSpec:
     entry_point: str
     """``module:Class`` of the environment."""
     max_episode_steps: int
-    """Default time limit in agent steps (actions)."""
+    """Default time limit in frames (physics actions, or grid moves)."""
+    family: Literal["mujoco", "grid"]
+    """``mujoco`` (a room seen by the robot's camera) or ``grid`` (images of cell numbers)."""
+    scoring: Scoring = SUCCESS_RATE
     kwargs: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def is_grid(self) -> bool:
+        return self.family == "grid"
 
-REMOTE_VARIABLE = "NAVSUITE_REMOTE"
-"""Environment variable naming a ``HOST:PORT`` env server that :func:`make_env` connects to."""
 
 _MUJOCO = "navsuite.envs.nav_env:"
+_GRID = "navsuite.envs.grid:GridNavEnv"
 TASKS: dict[str, TaskSpec] = {
     spec.slug: spec
     for spec in (
-        TaskSpec("reach_flag", "navsuite/ReachFlag-v0", _MUJOCO + "ReachFlagEnv", 300),
-        TaskSpec("follow_line", "navsuite/FollowLine-v0", _MUJOCO + "FollowLineEnv", 800),
-        TaskSpec("reach_correct_object", "navsuite/ReachCorrectObject-v0", _MUJOCO + "ReachCorrectObjectEnv", 300),
-        TaskSpec("eat_all_disks", "navsuite/EatAllDisks-v0", _MUJOCO + "EatAllDisksEnv", 500),
-        TaskSpec("grid5", "navsuite/Grid5-v0", "navsuite.envs.grid:GridNavEnv", 100, {"size": 5}),
-        TaskSpec("grid15", "navsuite/Grid15-v0", "navsuite.envs.grid:GridNavEnv", 300, {"size": 15}),
-        TaskSpec("grid30", "navsuite/Grid30-v0", "navsuite.envs.grid:GridNavEnv", 600, {"size": 30}),
+        TaskSpec("reach_flag", "navsuite/ReachFlag-v0", _MUJOCO + "ReachFlagEnv", 300, "mujoco"),
+        TaskSpec("follow_line", "navsuite/FollowLine-v0", _MUJOCO + "FollowLineEnv", 800, "mujoco"),
+        TaskSpec("reach_correct_object", "navsuite/ReachCorrectObject-v0", _MUJOCO + "ReachCorrectObjectEnv", 300,
+                 "mujoco"),
+        TaskSpec("eat_all_disks", "navsuite/EatAllDisks-v0", _MUJOCO + "EatAllDisksEnv", 500, "mujoco", DISKS_EATEN),
+        TaskSpec("grid5", "navsuite/Grid5-v0", _GRID, 100, "grid", kwargs={"size": 5}),
+        TaskSpec("grid15", "navsuite/Grid15-v0", _GRID, 300, "grid", kwargs={"size": 15}),
+        TaskSpec("grid30", "navsuite/Grid30-v0", _GRID, 600, "grid", kwargs={"size": 30}),
     )
 }
-MUJOCO_TASKS: tuple[str, ...] = ("reach_flag", "follow_line", "reach_correct_object", "eat_all_disks")
-GRID_TASKS: tuple[str, ...] = ("grid5", "grid15", "grid30")
+MUJOCO_TASKS: tuple[str, ...] = tuple(slug for slug, spec in TASKS.items() if spec.family == "mujoco")
+GRID_TASKS: tuple[str, ...] = tuple(slug for slug, spec in TASKS.items() if spec.family == "grid")
 REMOTE_ENV_ID = "navsuite/Remote-v0"
 """A client of ``python -m navsuite serve`` (``navsuite.remote``); not a task, so not in TASKS. The
 server's env carries the time limit, so this id has none."""
@@ -85,40 +114,26 @@ def make_env(
     frame_stack: int = 1,
     **kwargs: Any,
 ) -> gymnasium.Env:
-    """``gymnasium.make`` for a task slug or id. The time limit is the registered one scaled by
-    ``time_limit_scale``, or ``max_episode_steps`` when given. ``frame_stack=k`` makes each
-    observation the last ``k`` frames as channels (:mod:`navsuite.envs.frame_stack`); it is an env
-    option like the others, so datasets and checkpoints record it in their ``env_kwargs``.
-
-    With ``NAVSUITE_REMOTE=HOST:PORT`` in the environment (what the CLI's ``--remote`` sets), the env
-    is a client of ``python -m navsuite serve`` there instead: demonstrations, evaluation and
-    training then run against the remote simulator unchanged, worker processes included."""
+    """``gymnasium.make`` for a task slug or id, in this process. The time limit is the registered
+    one scaled by ``time_limit_scale``, or ``max_episode_steps`` when given, both in frames; with
+    ``action_repeat=k`` among ``kwargs`` the env's limit becomes ``ceil(frames / k)`` decisions.
+    ``frame_stack=k`` makes each observation the last ``k`` frames as channels
+    (:mod:`navsuite.envs.wrappers`); it is an env option like the others, so datasets and
+    checkpoints record it in their ``env_kwargs``."""
     spec = task_spec(task)
-    steps = _time_limit(spec, time_limit_scale, max_episode_steps)
-    remote = os.environ.get(REMOTE_VARIABLE)
-    if remote:
-        from navsuite.remote.client import make_remote_env
-
-        # Stacking happens here, on the agent's side: the server sends single frames.
-        return stack_frames(make_remote_env(remote, spec.slug, max_episode_steps=steps, **kwargs), frame_stack)
+    steps = decision_limit(spec, time_limit_scale, max_episode_steps, kwargs.get("action_repeat", 1))
     return stack_frames(gymnasium.make(spec.env_id, max_episode_steps=steps, **kwargs), frame_stack)
 
 
-def make_local_env(
-    task: str,
-    *,
-    time_limit_scale: float = 1.0,
-    max_episode_steps: int | None = None,
-    frame_stack: int = 1,
-    **kwargs: Any,
-) -> gymnasium.Env:
-    """:func:`make_env` in this process, whatever ``NAVSUITE_REMOTE`` says (the server's factory)."""
-    spec = task_spec(task)
-    steps = _time_limit(spec, time_limit_scale, max_episode_steps)
-    return stack_frames(gymnasium.make(spec.env_id, max_episode_steps=steps, **kwargs), frame_stack)
-
-
-def _time_limit(spec: TaskSpec, time_limit_scale: float, max_episode_steps: int | None) -> int:
-    if not time_limit_scale > 0:
-        raise ValueError(f"time_limit_scale must be > 0, got {time_limit_scale}")
-    return max_episode_steps or max(1, round(spec.max_episode_steps * time_limit_scale))
+def decision_limit(spec: TaskSpec, time_limit_scale: float = 1.0, max_episode_steps: int | None = None,
+                   action_repeat: Any = 1) -> int:
+    """The time limit in env steps (decisions): frames from the scale or the explicit limit,
+    divided by the action repeat, rounded up."""
+    if not (isinstance(time_limit_scale, (int, float)) and math.isfinite(time_limit_scale) and time_limit_scale > 0):
+        raise ValueError(f"time_limit_scale must be > 0 and finite, got {time_limit_scale!r}")
+    if max_episode_steps is not None and (isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int)
+                                          or max_episode_steps < 1):
+        raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
+    frames = max_episode_steps or max(1, round(spec.max_episode_steps * time_limit_scale))
+    repeat = action_repeat if isinstance(action_repeat, int) and not isinstance(action_repeat, bool) and action_repeat >= 1 else 1
+    return math.ceil(frames / repeat)  # a bad repeat is reported by the env itself

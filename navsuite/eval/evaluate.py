@@ -3,21 +3,21 @@ disks eaten on eat_all_disks, and the time-limit sweep of its Fig. 11.
 
 Each episode runs once, to the longest time limit asked for; the shorter limits are read off its
 event trace (policies are memoryless and deterministic, so an episode cut at L steps is the prefix
-of the same episode cut later). Episodes are spread over worker processes; each worker steps a few
-envs together and chooses their actions in one batched forward pass.
+of the same episode cut later). Episodes run on :func:`navsuite.rollout.episode_stream`: spread
+over worker processes, each stepping a few envs together and choosing their actions in one batched
+forward pass. Learned policies run in envs that skip the teacher (``privileged=False``).
 """
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
-from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from navsuite.envs.registration import make_env, task_spec
-from navsuite.eval.policies import BatchPolicy, make_policy
+from navsuite.envs.registration import DISKS_EATEN, decision_limit, task_spec
+from navsuite.eval.policies import policy_factory
+from navsuite.rollout import EnvFactory, Episode, action_count, episode_stream
 from navsuite.seeds import EVAL_SEED_BASE, SEED_RANGE, seed_range_of
 
 
@@ -29,21 +29,7 @@ def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-@dataclass
-class EpisodeTrace:
-    """What happened in one episode, with the step (1-based) of every event."""
-
-    seed: int
-    steps: int = 0
-    end: str = "truncated"
-    """``success``, ``failure`` or ``truncated``."""
-    rewards: list[tuple[int, float]] = field(default_factory=list)
-    """(step, reward) for every non-zero reward."""
-    eaten: list[int] = field(default_factory=list)
-    """Steps at which a disk was eaten."""
-
-
-def summary_at(traces: Sequence[EpisodeTrace], limit: int, counts_disks: bool) -> dict[str, Any]:
+def summary_at(traces: Sequence[Episode], limit: int, counts_disks: bool) -> dict[str, Any]:
     """The report of ``traces`` cut at ``limit`` steps (one entry of a time-limit sweep)."""
     success = [t.end == "success" and t.steps <= limit for t in traces]
     successes = int(sum(success))
@@ -66,60 +52,6 @@ def summary_at(traces: Sequence[EpisodeTrace], limit: int, counts_disks: bool) -
     return summary
 
 
-# -- workers ------------------------------------------------------------------------------------
-_envs: list = []
-_policy: BatchPolicy | None = None
-
-
-def _init_worker(task: str, policy: str, seed: int, envs: int, max_steps: int, env_kwargs: dict[str, Any]) -> None:
-    global _envs, _policy
-    _envs = [make_env(task, max_episode_steps=max_steps, **env_kwargs) for _ in range(envs)]
-    _policy = make_policy(policy, _envs[0].action_space.n, seed)
-
-
-def _run_chunk(seeds: list[int]) -> list[EpisodeTrace]:
-    """Run one episode per seed, side by side, acting for all live envs in one batch."""
-    assert _policy is not None
-    traces = [EpisodeTrace(seed) for seed in seeds]
-    observations, infos = zip(*(env.reset(seed=seed) for env, seed in zip(_envs, seeds)))
-    observations, infos, live = list(observations), list(infos), list(range(len(seeds)))
-    while live:
-        actions = _policy.act(np.stack([observations[i] for i in live]), [infos[i] for i in live])
-        still_live = []
-        for i, action in zip(live, actions):
-            observation, reward, terminated, truncated, info = _envs[i].step(int(action))
-            trace = traces[i]
-            trace.steps += 1
-            if reward:
-                trace.rewards.append((trace.steps, float(reward)))
-            if info.get("disks_eaten", 0) > len(trace.eaten):
-                trace.eaten.extend([trace.steps] * (info["disks_eaten"] - len(trace.eaten)))
-            if terminated:
-                trace.end = "success" if info["is_success"] else "failure"
-            if terminated or truncated:
-                continue
-            observations[i], infos[i] = observation, info
-            still_live.append(i)
-        live = still_live
-    return traces
-
-
-def run_traces(
-    task: str, policy: str, seeds: Sequence[int], *, max_steps: int, workers: int = 2, envs_per_worker: int = 4,
-    env_kwargs: dict[str, Any] | None = None, policy_seed: int = 0,
-) -> Iterator[EpisodeTrace]:
-    chunks = [list(seeds[i : i + envs_per_worker]) for i in range(0, len(seeds), envs_per_worker)]
-    initargs = (task, policy, policy_seed, envs_per_worker, max_steps, env_kwargs or {})
-    if workers <= 1:
-        _init_worker(*initargs)
-        for chunk in chunks:
-            yield from _run_chunk(chunk)
-        return
-    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=initargs) as pool:
-        for traces in pool.imap(_run_chunk, chunks):
-            yield from traces
-
-
 def evaluate(
     task: str,
     policy: str,
@@ -130,12 +62,13 @@ def evaluate(
     workers: int = 2,
     envs_per_worker: int = 4,
     env_kwargs: dict[str, Any] | None = None,
+    remote: str | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` (``teacher``, ``random`` or a checkpoint) on ``episodes`` seeds from
     ``seed``. Learned policies must use evaluation seeds, disjoint from every demonstration seed.
     A checkpoint is evaluated in the env it was trained in (its ``env_kwargs``, e.g. a frame stack)
-    unless ``env_kwargs`` says otherwise."""
+    unless ``env_kwargs`` says otherwise. ``remote`` runs the envs on ``navsuite serve`` there."""
     spec = task_spec(task)
     if env_kwargs is None and policy not in ("teacher", "random"):
         from navsuite.learn.runs import load_checkpoint
@@ -152,11 +85,14 @@ def evaluate(
             f"seeds {seed}..{seed + episodes - 1} are not all in the evaluation range "
             f"[{EVAL_SEED_BASE}, {EVAL_SEED_BASE + SEED_RANGE}); demonstrations use the others"
         )
-    limits = {scale: max(1, round(spec.max_episode_steps * scale)) for scale in time_limit_scales}
-    traces = run_traces(
-        spec.slug, policy, range(seed, seed + episodes), max_steps=max(limits.values()), workers=workers,
-        envs_per_worker=envs_per_worker, env_kwargs=env_kwargs,
-    )
+    env_kwargs = dict(env_kwargs or {})
+    repeat = env_kwargs.get("action_repeat", 1)
+    limits = {scale: decision_limit(spec, scale, action_repeat=repeat) for scale in time_limit_scales}
+    frames = max(1, round(spec.max_episode_steps * max(time_limit_scales)))
+    factory = EnvFactory(spec.slug, {**env_kwargs, "max_episode_steps": frames}, remote=remote)
+    n_actions = action_count(factory) if policy == "random" else 0
+    traces = episode_stream(factory, policy_factory(policy, n_actions), range(seed, seed + episodes),
+                            workers=workers, envs_per_worker=envs_per_worker)
     if progress:
         from tqdm import tqdm
 
@@ -167,9 +103,9 @@ def evaluate(
         "policy": policy,
         "seed": seed,
         "episodes": episodes,
-        "env_kwargs": env_kwargs or {},
+        "env_kwargs": env_kwargs,
         "results": {
-            str(scale): summary_at(traces, limit, spec.slug == "eat_all_disks") for scale, limit in limits.items()
+            str(scale): summary_at(traces, limit, spec.scoring == DISKS_EATEN) for scale, limit in limits.items()
         },
-        "traces": [asdict(t) for t in traces],
+        "traces": [t.trace() for t in traces],
     }

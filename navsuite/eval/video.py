@@ -1,47 +1,69 @@
 """Rollout videos: the env's ``rgb_array`` frames (egocentric and top-down views side by side) to
 mp4, with the chosen action — and, for a network, the entropy of its action distribution — written
-on each frame."""
+on each frame.
+
+The episode runs on :func:`navsuite.rollout.run_episode` like any other; :class:`Narrator` wraps
+the policy and, each time it is asked for an action, renders the state it acts on."""
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
+import gymnasium
 import imageio.v2 as imageio
 import numpy as np
 from PIL import Image, ImageDraw
 
-from navsuite.envs.registration import make_env
-from navsuite.eval.policies import BatchPolicy, NetPolicy
-from navsuite.eval.rollout import EpisodeResult
+from navsuite.learn.policy import NetPolicy
+from navsuite.rollout import EnvFactory, Episode, Policy, run_episode
 
 
-def record_episode(task: str, policy: BatchPolicy, seed: int, out: Path, fps: int = 10, **env_kwargs) -> EpisodeResult:
+class Narrator:
+    """``policy`` acting in ``env`` (one env), writing each state's frame captioned with the action
+    chosen there to ``writer``."""
+
+    def __init__(self, policy: Policy, env: gymnasium.Env, writer: Any) -> None:
+        self.policy = policy
+        self.privileged = policy.privileged
+        self.env = env
+        self.writer = writer
+        self.names = getattr(env.unwrapped, "action_names", None) or [str(i) for i in range(env.action_space.n)]
+        self.steps = 0
+
+    def begin_episode(self, slot: int, seed: int) -> None:
+        self.steps = 0
+        self.policy.begin_episode(slot, seed)
+
+    def end_episode(self, slot: int) -> dict[str, Any]:
+        return self.policy.end_episode(slot)
+
+    def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
+        actions = self.policy.act(observations, infos, slots)
+        caption = self.names[int(actions[0])]
+        if isinstance(self.policy, NetPolicy):
+            probabilities = self.policy.probabilities(observations)
+            caption += f"  H={float(self.policy.entropy(probabilities)[0]):.2f} bits"
+        self.writer.append_data(annotate(self.env.render(), f"step {self.steps}  {caption}"))
+        self.steps += 1
+        return actions
+
+
+def record_video(factory: EnvFactory, policy: Policy, seed: int, out: Path, fps: int = 10) -> Episode:
     """Run one episode of ``policy`` and write every frame to ``out`` (H.264 mp4)."""
-    env = make_env(task, render_mode="rgb_array", **env_kwargs)
-    names = getattr(env.unwrapped, "action_names", None) or [str(i) for i in range(env.action_space.n)]
+    env = factory.make(render_mode="rgb_array", privileged=bool(policy.privileged))
     out.parent.mkdir(parents=True, exist_ok=True)
-    observation, info = env.reset(seed=seed)
-    score, steps, done, caption = 0.0, 0, False, "start"
-    with imageio.get_writer(out, fps=fps, codec="libx264", quality=7, macro_block_size=8) as writer:
-        while not done:
-            writer.append_data(_annotate(env.render(), f"step {steps}  {caption}"))
-            if isinstance(policy, NetPolicy):
-                probabilities = policy.probabilities(observation[None])
-                action = int(probabilities.argmax())
-                caption = f"{names[action]}  H={float(policy.entropy(probabilities)[0]):.2f} bits"
-            else:
-                action = int(policy.act(observation[None], [info])[0])
-                caption = names[action]
-            observation, reward, terminated, truncated, info = env.step(action)
-            score += float(reward)
-            steps += 1
-            done = terminated or truncated
-        outcome = "success" if info["is_success"] else ("failure" if terminated else "time limit")
-        writer.append_data(_annotate(env.render(), f"step {steps}  {outcome}  score {score:g}"))
-    env.close()
-    return EpisodeResult(seed, bool(info["is_success"]), score, steps, info.get("disks_eaten"))
+    try:
+        with imageio.get_writer(out, fps=fps, codec="libx264", quality=7, macro_block_size=8) as writer:
+            episode = run_episode(env, Narrator(policy, env, writer), seed)
+            outcome = {"success": "success", "failure": "failure"}.get(episode.end, "time limit")
+            writer.append_data(annotate(env.render(), f"step {episode.steps}  {outcome}  score {episode.score:g}"))
+    finally:
+        env.close()
+    return episode
 
 
-def _annotate(frame: np.ndarray, text: str) -> np.ndarray:
+def annotate(frame: np.ndarray, text: str) -> np.ndarray:
     """Draw ``text`` on a dark strip at the top left; crop to even sides for H.264's 4:2:0."""
     image = Image.fromarray(frame[: frame.shape[0] // 2 * 2, : frame.shape[1] // 2 * 2])
     draw = ImageDraw.Draw(image)

@@ -10,7 +10,7 @@ shared too. The main process counts env steps, pauses the workers at every epoch
 paper's greedy test episodes (§5.1: epochs of 2500 steps on the grid, then a test; Fig. 10 plots the
 cumulative number of successful tests), writes metrics and checkpoints, and resumes a run.
 
-Read top to bottom: config, network, shared optimizer, frame skip, the two pure pieces (returns and
+Read top to bottom: config, network, shared optimizer, the training env, the two pure pieces (returns and
 the demonstration weight), one worker, the test phase, the main process.
 """
 from __future__ import annotations
@@ -35,10 +35,11 @@ from torch import nn
 from tqdm import tqdm
 
 from navsuite.data import load_split
-from navsuite.envs.registration import GRID_TASKS, make_env, task_spec
-from navsuite.eval.rollout import run_episode
+from navsuite.envs.registration import task_spec
 from navsuite.learn.nets import NETS, PolicyNet
+from navsuite.learn.policy import NetPolicy
 from navsuite.learn.runs import MetricsLog, load_checkpoint, new_run_dir, read_config, save_checkpoint, write_config
+from navsuite.rollout import EnvFactory, run_episode
 from navsuite.seeds import SEED_RANGE, TEST_SEED_BASE
 
 log = logging.getLogger(__name__)
@@ -55,8 +56,8 @@ TAGS = {
     "demo_loss": "losses/demo_loss", "sps": "charts/SPS", "episode_return": "charts/episodic_return",
 }
 # Task-dependent defaults (grid, MuJoCo); see docs/a3c.md for the reasons.
-_GRID_DEFAULTS = {"frame_skip": 1, "n_steps": 20, "epoch_steps": 2_500, "test_episodes": 1}
-_MUJOCO_DEFAULTS = {"frame_skip": 5, "n_steps": 5, "epoch_steps": 25_000, "test_episodes": 10}
+_GRID_DEFAULTS = {"action_repeat": 1, "n_steps": 20, "epoch_steps": 2_500, "test_episodes": 1}
+_MUJOCO_DEFAULTS = {"action_repeat": 5, "n_steps": 5, "epoch_steps": 25_000, "test_episodes": 10}
 
 
 @dataclass(frozen=True)
@@ -83,8 +84,9 @@ class A3CConfig:
     """Weight of the mean squared advantage in the loss."""
     max_grad_norm: float = 40.0
     """Each worker's gradient is clipped to this norm before it is applied."""
-    frame_skip: int | None = None
-    """Frames per decision, rewards summed: 1 on the grid, 5 on MuJoCo (paper §5.4)."""
+    action_repeat: int | None = None
+    """Frames per decision, rewards summed (the env's ``action_repeat``, rendered once): 1 on the
+    grid, 5 on MuJoCo (paper §5.4's frame skip)."""
     epoch_steps: int | None = None
     """Env steps between test phases: 2500 on the grid (paper §5.1), 25 000 on MuJoCo."""
     test_episodes: int | None = None
@@ -115,13 +117,13 @@ class A3CConfig:
     def __post_init__(self) -> None:
         spec = task_spec(self.task)
         object.__setattr__(self, "task", spec.slug)
-        defaults = _GRID_DEFAULTS if spec.slug in GRID_TASKS else _MUJOCO_DEFAULTS
+        defaults = _GRID_DEFAULTS if spec.is_grid else _MUJOCO_DEFAULTS
         for name, value in defaults.items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         if self.net not in NETS:
             raise ValueError(f"unknown network {self.net!r}; choose from {NETS}")
-        for name in ("steps", "workers", "n_steps", "frame_skip", "epoch_steps", "test_episodes", "log_every",
+        for name in ("steps", "workers", "n_steps", "action_repeat", "epoch_steps", "test_episodes", "log_every",
                      "demo_decay_steps", "demo_batch_size"):
             if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
@@ -152,6 +154,8 @@ class A3CConfig:
             raise ValueError("algo 'a3c_demos' needs demo_dir (a dataset directory with train/)")
         if not isinstance(self.env_kwargs, dict):
             raise ValueError(f"env_kwargs must be a dict, got {type(self.env_kwargs).__name__}")
+        if "action_repeat" in self.env_kwargs:
+            raise ValueError("set A3CConfig.action_repeat, not env_kwargs['action_repeat']")
 
 
 # -- network and optimizer ----------------------------------------------------------------------
@@ -202,30 +206,12 @@ class SharedAdam(torch.optim.Adam):
 # -- environment --------------------------------------------------------------------------------
 
 
-class FrameSkip(gymnasium.Wrapper):
-    """Repeat each action ``skip`` times, sum the rewards, stop early at the end of an episode
-    (paper §5.4: frame skip 5 on the 3D tasks). ``info["frames"]`` is the number of underlying steps
-    taken, the unit of budgets and SPS. The time limit stays the unwrapped env's, in frames, so with
-    skip 5 an episode holds a fifth as many decisions. Gymnasium's ``MaxAndSkipObservation`` also
-    max-pools the last two frames (against Atari sprite flicker), which would blend two views of a
-    moving camera; hence this wrapper."""
-
-    def __init__(self, env: gymnasium.Env, skip: int) -> None:
-        super().__init__(env)
-        self.skip = skip
-
-    def step(self, action):
-        total = 0.0
-        for frames in range(1, self.skip + 1):
-            observation, reward, terminated, truncated, info = self.env.step(action)
-            total += float(reward)
-            if terminated or truncated:
-                break
-        return observation, total, terminated, truncated, {**info, "frames": frames}
-
-
-def make_training_env(config: A3CConfig) -> FrameSkip:
-    return FrameSkip(make_env(config.task, **config.env_kwargs), config.frame_skip)
+def training_factory(config: A3CConfig) -> EnvFactory:
+    """The env the workers learn in and the tests run in: the task with the run's action repeat
+    (paper §5.4: frame skip 5 on the 3D tasks). It is part of ``env_kwargs``, so checkpoints store
+    it and ``navsuite eval`` evaluates a policy with the repeat it was trained with. The time limit
+    stays the task's, in frames: with repeat 5 an episode holds a fifth as many decisions."""
+    return EnvFactory(config.task, {**config.env_kwargs, "action_repeat": config.action_repeat})
 
 
 # -- the pure pieces ----------------------------------------------------------------------------
@@ -296,7 +282,7 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
     gradient of the A3C loss to the shared weights, until the budget is spent."""
     torch.set_num_threads(1)
     parent = os.getppid()
-    env = make_training_env(config)
+    env = training_factory(config).make(privileged=False)
     local = ActorCritic(PolicyNet(config.net, model.policy.obs_shape, model.policy.n_actions))
     # A resumed run draws new actions rather than replaying the first run's.
     generator = torch.Generator().manual_seed(int(np.random.SeedSequence([config.seed, rank, start_steps]).generate_state(1)[0]))
@@ -372,15 +358,11 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
 # -- test phase ---------------------------------------------------------------------------------
 
 
-@torch.no_grad()
 def test_phase(policy: PolicyNet, env: gymnasium.Env, epoch: int, episodes: int) -> list[tuple[float, bool]]:
     """The paper's test after each epoch: greedy episodes (argmax of the policy) on held-out seeds
     ``TEST_SEED_BASE + epoch * episodes + i``, never a training seed. Returns (return, success)."""
     policy.eval()
-
-    def greedy(observation: np.ndarray, info: dict[str, Any]) -> int:
-        return int(policy(torch.from_numpy(observation)[None]).argmax(dim=1))
-
+    greedy = NetPolicy(policy, threads=None)
     results = [run_episode(env, greedy, TEST_SEED_BASE + epoch * episodes + i) for i in range(episodes)]
     return [(result.score, result.success) for result in results]
 
@@ -398,10 +380,10 @@ def _checkpoint_state(config: A3CConfig, model: ActorCritic, optimizer: SharedAd
         "n_actions": model.policy.n_actions,
         "task": config.task,
         "algo": config.algo,
-        "env_kwargs": dict(config.env_kwargs),
+        "env_kwargs": dict(training_factory(config).env_kwargs),
         "action_names": list(action_names),
         "config": asdict(config),
-        "frame_skip": config.frame_skip,
+        "action_repeat": config.action_repeat,
         "model": model.policy.state_dict(),
         "actor_critic": model.state_dict(),
         "optimizer": optimizer.state_dict(),
@@ -465,7 +447,7 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
     and optimizer statistics; its task, net and algo must match ``config``, whose other fields
     (e.g. a larger ``steps``) apply from then on. Workers start fresh envs."""
     torch.set_num_threads(1)  # the main process only tests; the cores belong to the workers
-    test_env = make_training_env(config)
+    test_env = training_factory(config).make(privileged=False)
     obs_shape, n_actions = test_env.observation_space.shape, int(test_env.action_space.n)
     action_names = tuple(getattr(test_env.unwrapped, "action_names", ()))
     torch.manual_seed(config.seed)

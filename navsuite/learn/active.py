@@ -27,10 +27,10 @@ from __future__ import annotations
 import csv
 import itertools
 import logging
-import multiprocessing as mp
 import shutil
-from collections.abc import Iterator
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -38,10 +38,11 @@ import numpy as np
 import torch
 
 from navsuite.data import SplitWriter, load_split, load_splits
-from navsuite.envs.registration import make_env
 from navsuite.learn.imitation import BCConfig, Split, classification_error, train_bc
 from navsuite.learn.nets import entropy_bits
+from navsuite.learn.policy import NetPolicy
 from navsuite.learn.runs import MetricsLog, load_checkpoint, new_run_dir, policy_from_checkpoint, read_config, write_config
+from navsuite.rollout import EnvFactory, Episode, PolicyBase, episode_stream
 from navsuite.seeds import TRAIN_SEED_BASE
 
 log = logging.getLogger(__name__)
@@ -76,6 +77,8 @@ class ActiveConfig:
     """torch threads of the fine-tuning; use 1 when another process is busy on the other core."""
     run_root: str = "runs"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    remote: str | None = None
+    """Roll out on ``navsuite serve`` at ``HOST:PORT`` instead of in this machine's processes."""
 
     def __post_init__(self) -> None:
         if self.query not in QUERIES:
@@ -114,55 +117,48 @@ class Rule:
         return True, bool(rng.random() < self.teacher_control)
 
 
-# -- collection (one env and one policy copy per worker) -----------------------------------------
-_worker: dict[str, Any] = {}
+# -- collection: the current policy drives, the rule decides when to ask -------------------------
+class ActivePolicy(PolicyBase):
+    """The current network driving under a :class:`Rule`. It reads the teacher's action (performed
+    when the rule says so, recorded when it queries), so its envs are privileged. Each episode
+    draws the rule's coin flips from its own generator, seeded by (``rng_seed``, episode seed), so a
+    round's samples do not depend on the number of workers; ``end_episode`` reports which steps
+    were labelled and the entropy at every step."""
+
+    privileged = True
+
+    def __init__(self, checkpoint: str, rule: Rule, rng_seed: int) -> None:
+        self.policy = NetPolicy.from_checkpoint(checkpoint)
+        self.rule = rule
+        self.rng_seed = rng_seed
+        self._episodes: dict[int, dict[str, Any]] = {}
+
+    def begin_episode(self, slot: int, seed: int) -> None:
+        self._episodes[slot] = {"rng": np.random.default_rng([self.rng_seed, seed]), "labelled": [], "entropies": []}
+
+    def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
+        probabilities = self.policy.probabilities(observations)
+        entropies = self.policy.entropy(probabilities)
+        actions = probabilities.argmax(axis=1)
+        for row, slot in enumerate(slots):
+            episode = self._episodes[slot]
+            label, teacher_acts = self.rule.decide(probabilities[row], episode["rng"])
+            episode["labelled"].append(label)
+            episode["entropies"].append(float(entropies[row]))
+            if teacher_acts:
+                actions[row] = int(infos[row]["teacher_action"])
+        return actions
+
+    def end_episode(self, slot: int) -> dict[str, Any]:
+        episode = self._episodes.pop(slot)
+        return {"labelled": np.asarray(episode["labelled"], bool), "entropies": np.asarray(episode["entropies"])}
 
 
-def _init_worker(task: str, checkpoint: str, env_kwargs: dict[str, Any], rule: Rule, seed: int) -> None:
-    torch.set_num_threads(1)
-    net, _ = policy_from_checkpoint(checkpoint)
-    _worker.update(env=make_env(task, **env_kwargs), net=net, rule=rule, seed=seed)
-
-
-@torch.no_grad()
-def active_episode(env, net, rule: Rule, seed: int, rng_seed: int) -> tuple[int, np.ndarray, np.ndarray, dict]:
-    """One episode driven by ``net`` under ``rule``; returns the labelled frames and statistics."""
-    rng = np.random.default_rng([rng_seed, seed])
-    observation, info = env.reset(seed=seed)
-    frames, actions, entropies, done = [], [], [], False
-    while not done:
-        probabilities = torch.softmax(net(torch.from_numpy(observation[None])), dim=1)[0].numpy()
-        entropies.append(float(entropy_bits(torch.from_numpy(probabilities))))
-        label, teacher_acts = rule.decide(probabilities, rng)
-        teacher = int(info["teacher_action"])
-        if label:
-            frames.append(observation.copy())
-            actions.append(teacher)
-        action = teacher if teacher_acts else int(probabilities.argmax())
-        observation, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-    stats = {"steps": len(entropies), "queries": len(actions), "entropy_sum": float(np.sum(entropies)),
-             "success": bool(info["is_success"])}
-    shape = env.observation_space.shape
-    stacked = np.stack(frames) if frames else np.zeros((0, *shape), np.uint8)
-    return seed, stacked, np.asarray(actions, np.int64), stats
-
-
-def _worker_episode(seed: int):
-    return active_episode(_worker["env"], _worker["net"], _worker["rule"], seed, _worker["seed"])
-
-
-def active_episodes(task: str, checkpoint: str, env_kwargs: dict, rule: Rule, first_seed: int, workers: int,
-                    rng_seed: int) -> Iterator:
-    """Episodes with seeds ``first_seed, first_seed+1, …`` in seed order (endless)."""
-    seeds = itertools.count(first_seed)
-    initargs = (task, checkpoint, env_kwargs, rule, rng_seed)
-    if workers == 1:
-        _init_worker(*initargs)
-        yield from map(_worker_episode, seeds)
-        return
-    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=initargs) as pool:
-        yield from pool.imap(_worker_episode, seeds, chunksize=1)
+def active_samples(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
+    """The (frame, teacher action) pairs an active episode labelled."""
+    assert episode.observations is not None and episode.teacher_actions is not None, "record a privileged episode"
+    labelled = episode.extras["labelled"]
+    return episode.observations[:-1][labelled], episode.teacher_actions[:-1][labelled]
 
 
 def collect_round(config: ActiveConfig, directory: Path, checkpoint: str, rule: Rule, target: int, first_seed: int,
@@ -175,15 +171,19 @@ def collect_round(config: ActiveConfig, directory: Path, checkpoint: str, rule: 
     stats = extra.get("stats", {"steps": 0, "queries": 0, "entropy_sum": 0.0, "episodes": 0})
     if writer.complete:
         return stats
-    episodes = active_episodes(config.task, checkpoint, config.env_kwargs, rule, extra.get("next_seed", first_seed),
-                               config.workers, config.seed)
+    policy = partial(ActivePolicy, checkpoint, rule, config.seed)
+    episodes = episode_stream(EnvFactory(config.task, config.env_kwargs, remote=config.remote), policy,
+                              itertools.count(extra.get("next_seed", first_seed)), workers=config.workers, record=True)
     from tqdm import tqdm
 
     bar = tqdm(total=target, initial=writer.samples, desc=f"active {config.query} {config.task}", unit="sample")
     try:
-        for seed, frames, actions, episode in episodes:
-            stats = {**stats, **{key: stats[key] + episode[key] for key in ("steps", "queries", "entropy_sum")},
+        for episode in episodes:
+            frames, actions = active_samples(episode)
+            stats = {**stats, "steps": stats["steps"] + episode.steps, "queries": stats["queries"] + len(actions),
+                     "entropy_sum": stats["entropy_sum"] + float(episode.extras["entropies"].sum()),
                      "episodes": stats["episodes"] + 1}
+            seed = episode.seed
             keep = min(len(actions), target - writer.samples)
             if keep:
                 writer.add_episode(seed, frames[:keep], actions[:keep], partial=keep < len(actions))

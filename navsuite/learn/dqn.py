@@ -24,9 +24,12 @@ plots the cumulative number of successful test episodes, ``test_score`` here).
 """
 from __future__ import annotations
 
+import itertools
 import logging
 import time
+from contextlib import closing
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -36,10 +39,12 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from navsuite.envs.registration import GRID_TASKS, make_env, task_spec
+from navsuite.envs.registration import task_spec
 from navsuite.learn.nets import NETS, PolicyNet
+from navsuite.learn.policy import NetPolicy
 from navsuite.learn.replay import Batch, ReplayBuffer, concatenate
 from navsuite.learn.runs import MetricsLog, load_checkpoint, new_run_dir, read_config, save_checkpoint, write_config
+from navsuite.rollout import EnvFactory, TeacherPolicy, episode_stream, run_episode
 from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
 
 log = logging.getLogger(__name__)
@@ -150,7 +155,7 @@ class DQNConfig:
 
     @property
     def on_grid(self) -> bool:
-        return task_spec(self.task).slug in GRID_TASKS
+        return task_spec(self.task).is_grid
 
     def resolved(self) -> "DQNConfig":
         """The config with every ``None`` default filled in for this task."""
@@ -222,57 +227,47 @@ class BehaviourPolicy:
 
 # --- demonstrations for DQfD --------------------------------------------------------------------
 def collect_demo_buffer(config: DQNConfig, frame_shape: tuple[int, int, int]) -> ReplayBuffer:
-    """Run the teacher from ``DEMO_SEED_BASE`` until the buffer holds ``demo_transitions``. The
-    buffer is sized to hold them all, so none is ever overwritten."""
-    env = make_env(config.task, **config.env_kwargs)
+    """Teacher episodes from ``DEMO_SEED_BASE`` (:func:`navsuite.rollout.episode_stream`) until the
+    buffer holds ``demo_transitions``. The buffer is sized to hold them all, so none is ever
+    overwritten; the last episode is cut where the buffer is full."""
     # two slots per transition is enough for one-step episodes, so the ring never wraps
     buffer = ReplayBuffer(2 * config.demo_transitions + 2, frame_shape, frame_stack=config.frame_stack,
                           gamma=config.gamma, is_demo=True)
-    episode = 0
-    try:
-        while len(buffer) < config.demo_transitions:
-            observation, info = env.reset(seed=DEMO_SEED_BASE + config.seed * 10_000 + episode)
-            buffer.reset(observation[None])
-            done = False
-            while not done and len(buffer) < config.demo_transitions:
-                observation, reward, terminated, truncated, info_next = env.step(int(info["teacher_action"]))
-                buffer.add(observation[None], np.array([info["teacher_action"]]), np.array([reward]),
-                           np.array([terminated]), np.array([truncated]))
-                info, done = info_next, terminated or truncated
-            episode += 1
-    finally:
-        env.close()
-    return buffer
+    seeds = itertools.count(DEMO_SEED_BASE + config.seed * 10_000)
+    with closing(episode_stream(EnvFactory(config.task, config.env_kwargs), TeacherPolicy, seeds, record=True)) as stream:
+        for episode in stream:
+            assert episode.observations is not None and episode.actions is not None
+            rewards = np.zeros(episode.steps)
+            for step, reward in episode.rewards:
+                rewards[step - 1] += reward
+            buffer.reset(episode.observations[:1])
+            for t in range(episode.steps):
+                last = t == episode.steps - 1
+                buffer.add(episode.observations[t + 1][None], episode.actions[t : t + 1], rewards[t : t + 1],
+                           np.array([last and episode.end != "truncated"]), np.array([last and episode.end == "truncated"]))
+                if len(buffer) >= config.demo_transitions:
+                    return buffer
+    raise AssertionError("unreachable: the teacher stream is endless")
 
 
 # --- training ----------------------------------------------------------------------------------
 def _make_vector_env(config: DQNConfig) -> gym.vector.VectorEnv:
-    factories = [lambda: make_env(config.task, **config.env_kwargs) for _ in range(config.n_envs)]
+    """The training envs; only Algorithm 2 reads the teacher's action, so only its envs compute it."""
+    factory = EnvFactory(config.task, config.env_kwargs)
+    privileged = config.algo == "dqn_demos"
+    factories = [partial(factory.make, privileged=privileged) for _ in range(config.n_envs)]
     if config.async_env:
         return gym.vector.AsyncVectorEnv(factories, context="spawn")
     return gym.vector.SyncVectorEnv(factories)
 
 
-@torch.no_grad()
-def test_phase(net: PolicyNet, env: gym.Env, seeds: list[int], frame_stack: int) -> tuple[float, float]:
-    """Mean return and success rate of greedy episodes (argmax Q) on the given seeds."""
+def test_phase(net: PolicyNet, env: gym.Env, seeds: list[int]) -> tuple[float, float]:
+    """Mean return and success rate of greedy episodes (argmax Q) on the given seeds; ``env`` stacks
+    frames as the replay memory does (the first frame repeated before the episode starts)."""
     net.eval()
-    returns, successes = [], []
-    for seed in seeds:
-        observation, info = env.reset(seed=seed)
-        history = [observation] * frame_stack  # the first frame repeated, as the replay buffer does
-        total, done = 0.0, False
-        while not done:
-            state = np.concatenate(history, axis=-1)
-            action = int(net(torch.from_numpy(state[None])).argmax(dim=1))
-            observation, reward, terminated, truncated, info = env.step(action)
-            history = history[1:] + [observation]
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-        successes.append(bool(info["is_success"]))
+    episodes = [run_episode(env, NetPolicy(net, threads=None), seed) for seed in seeds]
     net.train()
-    return float(np.mean(returns)), float(np.mean(successes))
+    return float(np.mean([e.score for e in episodes])), float(np.mean([e.success for e in episodes]))
 
 
 class _Learner:
@@ -360,7 +355,7 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
         write_config(run_dir, config)
 
     envs = _make_vector_env(config)
-    test_env = make_env(config.task, **config.env_kwargs)
+    test_env = EnvFactory(config.task, config.env_kwargs).make(frame_stack=config.frame_stack, privileged=False)
     frame_shape = tuple(envs.single_observation_space.shape)
     obs_shape = (*frame_shape[:2], frame_shape[2] * config.frame_stack)
     n_actions = int(envs.single_action_space.n)
@@ -420,8 +415,9 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
             states = np.stack([replay.stacked_observation(env) for env in range(config.n_envs)])
             with torch.no_grad():
                 q_values = learner.online(torch.from_numpy(states)).numpy()
-            # the teacher answers -1 where no move is optimal (the grid's target, an episode's end)
-            teacher_actions = np.maximum(np.asarray(infos["teacher_action"], dtype=np.int64), 0)
+            # the teacher answers -1 where no move is optimal (the grid's target, an episode's end);
+            # only Algorithm 2's envs are privileged, the other variants never follow a teacher
+            teacher_actions = np.maximum(np.asarray(infos.get("teacher_action", np.zeros(config.n_envs)), dtype=np.int64), 0)
             actions, from_teacher = behaviour.act(q_values, teacher_actions, epsilon)
             if isinstance(envs, gym.vector.AsyncVectorEnv):
                 envs.step_async(actions)  # the update below runs while the envs step in their process
@@ -460,8 +456,7 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
             if new_step // config.epoch_steps > step // config.epoch_steps or new_step >= config.steps:
                 counters["epoch"] += 1
                 first = TEST_SEED_BASE + counters["epoch"] * config.test_episodes
-                mean_return, success = test_phase(learner.online, test_env,
-                                                  list(range(first, first + config.test_episodes)), config.frame_stack)
+                mean_return, success = test_phase(learner.online, test_env, list(range(first, first + config.test_episodes)))
                 counters["test_score"] += round(success * config.test_episodes)
                 metrics.log(new_step, epoch=counters["epoch"], test_return=mean_return, test_success=success,
                             test_score=counters["test_score"])

@@ -26,7 +26,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from navsuite.envs.registration import make_local_env, task_spec
+from navsuite.envs.registration import make_env, task_spec
 from navsuite.remote.protocol import (
     DEFAULT_PORT,
     MAGIC,
@@ -47,7 +47,7 @@ from navsuite.remote.protocol import (
 log = logging.getLogger(__name__)
 
 EnvFactory = Callable[..., gymnasium.Env]
-"""``factory(task_slug, **env_kwargs)``; :func:`make_local_env` (in this process, never remote) unless a test wants to watch the envs."""
+"""``factory(task_slug, **env_kwargs)``; :func:`make_env` (in this process, never remote) unless a test wants to watch the envs."""
 
 _LINGER_S = 1.0
 """How long a connection closed after a fatal error is drained, so the peer reads the error
@@ -89,7 +89,7 @@ class RemoteServer:
     releases the sockets. Usable as a context manager.
     """
 
-    def __init__(self, config: ServerConfig = ServerConfig(), env_factory: EnvFactory = make_local_env) -> None:
+    def __init__(self, config: ServerConfig = ServerConfig(), env_factory: EnvFactory = make_env) -> None:
         self.config = config
         self._factory = env_factory
         self._listener = socket.create_server((config.host, config.port), backlog=64)

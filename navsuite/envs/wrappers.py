@@ -1,5 +1,7 @@
-"""A short memory for memoryless policies: the observation is the last ``k`` frames, oldest first,
-as channels of one ``(H, W, k·C)`` image.
+"""Env wrappers of navsuite. There is one: a short memory for memoryless policies, where the
+observation is the last ``k`` frames, oldest first, as channels of one ``(H, W, k·C)`` image.
+(Frame skip is not a wrapper: it is the envs' ``action_repeat`` option, which renders once per
+step instead of once per frame.)
 
 Why: one frame does not show motion (whether the robot has just turned, say), and the paper's
 future work asks for memory. It is not a free gain: on follow the line two frames did worse than

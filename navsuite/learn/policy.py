@@ -1,0 +1,52 @@
+"""A trained network as a :class:`navsuite.rollout.Policy`: its most probable action (the paper
+evaluates greedily), for evaluation, videos, active learning and the RL test phases alike. A
+Q-network acts the same way: argmax of Q is argmax of softmax(Q)."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from navsuite.learn.nets import PolicyNet, entropy_bits
+from navsuite.learn.runs import policy_from_checkpoint
+from navsuite.rollout import PolicyBase
+
+
+class NetPolicy(PolicyBase):
+    """``net`` acting greedily on a batch. One torch thread by default: evaluation runs a policy
+    per core, and a batch-1 forward pass was 22x slower with two threads on a busy machine."""
+
+    privileged = False
+
+    def __init__(self, net: PolicyNet, meta: dict[str, Any] | None = None, threads: int | None = 1) -> None:
+        if threads is not None:
+            torch.set_num_threads(threads)
+        self.net = net
+        self.meta = meta or {}
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: str | Path, threads: int | None = 1) -> NetPolicy:
+        """The policy stored in a checkpoint (or a run directory's last one)."""
+        if threads is not None:
+            torch.set_num_threads(threads)
+        net, meta = policy_from_checkpoint(checkpoint)
+        if meta.get("frame_stack", 1) != 1:
+            raise ValueError(f"{checkpoint} stacks {meta['frame_stack']} frames in its replay memory; evaluate it "
+                             "in an env with frame_stack set instead")
+        return cls(net, meta, threads=None)
+
+    @torch.no_grad()
+    def probabilities(self, observations: np.ndarray) -> np.ndarray:
+        logits = self.net(torch.from_numpy(np.ascontiguousarray(observations)))
+        return torch.softmax(logits, dim=1).numpy()
+
+    def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
+        return self.probabilities(observations).argmax(axis=1)
+
+    @staticmethod
+    def entropy(probabilities: np.ndarray) -> np.ndarray:
+        """Entropy in bits of each row of action probabilities."""
+        return entropy_bits(torch.from_numpy(probabilities)).numpy()

@@ -1,0 +1,350 @@
+"""The rollout layer: how every part of navsuite builds envs and plays episodes in them.
+
+Demonstrations, active-learning rounds, evaluation, videos, the RL test phases and the failure
+analyses all run episodes the same way, through three pieces:
+
+- :class:`EnvFactory` — *which* env: a task, its options and, optionally, the ``navsuite serve``
+  server that runs it (``remote="HOST:PORT"``). Frozen and picklable, so worker processes build
+  their own envs (a GL context does not survive a fork or a pickle) from the same description.
+- :class:`Policy` — *who acts*: ``act(observations, infos, slots)`` on a batch of envs at once,
+  so a network chooses all their actions in one forward pass. A policy that reads the teacher's
+  action says so (``privileged``), and only then do its envs compute it.
+- :func:`run_batch` / :func:`run_episode` / :func:`episode_stream` — *how*: episodes side by
+  side in one process, or spread over worker processes, returned in seed order whatever the
+  number of workers, so a result depends only on the seeds (and a stopped stream resumes by
+  starting at the next seed).
+
+No torch here: policies that hold a network live in ``navsuite.learn``; this module only calls
+them. Layers: sim ← tasks ← envs ← rollout ← learn / eval / data ← cli / experiments.
+"""
+from __future__ import annotations
+
+import itertools
+import multiprocessing as mp
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
+
+import gymnasium
+import numpy as np
+
+from navsuite.envs.registration import TaskSpec, make_env, task_spec
+from navsuite.envs.wrappers import stack_frames
+
+# -- which env ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EnvFactory:
+    """A task, its env options and where it runs; :meth:`make` builds one env.
+
+    ``env_kwargs`` are :func:`~navsuite.envs.registration.make_env`'s options (``frame_stack``,
+    ``action_repeat``, ``max_episode_steps``, ``teacher`` …). With ``remote="HOST:PORT"`` the env is
+    a client of ``python -m navsuite serve`` there; frames are stacked on this side, because the
+    server sends single frames."""
+
+    task: str
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    remote: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "task", task_spec(self.task).slug)
+        if not isinstance(self.env_kwargs, Mapping):
+            raise ValueError(f"env_kwargs must be a mapping, got {type(self.env_kwargs).__name__}")
+        object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
+        if self.remote is not None:
+            from navsuite.remote.client import parse_address
+
+            parse_address(self.remote)
+
+    @property
+    def spec(self) -> TaskSpec:
+        return task_spec(self.task)
+
+    def with_options(self, **env_kwargs: Any) -> EnvFactory:
+        """This factory with ``env_kwargs`` merged over its own."""
+        return replace(self, env_kwargs={**self.env_kwargs, **env_kwargs})
+
+    def make(self, **overrides: Any) -> gymnasium.Env:
+        """A new env with ``overrides`` merged over ``env_kwargs`` (``render_mode``,
+        ``privileged`` and the time limit are typical overrides)."""
+        kwargs = {**self.env_kwargs, **overrides}
+        if self.remote is None:
+            return make_env(self.task, **kwargs)
+        from navsuite.remote.client import make_remote_env
+
+        frames = kwargs.pop("frame_stack", 1)
+        return stack_frames(make_remote_env(self.remote, self.task, **kwargs), frames)
+
+
+def action_count(factory: EnvFactory) -> int:
+    """How many actions the factory's envs have (builds one env, renders nothing)."""
+    env = factory.make()
+    try:
+        return int(env.action_space.n)
+    finally:
+        env.close()
+
+
+# -- who acts -----------------------------------------------------------------------------------
+
+
+class Policy(Protocol):
+    """Chooses the actions of a batch of envs.
+
+    ``act`` gets the batch's observations ``(B, H, W, C)``, their infos and ``slots`` (which env of
+    the runner each row comes from, so per-episode state stays with its env) and returns ``(B,)``
+    integer actions. ``begin_episode(slot, seed)`` is called before an env's episode and
+    ``end_episode(slot)`` after it; what the latter returns lands in :attr:`Episode.extras`.
+    ``privileged`` is True when ``act`` reads ``info["teacher_action"]``."""
+
+    privileged: bool
+
+    def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray: ...
+
+    def begin_episode(self, slot: int, seed: int) -> None: ...
+
+    def end_episode(self, slot: int) -> dict[str, Any]: ...
+
+
+class PolicyBase:
+    """Defaults for the episode hooks of :class:`Policy`: nothing to prepare, nothing to report."""
+
+    privileged: bool = False
+
+    def begin_episode(self, slot: int, seed: int) -> None:
+        return None
+
+    def end_episode(self, slot: int) -> dict[str, Any]:
+        return {}
+
+
+class TeacherPolicy(PolicyBase):
+    """The task's privileged teacher: the action the env puts in ``info["teacher_action"]``."""
+
+    privileged = True
+
+    def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
+        return np.array([info["teacher_action"] for info in infos], dtype=np.int64)
+
+
+class RandomPolicy(PolicyBase):
+    """Uniform random actions, drawn from a generator seeded by (``seed``, episode seed): an
+    episode's actions do not depend on which worker or batch it ran in."""
+
+    def __init__(self, n_actions: int, seed: int = 0) -> None:
+        self.n_actions = int(n_actions)
+        self.seed = int(seed)
+        self._rngs: dict[int, np.random.Generator] = {}
+
+    def begin_episode(self, slot: int, seed: int) -> None:
+        self._rngs[slot] = np.random.default_rng([self.seed, seed])
+
+    def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
+        return np.array([self._rngs[slot].integers(self.n_actions) for slot in slots], dtype=np.int64)
+
+
+PolicyFactory = Callable[[], Policy]
+"""A picklable callable that builds a policy in the process that will use it (a class, or a
+``functools.partial`` of one)."""
+
+
+# -- what happened ------------------------------------------------------------------------------
+
+
+@dataclass
+class Episode:
+    """One episode: its outcome, the step (1-based) of every event and, when recorded, what was seen.
+
+    ``steps`` counts decisions (env steps); ``frames`` counts physics actions, which differ under
+    ``action_repeat``."""
+
+    seed: int
+    steps: int = 0
+    frames: int = 0
+    end: str = "truncated"
+    """``success``, ``failure`` (terminated without success) or ``truncated`` (time limit)."""
+    score: float = 0.0
+    """Sum of rewards (MASH's score)."""
+    rewards: list[tuple[int, float]] = field(default_factory=list)
+    """(step, reward) for every non-zero reward."""
+    eaten: list[int] = field(default_factory=list)
+    """Steps at which a disk was eaten (eat_all_disks)."""
+    observations: np.ndarray | None = None
+    """With ``record=True``: ``(steps + 1, H, W, C)``, every observation, the last one included."""
+    actions: np.ndarray | None = None
+    """With ``record=True``: ``(steps,)`` the actions taken."""
+    teacher_actions: np.ndarray | None = None
+    """With ``record=True`` in a privileged env: ``(steps + 1,)`` the teacher's action for each
+    observation (``-1`` where none is optimal, e.g. on the grid's target)."""
+    extras: dict[str, Any] = field(default_factory=dict)
+    """What the policy's ``end_episode`` reported."""
+
+    @property
+    def success(self) -> bool:
+        return self.end == "success"
+
+    @property
+    def disks_eaten(self) -> int:
+        return len(self.eaten)
+
+    def trace(self) -> dict[str, Any]:
+        """The JSON-friendly summary evaluation reports store per episode."""
+        return {"seed": self.seed, "steps": self.steps, "end": self.end, "rewards": [list(r) for r in self.rewards],
+                "eaten": list(self.eaten)}
+
+
+class _Recorder:
+    """Observations, actions and teacher labels of one episode, kept only when asked for."""
+
+    def __init__(self) -> None:
+        self.observations: list[np.ndarray] = []
+        self.actions: list[int] = []
+        self.teacher: list[int] = []
+
+    def see(self, observation: np.ndarray, info: dict[str, Any]) -> None:
+        self.observations.append(np.array(observation, copy=True))
+        if "teacher_action" in info:
+            self.teacher.append(int(info["teacher_action"]))
+
+    def fill(self, episode: Episode) -> None:
+        episode.observations = np.stack(self.observations)
+        episode.actions = np.asarray(self.actions, dtype=np.int64)
+        if len(self.teacher) == len(self.observations):
+            episode.teacher_actions = np.asarray(self.teacher, dtype=np.int64)
+
+
+# -- how: in this process -----------------------------------------------------------------------
+
+
+def run_batch(envs: Sequence[gymnasium.Env], policy: Policy, seeds: Sequence[int], *, record: bool = False) -> list[Episode]:
+    """One episode per seed, ``envs[i]`` playing ``seeds[i]``, side by side: each step, the policy
+    acts for every env still running in one call. Needs ``len(seeds) <= len(envs)``."""
+    if len(seeds) > len(envs):
+        raise ValueError(f"{len(seeds)} seeds for {len(envs)} envs")
+    episodes = [Episode(int(seed)) for seed in seeds]
+    recorders = [_Recorder() if record else None for _ in seeds]
+    observations: list[Any] = [None] * len(seeds)
+    infos: list[Any] = [None] * len(seeds)
+    for slot, seed in enumerate(seeds):
+        policy.begin_episode(slot, int(seed))
+        observations[slot], infos[slot] = envs[slot].reset(seed=int(seed))
+        if recorders[slot]:
+            recorders[slot].see(observations[slot], infos[slot])
+    live = list(range(len(seeds)))
+    while live:
+        actions = policy.act(np.stack([observations[i] for i in live]), [infos[i] for i in live], live)
+        still_live = []
+        for slot, action in zip(live, np.asarray(actions).tolist()):
+            observation, reward, terminated, truncated, info = envs[slot].step(action)
+            episode = episodes[slot]
+            episode.steps += 1
+            episode.frames += int(info.get("frames", 1))
+            if reward:
+                episode.rewards.append((episode.steps, float(reward)))
+                episode.score += float(reward)
+            if info.get("disks_eaten", 0) > len(episode.eaten):
+                episode.eaten.extend([episode.steps] * (info["disks_eaten"] - len(episode.eaten)))
+            if recorders[slot]:
+                recorders[slot].actions.append(int(action))
+                recorders[slot].see(observation, info)
+            if terminated:
+                episode.end = "success" if info["is_success"] else "failure"
+            if terminated or truncated:
+                continue
+            observations[slot], infos[slot] = observation, info
+            still_live.append(slot)
+        live = still_live
+    for slot, episode in enumerate(episodes):
+        episode.extras = policy.end_episode(slot)
+        if recorders[slot]:
+            recorders[slot].fill(episode)
+    return episodes
+
+
+def run_episode(env: gymnasium.Env, policy: Policy, seed: int, *, record: bool = False) -> Episode:
+    """One episode of ``policy`` in ``env`` from ``reset(seed=seed)``."""
+    return run_batch([env], policy, [seed], record=record)[0]
+
+
+# -- how: over worker processes -----------------------------------------------------------------
+
+_LOOKAHEAD_PER_WORKER = 2
+"""Chunks queued per worker: enough to keep every worker busy, few enough to waste little work
+when the consumer stops early and the pool is terminated."""
+
+
+class _Runner:
+    """A process's envs and policy, built where they are used (GL contexts are per process)."""
+
+    def __init__(self, factory: EnvFactory, policy_factory: PolicyFactory, envs: int, record: bool) -> None:
+        self.policy = policy_factory()
+        self.envs = [factory.make(privileged=bool(self.policy.privileged)) for _ in range(envs)]
+        self.record = record
+
+    def run(self, seeds: Sequence[int]) -> list[Episode]:
+        return run_batch(self.envs, self.policy, seeds, record=self.record)
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+_runner: _Runner | None = None
+
+
+def _init_worker(factory: EnvFactory, policy_factory: PolicyFactory, envs: int, record: bool) -> None:
+    global _runner
+    _runner = _Runner(factory, policy_factory, envs, record)
+
+
+def _run_chunk(seeds: list[int]) -> list[Episode]:
+    assert _runner is not None, "worker not initialised"
+    return _runner.run(seeds)
+
+
+def _chunks(seeds: Iterable[int], size: int) -> Iterator[list[int]]:
+    iterator = iter(seeds)
+    while chunk := list(itertools.islice(iterator, size)):
+        yield chunk
+
+
+def episode_stream(
+    factory: EnvFactory,
+    policy_factory: PolicyFactory,
+    seeds: Iterable[int],
+    *,
+    workers: int = 1,
+    envs_per_worker: int = 1,
+    record: bool = False,
+) -> Iterator[Episode]:
+    """Episodes of the policy on ``seeds`` (finite or endless, e.g. ``itertools.count(s)``), in
+    seed order.
+
+    ``workers`` > 1 spreads chunks of ``envs_per_worker`` consecutive seeds over independent spawn
+    processes, each with its own envs and policy, keeping a bounded window of chunks queued (an
+    endless stream is never queued at once). Closing the iterator early terminates the pool,
+    dropping the few episodes in flight; because an episode depends only on its seed, a consumer
+    that stopped resumes by passing the seeds it has not consumed. A worker's exception is raised
+    here."""
+    for name, value in (("workers", workers), ("envs_per_worker", envs_per_worker)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    chunks = _chunks(seeds, envs_per_worker)
+    if workers == 1:
+        runner = _Runner(factory, policy_factory, envs_per_worker, record)
+        try:
+            for chunk in chunks:
+                yield from runner.run(chunk)
+        finally:
+            runner.close()
+        return
+    initargs = (factory, policy_factory, envs_per_worker, record)
+    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=initargs) as pool:
+        window = deque(pool.apply_async(_run_chunk, (chunk,)) for chunk in itertools.islice(chunks, _LOOKAHEAD_PER_WORKER * workers))
+        while window:
+            episodes = window.popleft().get()
+            for chunk in itertools.islice(chunks, 1):
+                window.append(pool.apply_async(_run_chunk, (chunk,)))
+            yield from episodes
