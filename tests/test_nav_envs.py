@@ -176,6 +176,11 @@ def test_unknown_task_lists_valid_ones():
         ({"turn_angle": 0}, "turn_angle must be a positive number"),
         ({"control_period": 0.013}, "whole multiple of the physics timestep"),
         ({"time_limit_scale": 0}, "time_limit_scale must be > 0"),
+        ({"time_limit_scale": float("nan")}, "time_limit_scale must be > 0 and finite"),
+        ({"action_repeat": 0}, "action_repeat must be an integer >= 1"),
+        ({"action_repeat": 2.5}, "action_repeat must be an integer >= 1"),
+        ({"action_repeat": True}, "action_repeat must be an integer >= 1"),
+        ({"privileged": "yes"}, "privileged must be True or False"),
     ],
 )
 def test_bad_options_raise_clear_errors(kwargs, message):

@@ -1,0 +1,134 @@
+"""The rollout layer: factories that travel to worker processes, episodes in seed order whatever
+the number of workers or envs per worker, resumption by seed, recording, and the teacher computed
+only for policies that read it."""
+from __future__ import annotations
+
+import itertools
+import pickle
+from functools import partial
+
+import numpy as np
+import pytest
+
+from navsuite.rollout import (
+    EnvFactory,
+    PolicyBase,
+    RandomPolicy,
+    TeacherPolicy,
+    episode_stream,
+    run_batch,
+    run_episode,
+)
+from tests.conftest import SMALL
+
+SEEDS = range(2_000_000, 2_000_006)
+
+
+def outcome(episode):
+    return episode.seed, episode.steps, episode.end, episode.rewards, episode.eaten
+
+
+def test_factory_is_frozen_picklable_and_builds_the_task():
+    factory = EnvFactory("navsuite/ReachFlag-v0", SMALL)
+    assert factory.task == "reach_flag"
+    assert pickle.loads(pickle.dumps(factory)) == factory
+    env = factory.with_options(action_repeat=2).make(privileged=False)
+    assert env.observation_space.shape == (30, 40, 1) and env.unwrapped.action_repeat == 2
+    assert not env.unwrapped.privileged
+    with pytest.raises(AttributeError):
+        factory.task = "grid5"
+
+
+def test_bad_factory_arguments_are_refused():
+    with pytest.raises(ValueError, match="unknown task"):
+        EnvFactory("reach_the_moon")
+    with pytest.raises(ValueError, match="HOST:PORT"):
+        EnvFactory("grid5", remote="nowhere")
+    with pytest.raises(ValueError, match="workers must be an integer >= 1"):
+        next(episode_stream(EnvFactory("grid5"), TeacherPolicy, [0], workers=0))
+
+
+@pytest.mark.parametrize("workers, envs_per_worker", [(1, 3), (2, 1), (2, 4)])
+def test_stream_is_in_seed_order_and_independent_of_parallelism(workers, envs_per_worker):
+    factory = EnvFactory("reach_flag", SMALL)
+    random = partial(RandomPolicy, 3, 7)
+    reference = [outcome(e) for e in episode_stream(factory, random, SEEDS)]
+    assert [seed for seed, *_ in reference] == list(SEEDS)
+    parallel = episode_stream(factory, random, SEEDS, workers=workers, envs_per_worker=envs_per_worker)
+    assert [outcome(e) for e in parallel] == reference
+
+
+def test_an_endless_stream_stops_and_resumes_at_the_next_seed():
+    factory = EnvFactory("grid5", {"random_start": True})
+    whole = [outcome(e) for e in itertools.islice(episode_stream(factory, TeacherPolicy, itertools.count(0), workers=2), 6)]
+    stream = episode_stream(factory, TeacherPolicy, itertools.count(0), workers=2)
+    first = [outcome(next(stream)) for _ in range(4)]
+    stream.close()  # terminates the pool with chunks in flight
+    rest = [outcome(e) for e in itertools.islice(episode_stream(factory, TeacherPolicy, itertools.count(4)), 2)]
+    assert first + rest == whole
+
+
+def test_recorded_episode_holds_every_observation_action_and_label():
+    env = EnvFactory("reach_flag", SMALL).make()
+    episode = run_episode(env, TeacherPolicy(), SEEDS[0], record=True)
+    assert episode.success and episode.steps > 1
+    assert episode.observations.shape == (episode.steps + 1, 30, 40, 1)
+    assert episode.actions.shape == (episode.steps,)
+    assert episode.teacher_actions.shape == (episode.steps + 1,)
+    np.testing.assert_array_equal(episode.actions, episode.teacher_actions[:-1])  # the teacher drove
+    assert episode.frames == episode.steps  # no action repeat
+    assert episode.score == pytest.approx(sum(r for _, r in episode.rewards))
+
+
+class _NeedsNoTeacher(PolicyBase):
+    """Fails if the env computed the teacher's action for it."""
+
+    def act(self, observations, infos, slots):
+        assert all("teacher_action" not in info for info in infos)
+        return np.zeros(len(observations), dtype=np.int64)
+
+
+def test_stream_asks_for_the_teacher_only_when_the_policy_reads_it():
+    factory = EnvFactory("grid5")
+    assert [e.steps for e in episode_stream(factory, _NeedsNoTeacher, [0, 1], workers=2)] == [100, 100]
+    assert all(e.success for e in episode_stream(factory, TeacherPolicy, [0, 1]))
+
+
+class _Counting(PolicyBase):
+    """Reports how many decisions it made in each episode, through the episode hooks."""
+
+    def __init__(self):
+        self.counts = {}
+
+    def begin_episode(self, slot, seed):
+        self.counts[slot] = 0
+
+    def act(self, observations, infos, slots):
+        for slot in slots:
+            self.counts[slot] += 1
+        return np.full(len(observations), 2, dtype=np.int64)  # FORWARD on the grid
+
+    def end_episode(self, slot):
+        return {"decisions": self.counts.pop(slot)}
+
+
+def test_batch_runs_envs_side_by_side_with_per_env_hooks():
+    factory = EnvFactory("grid5")
+    envs = [factory.make() for _ in range(3)]
+    starts = {0: 1, 1: 16, 2: 21}  # FORWARD from these reaches the top row after 4, 1, 0 moves
+    for slot, env in enumerate(envs):
+        env.unwrapped.default_start = starts[slot]
+    episodes = run_batch(envs, _Counting(), [10, 11, 12])
+    assert [e.extras["decisions"] for e in episodes] == [e.steps for e in episodes]
+    with pytest.raises(ValueError, match="3 seeds for 2 envs"):
+        run_batch(envs[:2], _Counting(), [1, 2, 3])
+
+
+class _Broken(PolicyBase):
+    def act(self, observations, infos, slots):
+        raise RuntimeError("policy exploded")
+
+
+def test_a_worker_error_reaches_the_consumer():
+    with pytest.raises(RuntimeError, match="policy exploded"):
+        list(episode_stream(EnvFactory("grid5"), _Broken, range(4), workers=2))
