@@ -4,10 +4,12 @@ pre-train the value head with a frozen policy and add the demonstration loss."""
 from __future__ import annotations
 
 import csv
+import os
 import shutil
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import torch.multiprocessing as mp
@@ -22,6 +24,7 @@ from navsuite.learn.a3c import (
     demo_weight,
     n_step_returns,
     train_a3c,
+    worker_ranks,
 )
 from navsuite.learn.imitation import BCConfig, Split, train_bc
 from navsuite.learn.nets import PolicyNet
@@ -54,15 +57,36 @@ def grid5_demos(tmp_path_factory):
 # -- pure pieces ----------------------------------------------------------------------------------
 
 
+NO_CUT = np.nan
+
+
+def column(values):
+    return np.array(values, dtype=float)[:, None]
+
+
 def test_n_step_returns_termination_ignores_bootstrap():
-    returns = n_step_returns([0.0, -1.0, 1.0], terminated=True, next_value=5.0, gamma=0.9)
-    torch.testing.assert_close(returns, torch.tensor([-0.9 + 0.81, -1.0 + 0.9, 1.0]))
+    returns = n_step_returns(column([0.0, -1.0, 1.0]), column([0, 0, 1]).astype(bool), column([NO_CUT] * 3),
+                             np.array([5.0]), gamma=0.9)
+    np.testing.assert_allclose(returns[:, 0], [-0.9 + 0.81, -1.0 + 0.9, 1.0])
 
 
-def test_n_step_returns_truncation_bootstraps_from_next_value():
-    returns = n_step_returns([0.0, -1.0], terminated=False, next_value=2.0, gamma=0.5)
-    torch.testing.assert_close(returns, torch.tensor([-0.5 + 0.5, -1.0 + 1.0]))
-    assert n_step_returns([], terminated=False, next_value=3.0, gamma=0.9).shape == (0,)
+def test_n_step_returns_bootstrap_from_next_value_and_from_a_truncated_final_frame():
+    returns = n_step_returns(column([0.0, -1.0]), column([0, 0]).astype(bool), column([NO_CUT] * 2),
+                             np.array([2.0]), gamma=0.5)
+    np.testing.assert_allclose(returns[:, 0], [-0.5 + 0.5, -1.0 + 1.0])
+    # truncated after the first decision: that return bootstraps from V(final frame) = 4, not from the next episode
+    cut = n_step_returns(column([1.0, 0.0]), column([0, 0]).astype(bool), column([4.0, NO_CUT]), np.array([2.0]), 0.5)
+    np.testing.assert_allclose(cut[:, 0], [1.0 + 0.5 * 4.0, 0.0 + 0.5 * 2.0])
+    assert n_step_returns(np.zeros((0, 1)), np.zeros((0, 1), bool), np.zeros((0, 1)), np.array([3.0]), 0.9).shape == (0, 1)
+
+
+def test_n_step_returns_keep_envs_apart():
+    """Two envs in one segment: one terminates mid-segment (its return restarts from 0 there), the
+    other bootstraps from its own next value."""
+    rewards = np.array([[1.0, 0.0], [0.0, 0.0]])
+    terminated = np.array([[True, False], [False, False]])
+    returns = n_step_returns(rewards, terminated, np.full((2, 2), np.nan), np.array([10.0, 20.0]), gamma=0.5)
+    np.testing.assert_allclose(returns, [[1.0, 0.5 * 0.5 * 20.0], [0.5 * 10.0, 0.5 * 20.0]])
 
 
 def test_demo_weight_decays_linearly_to_zero():
@@ -153,6 +177,30 @@ def test_shared_adam_statistics_are_shared_with_a_spawned_process():
     assert float(state["step"]) == 1.0  # the child's step is this process's statistics
     torch.testing.assert_close(state["exp_avg"], torch.full((2, 3), 0.1))
     torch.testing.assert_close(model.weight.detach(), before - 0.1)  # Adam's first step: lr * sign(grad)
+
+
+def test_workers_are_spread_over_processes():
+    assert A3CConfig(task="grid5").processes == 8  # one env per process where envs cost nothing
+    mujoco = A3CConfig(task="reach_flag")
+    assert 1 <= mujoco.processes <= min(8, os.cpu_count() or 1)
+    config = A3CConfig(task="reach_flag", workers=8, processes=3)
+    ranks = [worker_ranks(config, p) for p in range(3)]
+    assert sorted(r for group in ranks for r in group) == list(range(8)) and [len(g) for g in ranks] == [3, 3, 2]
+    for bad in (0, 9, True):
+        with pytest.raises(ValueError, match="processes must be an integer in"):
+            A3CConfig(task="grid5", workers=8, processes=bad)
+
+
+def test_several_workers_per_process_with_episodes_cut_by_the_time_limit(tmp_path):
+    """Three workers in two processes, episodes of at most 6 moves: segments hold episode ends of
+    both kinds (target reached, time limit) and the run completes with every frame counted."""
+    config = A3CConfig(**{**TINY, "workers": 3, "processes": 2}, steps=300, run_root=str(tmp_path),
+                       env_kwargs={"max_episode_steps": 6, "random_start": True})
+    run = train_a3c(config, progress=False)
+    state = load_checkpoint(run)
+    assert state["env_steps"] >= 300 and state["updates"] > 0
+    training = [row for row in rows_of(run) if not row["epoch"] and row["episode_length"]]
+    assert training and all(float(row["episode_length"]) <= 6 for row in training)
 
 
 # -- runs -----------------------------------------------------------------------------------------

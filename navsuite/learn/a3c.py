@@ -3,10 +3,12 @@ learner (Hussein et al. 2017, §3.2, §5.1, §5.4), and two ways of bringing dem
 (issue #9): starting from an imitation checkpoint (``a3c_init``) and a decaying cross-entropy term
 on teacher actions (``a3c_demos``).
 
-Hogwild, as in the original: one ActorCritic lives in shared memory, ``workers`` spawned processes
-each drive their own env, copy the shared weights, collect up to ``n_steps`` decisions, compute
-n-step returns and apply their gradients to the shared weights through one Adam whose statistics are
-shared too. The main process counts env steps, pauses the workers at every epoch boundary to run the
+Hogwild, as in the original: one ActorCritic lives in shared memory; ``workers`` actor-learners,
+spread over ``processes`` spawned processes, each drive their own env. A process copies the shared
+weights, steps its envs ``n_steps`` decisions (one batched forward pass per step for all of them,
+each decision ``action_repeat`` frames rendered once), computes n-step returns and applies the
+gradient over its envs' segments to the shared weights through one fused Adam whose statistics are
+shared too. Processes do not wait for each other. The main process counts env steps, pauses the workers at every epoch boundary to run the
 paper's greedy test episodes (§5.1: epochs of 2500 steps on the grid, then a test; Fig. 10 plots the
 cumulative number of successful tests), writes metrics and checkpoints, and resumes a run.
 
@@ -21,7 +23,6 @@ import os
 import queue
 import time
 import traceback
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -70,7 +71,15 @@ class A3CConfig:
     steps: int = 1_000_000
     """Budget in env steps: frames of the unwrapped env, summed over workers."""
     workers: int = 8
-    """Parallel actor-learner processes (the paper: 8)."""
+    """Actor-learners, each with its own env (the paper: 8)."""
+    processes: int | None = None
+    """Processes the workers are spread over. Each process steps its workers' envs together,
+    chooses their actions in one batched forward pass and applies one update for all of their
+    segments; processes update the shared weights asynchronously (Hogwild). With one worker per
+    process this is Mnih et al.'s layout. Default: one per worker on the grid (its env costs
+    nothing, and k workers per process make k times fewer updates: grid5 with 8 workers in 2
+    processes had not learned after 10 000 steps, in 8 processes it had by 5 000); one per core on
+    MuJoCo, where rendering and the network dominate and batching them pays (docs/a3c.md)."""
     net: str = "fast"
     """``fast`` (strided convolutions; fits 2 cores) or ``paper`` (Table 2)."""
     lr: float = 1e-4
@@ -139,6 +148,10 @@ class A3CConfig:
         for name in ("value_coef", "max_grad_norm"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.processes is None:
+            object.__setattr__(self, "processes", self.workers if spec.is_grid else min(self.workers, os.cpu_count() or 1))
+        if isinstance(self.processes, bool) or not isinstance(self.processes, int) or not 1 <= self.processes <= self.workers:
+            raise ValueError(f"processes must be an integer in [1, workers={self.workers}], got {self.processes!r}")
         # Worker w's first reset uses seed*1000 + w: keep every training seed in the train range.
         if self.workers > 1000:
             raise ValueError(f"workers must be <= 1000, got {self.workers}")
@@ -190,7 +203,7 @@ class SharedAdam(torch.optim.Adam):
     replaces the state tensors. Workers call :meth:`step` one at a time (see :class:`Shared`)."""
 
     def __init__(self, params, lr: float) -> None:
-        super().__init__(params, lr=lr, foreach=False)
+        super().__init__(params, lr=lr, fused=True)
         for group in self.param_groups:
             for p in group["params"]:
                 self.state[p] = {"step": torch.tensor(0.0), "exp_avg": torch.zeros_like(p), "exp_avg_sq": torch.zeros_like(p)}
@@ -217,19 +230,23 @@ def training_factory(config: A3CConfig) -> EnvFactory:
 # -- the pure pieces ----------------------------------------------------------------------------
 
 
-def n_step_returns(rewards: Sequence[float], *, terminated: bool, next_value: float, gamma: float) -> torch.Tensor:
-    """Returns of a segment, R_t = r_t + gamma * R_{t+1}, backwards from R_T = V(s_T).
+def n_step_returns(rewards: np.ndarray, terminated: np.ndarray, truncation_values: np.ndarray,
+                   next_values: np.ndarray, gamma: float) -> np.ndarray:
+    """Returns of a segment of ``T`` decisions in ``N`` envs (arrays ``(T, N)``), R_t = r_t + γ R_{t+1},
+    backwards from R_T = V(s_T) (``next_values``, ``(N,)``), restarting wherever an episode ended.
 
-    A terminated episode has no future, so R_T = 0 and ``next_value`` is ignored. A segment cut by
-    ``n_steps`` or by the time limit (truncation) still has one, so it bootstraps from V(s_T): the
-    time limit is not part of the state, and treating it as termination would teach the critic that
-    the same frame is worth 0 near the limit and more elsewhere."""
-    future = 0.0 if terminated else float(next_value)
-    returns = [0.0] * len(rewards)
+    A terminated episode has no future, so its return restarts from 0. One cut by the time limit
+    still has one, so it restarts from V of its final observation (``truncation_values[t, i]``; NaN
+    where env ``i`` was not truncated at ``t``): the time limit is not part of the state, and
+    treating it as termination would teach the critic that the same frame is worth 0 near the limit
+    and more elsewhere. A segment cut by ``n_steps`` bootstraps from ``next_values`` the same way."""
+    future = np.asarray(next_values, dtype=np.float64).copy()
+    returns = np.zeros(np.shape(rewards), dtype=np.float64)
     for t in reversed(range(len(rewards))):
-        future = float(rewards[t]) + gamma * future
+        future = np.where(terminated[t], 0.0, np.where(np.isnan(truncation_values[t]), future, truncation_values[t]))
+        future = rewards[t] + gamma * future
         returns[t] = future
-    return torch.tensor(returns, dtype=torch.float32)
+    return returns
 
 
 def demo_weight(step: int, config: A3CConfig) -> float:
@@ -278,17 +295,20 @@ def _worker(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedA
 
 def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, demos: tuple | None,
            shared: Shared, messages: Any, start_steps: int) -> None:
-    """One actor-learner: copy the shared weights, act for up to ``n_steps`` decisions, apply the
-    gradient of the A3C loss to the shared weights, until the budget is spent."""
+    """One actor-learner process: copy the shared weights, act ``n_steps`` decisions in each of its
+    envs (one batched forward pass per step), apply the gradient of
+    the A3C loss over all of its envs' segments to the shared weights, until the budget is spent."""
     torch.set_num_threads(1)
     parent = os.getppid()
-    env = training_factory(config).make(privileged=False)
+    factory = training_factory(config)
+    ranks = worker_ranks(config, rank)
+    envs = [factory.make(privileged=False) for _ in ranks]
     local = ActorCritic(PolicyNet(config.net, model.policy.obs_shape, model.policy.n_actions))
     # A resumed run draws new actions rather than replaying the first run's.
     generator = torch.Generator().manual_seed(int(np.random.SeedSequence([config.seed, rank, start_steps]).generate_state(1)[0]))
     pretrain_updates = config.value_pretrain_steps if config.init_checkpoint else 0
-    observation, _ = env.reset(seed=config.seed * 1000 + rank)
-    episode_return, episode_frames = 0.0, 0
+    observations = [env.reset(seed=config.seed * 1000 + worker)[0] for env, worker in zip(envs, ranks)]
+    episode_return, episode_frames = np.zeros(len(envs)), np.zeros(len(envs), dtype=np.int64)
     while True:
         with shared.lock:
             # A killed main process cannot set ``stop``; an orphan notices its new parent.
@@ -302,32 +322,34 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
             time.sleep(0.005)
             continue
         local.load_state_dict(model.state_dict())
-        # Value pre-training uses whole episodes: Monte-Carlo returns of the initial policy.
-        horizon = math.inf if pretraining else config.n_steps
-        frames, actions, rewards, used = [], [], [], 0
-        terminated = truncated = False
-        with torch.no_grad():
-            while len(actions) < horizon and not (terminated or truncated):
-                logits, _ = local(torch.from_numpy(observation)[None])
-                action = int(torch.multinomial(F.softmax(logits, dim=1), 1, generator=generator))
-                frames.append(observation)
+        segment = Segment()
+        for _ in range(config.n_steps):
+            batch = np.stack(observations)
+            with torch.no_grad():
+                logits, _ = local(torch.from_numpy(batch))
+            actions = torch.multinomial(F.softmax(logits, dim=1), 1, generator=generator).squeeze(1)
+            segment.add(batch, actions)
+            for i, (env, action) in enumerate(zip(envs, actions.tolist())):
                 observation, reward, terminated, truncated, info = env.step(action)
-                actions.append(action)
-                rewards.append(reward)
-                used += info["frames"]
-                episode_return += reward
-                episode_frames += info["frames"]
-            next_value = 0.0 if terminated else float(local(torch.from_numpy(observation)[None])[1])
-        if terminated or truncated:
-            messages.put(("episode", episode_return, bool(info["is_success"]), episode_frames))
-            observation, _ = env.reset()
-            episode_return, episode_frames = 0.0, 0
-
-        returns = n_step_returns(rewards, terminated=terminated, next_value=next_value, gamma=config.gamma)
-        logits, values = local(torch.from_numpy(np.stack(frames)), freeze_trunk=pretraining)
+                segment.used += info["frames"]
+                episode_return[i] += reward
+                episode_frames[i] += info["frames"]
+                segment.rewards[-1].append(float(reward))
+                segment.terminated[-1].append(terminated)
+                segment.truncated[-1].append(observation if truncated and not terminated else None)
+                if terminated or truncated:
+                    messages.put(("episode", float(episode_return[i]), bool(info["is_success"]), int(episode_frames[i])))
+                    observation, _ = env.reset()
+                    episode_return[i], episode_frames[i] = 0.0, 0
+                observations[i] = observation
+        returns = segment.returns(local, observations, config.gamma)
+        frames, actions = segment.stacked()
+        # One forward pass over the whole segment: cheaper than keeping the per-step graphs, whose
+        # backward would accumulate n_steps small weight gradients instead of one large one.
+        logits, values = local(frames, freeze_trunk=pretraining)
         log_probs = F.log_softmax(logits, dim=1)
         advantages = returns - values
-        policy_loss = -(log_probs.gather(1, torch.tensor(actions)[:, None]).squeeze(1) * advantages.detach()).mean()
+        policy_loss = -(log_probs.gather(1, actions[:, None]).squeeze(1) * advantages.detach()).mean()
         value_loss = advantages.pow(2).mean()
         entropy = -(log_probs.exp() * log_probs).sum(dim=1).mean()
         weight = 0.0 if pretraining else demo_weight(step, config)
@@ -349,10 +371,55 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
         with shared.optimizer_lock:
             optimizer.step()
         with shared.lock:
-            shared.steps.value += used
+            shared.steps.value += segment.used
             shared.updates.value += 1
             shared.busy.value -= 1
         messages.put(("update", policy_loss.item(), value_loss.item(), entropy.item(), demo_loss.item(), weight))
+
+
+def worker_ranks(config: A3CConfig, process: int) -> list[int]:
+    """The workers (envs, numbered 0..workers-1) actor-learner process ``process`` drives."""
+    return list(range(process, config.workers, config.processes))
+
+
+class Segment:
+    """One update's experience across a process's envs: per decision, the envs' observations, the
+    sampled actions and each env's reward, termination and — where the time limit cut the episode —
+    the final observation to bootstrap from."""
+
+    def __init__(self) -> None:
+        self.observations: list[np.ndarray] = []
+        self.actions: list[torch.Tensor] = []
+        self.rewards: list[list[float]] = []
+        self.terminated: list[list[bool]] = []
+        self.truncated: list[list[np.ndarray | None]] = []
+        self.used = 0
+        """Env frames simulated."""
+
+    def add(self, observations: np.ndarray, actions: torch.Tensor) -> None:
+        self.observations.append(observations)
+        self.actions.append(actions)
+        self.rewards.append([])
+        self.terminated.append([])
+        self.truncated.append([])
+
+    @torch.no_grad()
+    def returns(self, local: ActorCritic, observations: list[np.ndarray], gamma: float) -> torch.Tensor:
+        """:func:`n_step_returns` of the segment, flattened decision-major like :meth:`stacked`,
+        bootstrapped from ``local``'s values of the envs' current and truncated observations."""
+        truncation_values = np.full((len(self.rewards), len(observations)), np.nan)
+        cut = [(t, i) for t, row in enumerate(self.truncated) for i, obs in enumerate(row) if obs is not None]
+        if cut:
+            finals = np.stack([self.truncated[t][i] for t, i in cut])
+            for (t, i), value in zip(cut, local(torch.from_numpy(finals))[1].tolist()):
+                truncation_values[t, i] = value
+        next_values = local(torch.from_numpy(np.stack(observations)))[1].numpy()
+        returns = n_step_returns(np.array(self.rewards), np.array(self.terminated), truncation_values, next_values, gamma)
+        return torch.from_numpy(returns.astype(np.float32)).flatten()
+
+    def stacked(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Observations (decisions x envs, H, W, C) and actions, decision-major."""
+        return torch.from_numpy(np.concatenate(self.observations)), torch.cat(self.actions)
 
 
 # -- test phase ---------------------------------------------------------------------------------
@@ -525,7 +592,7 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
     workers = [
         ctx.Process(target=_worker, args=(rank, config, model, optimizer, demos, shared, messages, state["env_steps"]),
                     daemon=True, name=f"a3c-worker-{rank}")
-        for rank in range(config.workers)
+        for rank in range(config.processes)
     ]
     try:
         for process in workers:
@@ -553,7 +620,7 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
         save_checkpoint(run_dir / "checkpoints" / "last.pt", **_checkpoint_state(config, model, optimizer, action_names, state))
     finally:
         shared.stop.set()
-        for process in workers:
+        for process in (p for p in workers if p.pid is not None):  # a failed start leaves some unstarted
             process.join(timeout=10)
             if process.is_alive():
                 process.terminate()
