@@ -29,16 +29,15 @@ from __future__ import annotations
 import navsuite  # noqa: F401
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rl_runs import GRID_IMITATION_DEMOS, Rows, grid_imitation, run_summary, train
 
-from navsuite.eval.evaluate import evaluate
-from navsuite.results import command_line
-from navsuite.seeds import EVAL_SEED_BASE
+from navsuite.envs.registration import task_spec
+from navsuite.experiment import (GRID_IMITATION_DEMOS, final_evaluation, grid_imitation, imitation_row,
+                                 imitation_table, last_checkpoint, pyplot, run_summary, train)
+from navsuite.results import ResultTable, Row, command_line
 
 METHODS = ("dqn", "dqn_init", "dqn_demos", "dqfd", "a3c", "a3c_init", "a3c_demos", "a3c_init_demos")
 ALGO = {"a3c_init_demos": "a3c_demos"}
@@ -48,16 +47,9 @@ PAPER = ("Fig. 15 (reach the flag, 100 epochs of 250 000 steps): initialised DQN
          "do no better than DQN; DQN's success rate is 6.4 % against direct imitation's 96.2 %")
 
 
-def imitation_checkpoint(task: str, imitation_json: str) -> str:
-    rows = json.loads(Path(imitation_json).read_text())["rows"]
-    row = next((r for r in rows if r["task"] == task and r["net"] == "fast"), None)
-    if row is None:
-        raise SystemExit(f"no fast-net imitation row for {task} in {imitation_json}; run experiments/imitation.py")
-    return str(Path(row["run_dir"]) / "checkpoints" / "last.pt")
-
-
-def on_grid(task: str) -> bool:
-    return task.startswith("grid")
+def results_table(path: Path) -> ResultTable:
+    """One row per task, method, seed, step budget and evaluation length (imitation: seed 0, 0 steps)."""
+    return ResultTable(path, ("task", "method", "seed", "steps", "episodes"))
 
 
 def method_config(method: str, task: str, init: str, data_root: str, args: argparse.Namespace,
@@ -65,8 +57,9 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
     """The options each method adds to the common ones (``grid_demo_samples``: the grid imitation's
     demonstration count, which DQfD's buffer matches)."""
     epoch_steps = max(1, args.steps // 10)
-    config: dict[str, Any] = {"epoch_steps": epoch_steps, "test_episodes": 1 if on_grid(task) else args.test_episodes}
-    if on_grid(task):
+    grid = task_spec(task).is_grid
+    config: dict[str, Any] = {"epoch_steps": epoch_steps, "test_episodes": 1 if grid else args.test_episodes}
+    if grid:
         config["gamma"] = 0.9  # grid_rl.py's: at 0.99 DQN's greedy policy broke down on 5x5
         if not method.startswith("a3c"):
             config["exploration_steps"] = args.steps // 3
@@ -84,15 +77,12 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
     return config
 
 
-def trained_row(rows: list[dict], task: str, method: str, seed: int, steps: int) -> dict | None:
+def trained_row(table: ResultTable, task: str, method: str, seed: int, steps: int) -> Row | None:
     """A stored row of the same training (any evaluation length) whose checkpoint is still on disk:
     evaluating over more episodes then needs no new run."""
-    return next((r for r in rows if (r["task"], r["method"], r["seed"], r["steps"]) == (task, method, seed, steps)
-                 and (Path(r["run_dir"]) / "checkpoints" / "last.pt").exists()), None)
-
-
-def evaluate_policy(task: str, checkpoint: str, episodes: int) -> dict[str, Any]:
-    return evaluate(task, checkpoint, episodes=episodes, seed=EVAL_SEED_BASE)["results"]["1.0"]
+    rows = table.select(lambda r: last_checkpoint(r["run_dir"]).exists(), task=task, method=method, seed=seed,
+                        steps=steps)
+    return rows[0] if rows else None
 
 
 def write_markdown(record: dict, path: Path) -> None:
@@ -142,11 +132,7 @@ def _groups(rows: list[dict]) -> dict[tuple[str, int, str, int], list[dict]]:
 
 def plot(record: dict, task: str, path: Path) -> None:
     """One row of panels (test return, test success against env steps) per step budget."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     groups = {key: group for key, group in _groups(record["rows"]).items() if key[0] == task}
     budgets = sorted({steps for (_, steps, method, _) in groups if method != "imitation"})
     imitation = next((group[0] for (_, _, method, _), group in groups.items() if method == "imitation"), None)
@@ -179,7 +165,7 @@ def plot(record: dict, task: str, path: Path) -> None:
     plt.close(fig)
 
 
-def main() -> int:
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="reach_flag")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
@@ -194,51 +180,69 @@ def main() -> int:
     parser.add_argument("--out", default="experiments/results/demos_plus_rl")
     parser.add_argument("--force", action="store_true", help="rerun the methods' stored rows and replace them")
     args = parser.parse_args()
+    args.episodes = args.episodes or (1 if task_spec(args.task).is_grid else 100)
+    return args
 
-    out = Path(args.out)
-    rows = Rows(out.with_suffix(".json"), key=("task", "method", "seed", "steps", "episodes"))
-    args.episodes = args.episodes or (1 if on_grid(args.task) else 100)
-    stored = rows.find(task=args.task, method="imitation", seed=0, steps=0, episodes=args.episodes)
-    if on_grid(args.task):
-        if stored and (Path(stored["run_dir"]) / "checkpoints" / "last.pt").exists():
-            run_dir, grid_demo_samples = Path(stored["run_dir"]), stored["samples"]
-        else:
-            run_dir, grid_demo_samples = grid_imitation(args.task, Path(args.data_root) / args.task, 0, args.runs)
-            stored = None  # a new imitation run gets its own row
-        init = str(run_dir / "checkpoints" / "last.pt")
+
+def imitation_start(args: argparse.Namespace, table: ResultTable) -> tuple[Path, int, Row | None]:
+    """The imitation checkpoint the initialised methods start from, the grid imitation's sample
+    count (0 off the grid), and direct imitation's row when it is not stored yet. On a grid the
+    imitation run is made here, unless a stored row's checkpoint is still on disk."""
+    stored = table.find(task=args.task, method="imitation", seed=0, steps=0, episodes=args.episodes)
+    if task_spec(args.task).is_grid:
+        if stored and last_checkpoint(stored["run_dir"]).exists():
+            return last_checkpoint(stored["run_dir"]), stored["samples"], None
+        run_dir, samples = grid_imitation(args.task, Path(args.data_root) / args.task, 0, args.runs)
+        extra = {"demonstrations": GRID_IMITATION_DEMOS, "samples": samples}
     else:
-        init, grid_demo_samples = imitation_checkpoint(args.task, args.imitation), 0
+        run_dir = Path(imitation_row(imitation_table(args.imitation), args.task, "fast")["run_dir"])
+        samples, extra = 0, {}
+        if stored:
+            return last_checkpoint(run_dir), samples, None
+    row = {"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes, **extra,
+           "command": command_line(), "run_dir": str(run_dir),
+           "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes)}
+    return last_checkpoint(run_dir), samples, row
 
-    def save() -> None:
-        record = rows.save(paper=PAPER)
-        write_markdown(record, out.with_suffix(".md"))
-        for task in {r["task"] for r in rows.rows}:
-            plot(record, task, out.parent / f"{out.name}_{task}.png")
 
-    if stored is None:
-        extra = {"demonstrations": GRID_IMITATION_DEMOS, "samples": grid_demo_samples} if on_grid(args.task) else {}
-        rows.add({"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes, **extra,
-                  "command": command_line(),
-                  "run_dir": str(Path(init).parent.parent), "eval": evaluate_policy(args.task, init, args.episodes)})
-        save()
+def method_row(args: argparse.Namespace, table: ResultTable, method: str, seed: int, init: Path,
+               grid_demo_samples: int) -> Row:
+    """``method``'s run on ``seed`` (a stored one whose checkpoint is on disk, unless ``--force``,
+    else a new one) with its final policy evaluated."""
+    trained = None if args.force else trained_row(table, args.task, method, seed, args.steps)
+    if trained:
+        run_dir, fields = Path(trained["run_dir"]), {k: v for k, v in trained.items() if k not in ("eval", "command")}
+    else:
+        extra = method_config(method, args.task, str(init), args.data_root, args, grid_demo_samples)
+        run_dir = train(ALGO.get(method, method), task=args.task, steps=args.steps, seed=seed, run_root=args.runs,
+                        **extra)
+        fields = {**{k: v for k, v in extra.items() if k != "init_checkpoint"}, **run_summary(run_dir)}
+    return {**fields, "task": args.task, "method": method, "seed": seed, "steps": args.steps, "episodes": args.episodes,
+            "command": command_line(), "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes)}
+
+
+def report(table: ResultTable, out: Path) -> None:
+    record = table.save(paper=PAPER)
+    write_markdown(record, out.with_suffix(".md"))
+    for task in {r["task"] for r in record["rows"]}:
+        plot(record, task, out.parent / f"{out.name}_{task}.png")
+
+
+def main() -> int:
+    args = parse_args()
+    out = Path(args.out)
+    table = results_table(out.with_suffix(".json"))
+    init, grid_demo_samples, imitation = imitation_start(args, table)
+    if imitation is not None:
+        table.upsert(imitation)
+        report(table, out)
     for method in args.methods:
         for seed in args.seeds:
-            if not args.force and rows.find(task=args.task, method=method, seed=seed, steps=args.steps,
+            if args.force or not table.find(task=args.task, method=method, seed=seed, steps=args.steps,
                                             episodes=args.episodes):
-                continue
-            trained = None if args.force else trained_row(rows.rows, args.task, method, seed, args.steps)
-            if trained:
-                run_dir, fields = Path(trained["run_dir"]), {k: v for k, v in trained.items() if k not in ("eval", "command")}
-            else:
-                extra = method_config(method, args.task, init, args.data_root, args, grid_demo_samples)
-                run_dir = train(ALGO.get(method, method), task=args.task, steps=args.steps, seed=seed, run_root=args.runs,
-                                **extra)
-                fields = {**{k: v for k, v in extra.items() if k != "init_checkpoint"}, **run_summary(run_dir)}
-            rows.add({**fields, "task": args.task, "method": method, "seed": seed, "steps": args.steps,
-                      "episodes": args.episodes, "command": command_line(),
-                      "eval": evaluate_policy(args.task, str(run_dir / "checkpoints" / "last.pt"), args.episodes)})
-            save()
-    save()  # also when every row was stored: the report then names this command
+                table.upsert(method_row(args, table, method, seed, init, grid_demo_samples))
+                report(table, out)
+    report(table, out)  # also when every row was stored: the report then names this command
     return 0
 
 

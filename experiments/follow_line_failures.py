@@ -14,17 +14,16 @@ from __future__ import annotations
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
 
 import argparse
-import json
 from collections import Counter
 from datetime import datetime, timezone
 from pathlib import Path
 
+import gymnasium
 import numpy as np
-import torch
 
-from navsuite.envs.registration import make_env
-from navsuite.eval.policies import NetPolicy
-from navsuite.results import command_line, write_results
+from navsuite.learn.policy import NetPolicy
+from navsuite.results import ResultTable, Row, command_line
+from navsuite.rollout import EnvFactory, run_episode
 from navsuite.seeds import EVAL_SEED_BASE
 from navsuite.sim.robot import Action
 
@@ -32,6 +31,8 @@ CORNER = 3.0
 """Metres of centre line on either side of a corner that count as "at the corner"."""
 STRETCHES = ("leg 1", "corner 1", "leg 2", "corner 2", "leg 3")
 TURNS = {Action.TURN_LEFT.value, Action.TURN_RIGHT.value}
+OUTCOMES = {"success": "success", "failure": "off the band", "truncated": "time limit"}
+"""An episode's end in this task's words: the only failure event of follow the line is leaving the band."""
 
 
 def stretch(arc: float, corners: list[float]) -> str:
@@ -51,25 +52,22 @@ def first_turn(path: np.ndarray) -> str:
     return "left" if ax * by - ay * bx > 0 else "right"
 
 
-def episode(env, policy: NetPolicy, seed: int) -> dict:
-    observation, info = env.reset(seed=seed)
+def turn_reversals(actions: np.ndarray) -> int:
+    return int(sum(a != b and a in TURNS and b in TURNS for a, b in zip(actions.tolist(), actions[1:].tolist())))
+
+
+def episode(env: gymnasium.Env, policy: NetPolicy, seed: int) -> dict:
+    """One recorded episode, read off its actions and the robot's final place on the line (the
+    env still holds the last state after the episode ends)."""
+    played = run_episode(env, policy, seed, record=True)
     task = env.unwrapped.task
-    turn = first_turn(task.path)
-    actions: list[int] = []
-    while True:
-        action = int(policy.act(observation[None], [info])[0])
-        actions.append(action)
-        observation, _, terminated, truncated, info = env.step(action)
-        if terminated or truncated:
-            break
     arc = task.progress(task.robot.pose(env.unwrapped.data))
-    reversals = sum(a != b and a in TURNS and b in TURNS for a, b in zip(actions, actions[1:]))
-    outcome = "success" if info["is_success"] else "off the band" if terminated else "time limit"
-    return {"seed": seed, "first_turn": turn, "outcome": outcome, "where": stretch(arc, task._corners),
-            "steps": len(actions), "turn_reversals": reversals}
+    return {"seed": seed, "first_turn": first_turn(task.path), "outcome": OUTCOMES[played.end],
+            "where": stretch(arc, task._corners), "steps": played.steps,
+            "turn_reversals": turn_reversals(played.actions)}
 
 
-def summarise(name: str, checkpoint: str, episodes: list[dict]) -> dict:
+def summarise(name: str, checkpoint: str, episodes: list[dict]) -> Row:
     counts = Counter((e["outcome"], e["where"]) for e in episodes if e["outcome"] != "success")
     return {
         "name": name, "checkpoint": checkpoint, "episodes": len(episodes),
@@ -81,6 +79,11 @@ def summarise(name: str, checkpoint: str, episodes: list[dict]) -> dict:
         "mean_turn_reversals": float(np.mean([e["turn_reversals"] for e in episodes])),
         "per_episode": episodes,
     }
+
+
+def results_table(path: Path) -> ResultTable:
+    """One row per policy name: measuring a name again replaces its row."""
+    return ResultTable(path, ("name",))
 
 
 def write_markdown(record: dict, path: Path) -> None:
@@ -110,23 +113,21 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
     parser.add_argument("--out", default="experiments/results/follow_line_failures")
     args = parser.parse_args()
-    torch.set_num_threads(1)
     out = Path(args.out)
-    json_path = out.with_suffix(".json")
+    table = results_table(out.with_suffix(".json"))
     for item in args.checkpoints:
         name, _, checkpoint = item.partition("=")
         if not checkpoint:
             raise SystemExit(f"expected NAME=PATH, got {item!r}")
-        policy = NetPolicy(checkpoint)
+        policy = NetPolicy.from_checkpoint(checkpoint)
         if policy.meta["task"] != "follow_line":
             raise SystemExit(f"{checkpoint} was trained on {policy.meta['task']}, not follow_line")
-        env = make_env("follow_line", **policy.meta.get("env_kwargs", {}))
+        env = EnvFactory("follow_line", policy.meta.get("env_kwargs", {})).make(privileged=False)
         row = summarise(name, checkpoint, [episode(env, policy, args.seed + i) for i in range(args.episodes)])
+        env.close()
         row.update(command=command_line(), date=datetime.now(timezone.utc).isoformat(timespec="seconds"))
-        rows = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
-        rows = [r for r in rows if r["name"] != name] + [row]
-        write_results(json_path, {"rows": rows})
-        write_markdown(json.loads(json_path.read_text()), out.with_suffix(".md"))
+        table.upsert(row)
+        write_markdown(table.save(), out.with_suffix(".md"))
         print(f"{name}: {row['success_rate']:.0%} success; failures {row['failures']}; "
               f"{row['mean_turn_reversals']:.1f} turn reversals per episode", flush=True)
     return 0

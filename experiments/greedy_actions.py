@@ -14,14 +14,37 @@ from __future__ import annotations
 import navsuite  # noqa: F401
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
 from navsuite.data import load_split
-from navsuite.eval.policies import NetPolicy
-from navsuite.results import command_line, write_results
+from navsuite.experiment import last_checkpoint
+from navsuite.learn.policy import NetPolicy
+from navsuite.results import ResultTable, Row, read_results
+
+
+def results_table(path: Path, frames: int, seed_base: int) -> ResultTable:
+    """One row per run, in the order of demos_plus_rl's tables. Stored rows count only when they
+    were measured on the same frames, and only if they name their run (older rows do not): they
+    are kept for runs whose checkpoints are gone (a fresh checkout has no ``runs/``), and a run
+    trained again has a new ``run_dir`` and is measured anew."""
+    table = ResultTable(path, ("run_dir",), order=lambda r: (r["steps"], r["method"], r["seed"]))
+    same_frames = (table.header.get("frames"), table.header.get("frame_seed_base")) == (frames, seed_base)
+    table.remove(lambda r: not same_frames or "run_dir" not in r)
+    return table
+
+
+def measure(run: Row, frames: np.ndarray, teacher: np.ndarray, names: list[str]) -> Row:
+    """The share of each greedy action of ``run``'s final policy on ``frames``, and how often it
+    is the teacher's."""
+    policy = NetPolicy.from_checkpoint(last_checkpoint(run["run_dir"]))
+    greedy = policy.act(frames, [{}] * len(frames), range(len(frames)))
+    counts = np.bincount(greedy, minlength=len(names))
+    return {"method": run["method"], "steps": run["steps"], "seed": run["seed"], "run_dir": run["run_dir"],
+            "greedy_action_share": {n: round(float(c) / len(frames), 3) for n, c in zip(names, counts)},
+            "agrees_with_teacher": round(float(np.mean(greedy == teacher)), 3),
+            "eval_success_rate": run["eval"]["success_rate"]}
 
 
 def main() -> int:
@@ -35,51 +58,37 @@ def main() -> int:
 
     test = load_split(Path(args.data_root) / args.task / "test")
     frames, teacher = test.frames[: args.frames], test.actions[: args.frames]
-    names = list(test.manifest["action_names"])
-    rows = [r for r in json.loads(Path(args.results).read_text())["rows"] if r["task"] == args.task]
+    names, seed_base = list(test.manifest["action_names"]), test.manifest["seed_base"]
+    # one row per run: a longer evaluation of the same run adds a row to demos_plus_rl; its rate counts
+    runs = {r["run_dir"]: r for r in sorted((r for r in read_results(args.results)["rows"] if r["task"] == args.task),
+                                            key=lambda r: r["episodes"])}
     out = Path(args.out or f"experiments/results/greedy_actions_{args.task}")
-    stored = {r["run_dir"]: r for r in _stored_rows(out.with_suffix(".json"), len(frames), test.manifest["seed_base"])}
-    out_rows = []
-    for row in sorted(rows, key=lambda r: (r["steps"], r["method"], r["seed"])):
-        checkpoint = Path(row["run_dir"]) / "checkpoints" / "last.pt"
-        if not checkpoint.exists():
-            if row["run_dir"] in stored:  # measured earlier on the same run
-                out_rows.append(stored[row["run_dir"]])
-            continue
-        greedy = NetPolicy(checkpoint).act(frames, [{}] * len(frames))
-        counts = np.bincount(greedy, minlength=len(names))
-        out_rows.append({"method": row["method"], "steps": row["steps"], "seed": row["seed"], "run_dir": row["run_dir"],
-                         "greedy_action_share": {n: round(float(c) / len(frames), 3) for n, c in zip(names, counts)},
-                         "agrees_with_teacher": round(float(np.mean(greedy == teacher)), 3),
-                         "eval_success_rate": row["eval"]["success_rate"]})
+    table = results_table(out.with_suffix(".json"), len(frames), seed_base)
+    table.remove(lambda r: r["run_dir"] not in runs)
+    for run in runs.values():
+        if last_checkpoint(run["run_dir"]).exists():  # else the row measured earlier on it, if any, stays
+            table.upsert(measure(run, frames, teacher, names))
     teacher_share = {n: round(float(c) / len(frames), 3) for n, c in zip(names, np.bincount(teacher, minlength=len(names)))}
-    record = write_results(out.with_suffix(".json"), {"task": args.task, "frames": len(frames),
-                                                      "frame_seed_base": test.manifest["seed_base"],
-                                                      "teacher_share": teacher_share, "rows": out_rows}, indent=1)
-    stamped = json.loads(record.read_text())
-    lines = [f"# Greedy actions of the demos_plus_rl policies on {args.task}", "",
-             f"Command: `{command_line()}` ({stamped['date']}). Frames: the first {len(frames)} of the held-out "
-             f"test split (seeds from {test.manifest['seed_base']}).", "",
-             "| method | env steps | seed | " + " | ".join(names) + " | agrees with teacher | eval success |",
-             "|---|---|---|" + "---|" * len(names) + "---|---|",
-             "| teacher | – | – | " + " | ".join(f"{100 * teacher_share[n]:.1f} %" for n in names) + " | 100 % | – |"]
-    for r in out_rows:
-        lines.append(f"| {r['method']} | {r['steps']} | {r['seed']} | "
-                     + " | ".join(f"{100 * r['greedy_action_share'][n]:.1f} %" for n in names)
-                     + f" | {100 * r['agrees_with_teacher']:.1f} % | {100 * r['eval_success_rate']:.1f} % |")
-    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    record = table.save(task=args.task, frames=len(frames), frame_seed_base=seed_base, teacher_share=teacher_share)
+    write_markdown(record, out.with_suffix(".md"))
+    print(out.with_suffix(".md").read_text())
     return 0
 
 
-def _stored_rows(path: Path, frames: int, seed_base: int) -> list[dict]:
-    """Rows of an earlier run on the same frames: kept for runs whose checkpoints are gone (a
-    fresh checkout has no ``runs/``). A run trained again has a new ``run_dir`` and is measured anew."""
-    if not path.exists():
-        return []
-    record = json.loads(path.read_text())
-    same_frames = (record["frames"], record["frame_seed_base"]) == (frames, seed_base)
-    return [r for r in record["rows"] if "run_dir" in r] if same_frames else []
+def write_markdown(record: dict, path: Path) -> None:
+    share = record["teacher_share"]
+    names = list(share)
+    lines = [f"# Greedy actions of the demos_plus_rl policies on {record['task']}", "",
+             f"Command: `{record['command']}` ({record['date']}). Frames: the first {record['frames']} of the held-out "
+             f"test split (seeds from {record['frame_seed_base']}).", "",
+             "| method | env steps | seed | " + " | ".join(names) + " | agrees with teacher | eval success |",
+             "|---|---|---|" + "---|" * len(names) + "---|---|",
+             "| teacher | – | – | " + " | ".join(f"{100 * share[n]:.1f} %" for n in names) + " | 100 % | – |"]
+    for r in record["rows"]:
+        lines.append(f"| {r['method']} | {r['steps']} | {r['seed']} | "
+                     + " | ".join(f"{100 * r['greedy_action_share'][n]:.1f} %" for n in names)
+                     + f" | {100 * r['agrees_with_teacher']:.1f} % | {100 * r['eval_success_rate']:.1f} % |")
+    path.write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

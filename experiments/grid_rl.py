@@ -18,34 +18,36 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from rl_runs import GRID_IMITATION_DEMOS, Rows, grid_imitation, run_summary, train
-
-from navsuite.envs.registration import make_env
-from navsuite.eval.rollout import run_episode
-from navsuite.learn.runs import policy_from_checkpoint
+from navsuite.envs.registration import GRID_TASKS, task_spec
+from navsuite.experiment import GRID_IMITATION_DEMOS, grid_imitation, pyplot, run_summary, train
+from navsuite.learn.policy import NetPolicy
+from navsuite.results import ResultTable, Row
+from navsuite.rollout import EnvFactory, run_episode
 from navsuite.seeds import EVAL_SEED_BASE
 
-DEFAULT_STEPS = {"grid5": 30_000, "grid15": 30_000, "grid30": 30_000}
+DEFAULT_STEPS = dict.fromkeys(GRID_TASKS, 30_000)
 PAPER = "DQN and A3C solve 5x5 and 15x15 (A3C later); on 30x30 A3C never succeeds (Fig. 10); imitation solves all from 5 demonstrations"
 
 
-def imitation_row(task: str, demonstrations: int, seed: int, runs: str, data_root: str) -> dict[str, Any]:
-    """BC on ``demonstrations`` teacher episodes, then one greedy episode from the start."""
-    import torch
+def results_table(path: Path) -> ResultTable:
+    """One row per grid, method, seed, step budget and discount (imitation: 0 steps, no discount)."""
+    return ResultTable(path, ("task", "algo", "seed", "steps", "gamma"))
 
+
+def grid_size(task: str) -> int:
+    return task_spec(task).kwargs["size"]
+
+
+def imitation_row(task: str, demonstrations: int, seed: int, runs: str, data_root: str) -> Row:
+    """BC on ``demonstrations`` teacher episodes, then one greedy episode from the start."""
     data_dir = Path(data_root) / (task if demonstrations == GRID_IMITATION_DEMOS else f"{task}-{demonstrations}demos")
     run_dir, samples = grid_imitation(task, data_dir, seed, runs, demonstrations)
-    net, _ = policy_from_checkpoint(run_dir)
-    env = make_env(task)
-
-    def greedy(observation, info) -> int:
-        with torch.no_grad():
-            return int(net(torch.from_numpy(observation[None])).argmax())
-
-    result = run_episode(env, greedy, seed=EVAL_SEED_BASE)
+    env = EnvFactory(task).make(privileged=False)
+    result = run_episode(env, NetPolicy.from_checkpoint(run_dir), seed=EVAL_SEED_BASE)
     env.close()
-    return {"task": task, "algo": "imitation", "seed": seed, "steps": 0, "demonstrations": demonstrations,
-            "samples": samples, "success": result.success, "episode_steps": result.steps, "run_dir": str(run_dir)}
+    return {"task": task, "algo": "imitation", "seed": seed, "steps": 0, "gamma": None,
+            "demonstrations": demonstrations, "samples": samples, "success": result.success,
+            "episode_steps": result.steps, "run_dir": str(run_dir)}
 
 
 def write_markdown(record: dict, path: Path) -> None:
@@ -55,7 +57,7 @@ def write_markdown(record: dict, path: Path) -> None:
              f"Paper: {PAPER}.", "",
              "| grid | method | env steps | epochs | test successes (score) | last test | first success at epoch |",
              "|---|---|---|---|---|---|---|"]
-    for row in sorted(record["rows"], key=lambda r: (int(r["task"][4:]), r["algo"], r["seed"])):
+    for row in sorted(record["rows"], key=lambda r: (GRID_TASKS.index(r["task"]), r["algo"], r["seed"])):
         if row["algo"] == "imitation":
             lines.append(f"| {row['task']} | imitation ({row['demonstrations']} demos, {row['samples']} samples) | 0 | – | – | "
                          f"{'success' if row['success'] else 'failure'} ({row['episode_steps']} steps) | – |")
@@ -72,12 +74,8 @@ def write_markdown(record: dict, path: Path) -> None:
 
 
 def plot(record: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    tasks = sorted({r["task"] for r in record["rows"] if r["algo"] != "imitation"}, key=lambda t: int(t[4:]))
+    plt = pyplot()
+    tasks = sorted({r["task"] for r in record["rows"] if r["algo"] != "imitation"}, key=GRID_TASKS.index)
     if not tasks:
         return
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
@@ -87,13 +85,14 @@ def plot(record: dict, path: Path) -> None:
             ax.plot([p["epoch"] for p in curve], [p["test_score"] for p in curve],
                     linestyle="-" if row["algo"] == "dqn" else "--", marker="o" if row["algo"] == "dqn" else "x",
                     label=f"{row['algo']} (seed {row['seed']}, γ {row.get('gamma', 0.99)})")
-        ax.set_title(f"{task[4:]}x{task[4:]} grid")
+        ax.set_title(f"{grid_size(task)}x{grid_size(task)} grid")
         ax.set_xlabel("epoch (2500 env steps)")
         ax.set_ylabel("score (successful test episodes)")
         ax.grid(alpha=0.3)
         ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def main() -> int:
@@ -114,31 +113,33 @@ def main() -> int:
     args = parser.parse_args()
 
     out = Path(args.out)
-    rows = Rows(out.with_suffix(".json"), key=("task", "algo", "seed", "steps", "gamma"))
-
-    def save() -> None:
-        record = rows.save(paper=PAPER)
-        write_markdown(record, out.with_suffix(".md"))
-        plot(record, out.with_suffix(".png"))
-
+    table = results_table(out.with_suffix(".json"))
     for task in args.tasks:
         for seed in args.seeds:
-            if args.force or rows.find(task=task, algo="imitation", seed=seed, steps=0, gamma=None) is None:
-                rows.add(imitation_row(task, args.demonstrations, seed, args.runs, args.data_root))
-                save()
+            if args.force or table.find(task=task, algo="imitation", seed=seed, steps=0, gamma=None) is None:
+                table.upsert(imitation_row(task, args.demonstrations, seed, args.runs, args.data_root))
+                report(table, out)
             for algo in args.algos:
                 steps = args.steps or DEFAULT_STEPS[task]
-                if not args.force and rows.find(task=task, algo=algo, seed=seed, steps=steps, gamma=args.gamma):
-                    continue
-                # DQN's ε decays over a third of the budget: the default tenth (3000 steps on 5x5)
-                # left too little exploration at these short budgets
-                extra = {"workers": args.a3c_workers} if algo == "a3c" else {"exploration_steps": steps // 3}
-                run_dir = train(algo, task=task, steps=steps, seed=seed, run_root=args.runs, gamma=args.gamma, **extra)
-                rows.add({"task": task, "algo": algo, "seed": seed, "steps": steps, "gamma": args.gamma, **extra,
-                          **run_summary(run_dir)})
-                save()
-    save()  # also when every row was stored: the report then names this command
+                if args.force or not table.find(task=task, algo=algo, seed=seed, steps=steps, gamma=args.gamma):
+                    table.upsert(rl_row(task, algo, seed, steps, args))
+                    report(table, out)
+    report(table, out)  # also when every row was stored: the report then names this command
     return 0
+
+
+def rl_row(task: str, algo: str, seed: int, steps: int, args: argparse.Namespace) -> Row:
+    # DQN's ε decays over a third of the budget: the default tenth (3000 steps on 5x5) left too
+    # little exploration at these short budgets
+    extra: dict[str, Any] = {"workers": args.a3c_workers} if algo == "a3c" else {"exploration_steps": steps // 3}
+    run_dir = train(algo, task=task, steps=steps, seed=seed, run_root=args.runs, gamma=args.gamma, **extra)
+    return {"task": task, "algo": algo, "seed": seed, "steps": steps, "gamma": args.gamma, **extra, **run_summary(run_dir)}
+
+
+def report(table: ResultTable, out: Path) -> None:
+    record = table.save(paper=PAPER)
+    write_markdown(record, out.with_suffix(".md"))
+    plot(record, out.with_suffix(".png"))
 
 
 if __name__ == "__main__":

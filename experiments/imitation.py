@@ -17,18 +17,18 @@ from __future__ import annotations
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
 
 import argparse
-import json
 from datetime import datetime, timezone
 from pathlib import Path
 
 from navsuite.data import collect_demos, dataset_dir, load_split
-from navsuite.envs.frame_stack import frame_stack_kwargs
 from navsuite.envs.registration import MUJOCO_TASKS
+from navsuite.envs.wrappers import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
+from navsuite.experiment import counts_disks, imitation_table, last_checkpoint, outcome, pyplot
 from navsuite.learn.imitation import BCConfig, Split, train_bc
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
-from navsuite.results import command_line, write_results
+from navsuite.results import ResultTable, Row, command_line
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
 # Hussein et al. (2017), Tables 3 and 4: direct imitation (success %, test error %).
@@ -39,9 +39,11 @@ PAPER = {
     "eat_all_disks": {"disks": 1051, "teacher_disks": 1073},
 }
 SWEEP = (0.5, 1.0, 1.5, 2.0)
+SWEEP_TASK = "reach_flag"
+"""The task of the time-limit sweep (Fig. 11); the other tasks are evaluated at their registered limit."""
 
 
-def stored_teacher(task: str, args: argparse.Namespace, scales: tuple[float, ...], rows: list[dict]) -> dict | None:
+def stored_teacher(task: str, args: argparse.Namespace, scales: tuple[float, ...], table: ResultTable) -> dict | None:
     """The teacher's results from a stored row on the same evaluation episodes, unless ``--force``.
 
     The teacher reads the privileged state, never the frames, and is deterministic, so its results
@@ -51,13 +53,11 @@ def stored_teacher(task: str, args: argparse.Namespace, scales: tuple[float, ...
     if args.force:
         return None
     wanted = {str(scale) for scale in scales}
-    for row in rows:
-        if row["task"] == task and row["episodes"] == args.episodes and set(row["teacher"]) == wanted:
-            return row["teacher"]
-    return None
+    rows = table.select(lambda r: set(r["teacher"]) == wanted, task=task, episodes=args.episodes)
+    return rows[0]["teacher"] if rows else None
 
 
-def run_row(task: str, net: str, args: argparse.Namespace, rows: list[dict]) -> dict:
+def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -> Row:
     data = dataset_dir(args.data_root, task, args.frame_stack)
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
                   test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(args.frame_stack))
@@ -66,10 +66,10 @@ def run_row(task: str, net: str, args: argparse.Namespace, rows: list[dict]) -> 
                       balance_classes=args.balance_classes, action_names=tuple(train.manifest["action_names"]),
                       env_kwargs=train.manifest["env_kwargs"])
     run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions))
-    checkpoint = run_dir / "checkpoints" / "last.pt"
-    scales = SWEEP if task == "reach_flag" else (1.0,)
+    checkpoint = last_checkpoint(run_dir)
+    scales = SWEEP if task == SWEEP_TASK else (1.0,)
     policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)
-    teacher = stored_teacher(task, args, scales, rows) or evaluate(
+    teacher = stored_teacher(task, args, scales, table) or evaluate(
         task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)["results"]
     return {
         "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -91,20 +91,19 @@ def write_markdown(record: dict, path: Path) -> None:
     ]
     for row in record["rows"]:
         policy, teacher, paper = row["policy"]["1.0"], row["teacher"]["1.0"], row["paper"]
-        low, high = policy["success_rate_ci95"]
-        if row["task"] == "eat_all_disks":
+        if counts_disks(row["task"]):
             ratio = policy["disks_eaten_total"] / max(1, teacher["disks_eaten_total"])
             result = (f"{policy['disks_eaten_total']} disks = {ratio:.1%} of the teacher's "
                       f"(paper: {paper['disks']}/{paper['teacher_disks']} = {paper['disks'] / paper['teacher_disks']:.1%})")
             teacher_cell = f"{teacher['disks_eaten_total']} disks"
             paper_error = "—"
         else:
-            result = f"{policy['success_rate']:.1%} ({low:.1%}–{high:.1%}) ({paper['success']} %)"
+            result = f"{outcome(policy, row['task'])} ({paper['success']} %)"
             teacher_cell = f"{teacher['success_rate']:.1%}"
             paper_error = f"{paper['test_error']} %"
         lines.append(f"| {row['task']} | {_net(row)} | {row['samples']} | {row['epochs']} | "
                      f"{row['test_error']:.2%} ({paper_error}) | {result} | {teacher_cell} | {row['episodes']} |")
-    lines += ["", "Time-limit sweep on reach_flag (Fig. 11): `imitation_time_limits.png`.", "", "Rows:", ""]
+    lines += ["", f"Time-limit sweep on {SWEEP_TASK} (Fig. 11): `imitation_time_limits.png`.", "", "Rows:", ""]
     lines += [f"- {row['task']} / {_net(row)}: `{row['command']}` ({row['date']})" for row in record["rows"]]
     path.write_text("\n".join(lines) + "\n")
 
@@ -114,21 +113,13 @@ def _net(row: dict) -> str:
     return f"{label}, balanced loss" if row.get("balanced") else label
 
 
-def variant(row: dict) -> tuple:
-    """What tells two rows of a task apart; a new row replaces the stored one of the same variant."""
-    return row["task"], row["net"], row.get("balanced", False), row.get("frame_stack", 1)
-
-
 def plot_sweep(record: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    rows = [row for row in record["rows"] if row["task"] == SWEEP_TASK]
+    if not rows:
+        return
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    for row in record["rows"]:
-        if row["task"] != "reach_flag":
-            continue
+    for row in rows:
         scales = sorted(float(s) for s in row["policy"])
         ax.plot([100 * s for s in scales], [100 * row["policy"][str(s)]["success_rate"] for s in scales],
                 marker="o", label=f"imitation ({_net(row)})")
@@ -143,6 +134,7 @@ def plot_sweep(record: dict, path: Path) -> None:
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def main() -> int:
@@ -160,32 +152,20 @@ def main() -> int:
     parser.add_argument("--balance-classes", action="store_true", help="class-balanced cross-entropy (BCConfig)")
     parser.add_argument("--force", action="store_true", help="recompute the chosen rows even if they are stored")
     parser.add_argument("--frame-stack", type=int, default=1,
-                        help="observations of the last K frames (navsuite.envs.frame_stack); its own rows and dataset")
+                        help="observations of the last K frames (navsuite.envs.wrappers); its own rows and dataset")
     args = parser.parse_args()
 
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    json_path = out.with_suffix(".json")
-
-    def stored_rows() -> list[dict]:
-        return json.loads(json_path.read_text())["rows"] if json_path.exists() else []
-
-    key = ("task", "net", "samples", "epochs", "episodes", "seed", "balanced", "frame_stack")
+    table = imitation_table(out.with_suffix(".json"))
     for task in args.tasks:
         for net in args.nets:
-            wanted = dict(zip(key, (task, net, args.samples, args.epochs, args.episodes, args.seed, args.balance_classes,
-                                    args.frame_stack)))
-            defaults = {"balanced": False, "frame_stack": 1}
-            if not args.force and any(all(row.get(k, defaults.get(k)) == v for k, v in wanted.items())
-                                      for row in stored_rows()):
+            # the table holds one row per variant (task, net, loss, frame stack): one of another budget is replaced
+            if not args.force and table.select(task=task, net=net, samples=args.samples, epochs=args.epochs,
+                                               episodes=args.episodes, seed=args.seed, balanced=args.balance_classes,
+                                               frame_stack=args.frame_stack):
                 continue
-            row = run_row(task, net, args, stored_rows())
-            # Read the file again: another run of this script may have added rows meanwhile.
-            rows = [r for r in stored_rows() if variant(r) != variant(row)] + [row]
-            rows.sort(key=lambda r: (MUJOCO_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
-                                     r.get("frame_stack", 1)))
-            write_results(json_path, {"rows": rows})
-            record = json.loads(json_path.read_text())
+            table.upsert(run_row(task, net, args, table))
+            record = table.save()
             write_markdown(record, out.with_suffix(".md"))
             plot_sweep(record, out.parent / "imitation_time_limits.png")
     print(out.with_suffix(".md").read_text())

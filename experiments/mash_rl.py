@@ -15,11 +15,9 @@ import navsuite  # noqa: F401
 import argparse
 from pathlib import Path
 
-from rl_runs import Rows, run_summary, train
-
 from navsuite.envs.registration import MUJOCO_TASKS
-from navsuite.eval.evaluate import evaluate
-from navsuite.seeds import EVAL_SEED_BASE
+from navsuite.experiment import counts_disks, final_evaluation, last_checkpoint, outcome, pyplot, run_summary, train
+from navsuite.results import ResultTable
 
 PAPER = {  # success rate in % (Table 3), disks eaten over 1000 rounds (Table 4)
     "reach_flag": {"dqn": 6.4, "a3c": 7.6, "imitation": 96.2},
@@ -27,6 +25,11 @@ PAPER = {  # success rate in % (Table 3), disks eaten over 1000 rounds (Table 4)
     "follow_line": {"dqn": 0.0, "a3c": 0.0, "imitation": 40.7},
     "eat_all_disks": {"dqn": 51, "a3c": 45, "imitation": 1051},
 }
+
+
+def results_table(path: Path) -> ResultTable:
+    """One row per task, algorithm, seed, step budget and evaluation length."""
+    return ResultTable(path, ("task", "algo", "seed", "steps", "episodes"))
 
 
 def write_markdown(record: dict, path: Path) -> None:
@@ -39,8 +42,8 @@ def write_markdown(record: dict, path: Path) -> None:
     for row in sorted(record["rows"], key=lambda r: (MUJOCO_TASKS.index(r["task"]), r["algo"])):
         result = row["eval"]
         paper = PAPER[row["task"]][row["algo"]]
-        if row["task"] == "eat_all_disks":
-            cell = f"{result['disks_eaten_total']} disks in {result['episodes']} rounds ({paper} in 1000)"
+        if counts_disks(row["task"]):
+            cell = f"{outcome(result, row['task'])} in {result['episodes']} rounds ({paper} in 1000)"
         else:
             low, high = result["success_rate_ci95"]
             cell = f"{100 * result['success_rate']:.1f} % ({100 * low:.1f}–{100 * high:.1f}) ({paper} %)"
@@ -51,11 +54,7 @@ def write_markdown(record: dict, path: Path) -> None:
 
 
 def plot(record: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     tasks = [t for t in MUJOCO_TASKS if any(r["task"] == t for r in record["rows"])]
     fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.3), squeeze=False)
     for ax, task in zip(axes[0], tasks):
@@ -68,6 +67,7 @@ def plot(record: dict, path: Path) -> None:
         ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def main() -> int:
@@ -84,19 +84,18 @@ def main() -> int:
     args = parser.parse_args()
 
     out = Path(args.out)
-    rows = Rows(out.with_suffix(".json"), key=("task", "algo", "seed", "steps", "episodes"))
+    table = results_table(out.with_suffix(".json"))
     for task in args.tasks:
         for algo in args.algos:
-            if rows.find(task=task, algo=algo, seed=args.seed, steps=args.steps, episodes=args.episodes):
+            if table.find(task=task, algo=algo, seed=args.seed, steps=args.steps, episodes=args.episodes):
                 continue
             extra = {"workers": args.a3c_workers} if algo == "a3c" else {}
             run_dir = train(algo, task=task, steps=args.steps, seed=args.seed, run_root=args.runs,
                             epoch_steps=max(1, args.steps // 5), test_episodes=args.test_episodes, **extra)
-            result = evaluate(task, str(run_dir / "checkpoints" / "last.pt"), episodes=args.episodes,
-                              seed=EVAL_SEED_BASE)["results"]["1.0"]
-            rows.add({"task": task, "algo": algo, "seed": args.seed, "steps": args.steps, "episodes": args.episodes,
-                      **extra, **run_summary(run_dir), "eval": result})
-            record = rows.save(paper=PAPER)
+            table.upsert({"task": task, "algo": algo, "seed": args.seed, "steps": args.steps, "episodes": args.episodes,
+                          **extra, **run_summary(run_dir),
+                          "eval": final_evaluation(task, last_checkpoint(run_dir), args.episodes)})
+            record = table.save(paper=PAPER)
             write_markdown(record, out.with_suffix(".md"))
             plot(record, out.with_suffix(".png"))
     return 0

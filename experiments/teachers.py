@@ -5,13 +5,14 @@ teacher over 200 evaluation seeds (and MASH's straight-line teacher on reach_cor
 """
 from __future__ import annotations
 
+import navsuite  # noqa: F401
+
 import argparse
-import json
 from pathlib import Path
 
-import navsuite  # noqa: F401
 from navsuite.eval.evaluate import evaluate
-from navsuite.results import write_results
+from navsuite.experiment import counts_disks, outcome
+from navsuite.results import ResultTable
 from navsuite.seeds import EVAL_SEED_BASE
 
 ROWS = [
@@ -24,7 +25,16 @@ ROWS = [
     ("grid15", {}),
     ("grid30", {}),
 ]
+LABELS = [task + (f"/{kwargs['teacher']}" if kwargs else "") for task, kwargs in ROWS]
+"""Each row's name: its task, and the teacher where a task has several."""
 PAPER = {"reach_correct_object/mash": "80.2 % (MASH teacher)", "eat_all_disks": "1073 disks over 1000 rounds"}
+
+
+def results_table(path: Path) -> ResultTable:
+    """One row per entry of ``ROWS``, in its order; a row no longer in ``ROWS`` is dropped."""
+    table = ResultTable(path, ("row",), order=lambda r: LABELS.index(r["row"]))
+    table.remove(lambda r: r["row"] not in LABELS)
+    return table
 
 
 def main() -> int:
@@ -34,35 +44,37 @@ def main() -> int:
     parser.add_argument("--out", default="experiments/results/teachers")
     args = parser.parse_args()
 
-    rows = []
-    for task, kwargs in ROWS:
-        label = task + (f"/{kwargs['teacher']}" if kwargs else "")
-        report = evaluate(task, "teacher", episodes=args.episodes, seed=args.seed, env_kwargs=kwargs)
-        rows.append({"row": label, "task": task, **kwargs, **report["results"]["1.0"]})
     out = Path(args.out)
-    write_results(out.with_suffix(".json"), {"seed": args.seed, "episodes": args.episodes, "rows": rows}, indent=2)
-    record = json.loads(out.with_suffix(".json").read_text())
+    table = results_table(out.with_suffix(".json"))
+    for (task, kwargs), label in zip(ROWS, LABELS):
+        report = evaluate(task, "teacher", episodes=args.episodes, seed=args.seed, env_kwargs=kwargs)
+        table.upsert({"row": label, "task": task, **kwargs, **report["results"]["1.0"]})
+    record = table.save(seed=args.seed, episodes=args.episodes)
+    write_markdown(record, out.with_suffix(".md"))
+    print(out.with_suffix(".md").read_text())
+    return 0
+
+
+def write_markdown(record: dict, path: Path) -> None:
+    first, last = record["seed"], record["seed"] + record["episodes"] - 1
     lines = [
         "# Teachers",
         "",
-        f"`{record['command']}` — {record['date']}, seeds {args.seed}..{args.seed + args.episodes - 1} (evaluation range).",
+        f"`{record['command']}` — {record['date']}, seeds {first}..{last} (evaluation range).",
         "",
         "| task / teacher | time limit | success (95 % CI) | mean score | mean steps | max steps | disks / episode | paper |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for row in rows:
-        low, high = row["success_rate_ci95"]
+    for row in record["rows"]:
         disks = f"{row['disks_eaten_per_episode']:.2f}" if "disks_eaten_per_episode" in row else "—"
-        success = "n/a" if row["task"] == "eat_all_disks" else f"{row['success_rate']:.1%} ({low:.1%}–{high:.1%})"
+        success = "n/a" if counts_disks(row["task"]) else outcome(row, row["task"])
         lines.append(
             f"| {row['row']} | {row['time_limit']} | {success} | "
             f"{row['mean_score']:.2f} | {row['mean_steps']:.1f} | {row['max_steps']} | {disks} | {PAPER.get(row['row'], '—')} |"
         )
     lines.append("")
     lines.append("eat_all_disks has no success state; its score is the number of disks eaten (+10 each, -1 per new wall contact).")
-    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    return 0
+    path.write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

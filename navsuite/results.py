@@ -1,20 +1,33 @@
-"""Results files record how to regenerate them: the command line, the date and the versions of the
-libraries that decide the numbers (the seed lives in each record). Every JSON under
-``experiments/results`` is written through here.
+"""Results files: what every JSON under ``experiments/results`` is written through.
 
-The versions are there because pip resolves ``mujoco>=3.2`` to whatever is newest, and physics
-changes between releases: a robot turning in place drifts off its spot under MuJoCo 3.14.0 and
-stays exactly on it under 4.1.0 (which is how a division by zero in the reach-the-correct-object
-teacher came to light)."""
+Each file records how to regenerate it: the command line, the date and the versions of the
+libraries that decide the numbers (the seed lives in each record). The versions are there because
+pip resolves ``mujoco>=3.2`` to whatever is newest, and physics changes between releases: a robot
+turning in place drifts off its spot under MuJoCo 3.14.0 and stays exactly on it under 4.1.0
+(which is how a division by zero in the reach-the-correct-object teacher came to light).
+
+An experiment's file holds a list of ``rows``, kept in a :class:`ResultTable`. Experiments run
+for hours and several run side by side (DQN runs use one core each, so two share 2 cores, and an
+active-learning run with another frame stack shares ``active.json``), so a table never writes a
+file from its own copy of it: :meth:`ResultTable.save` re-reads the file under a lock, applies
+this process's changes and replaces the file in one step, and no process loses another's rows.
+"""
 from __future__ import annotations
 
+import fcntl
 import json
+import os
 import shlex
 import sys
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from datetime import datetime, timezone
+from functools import partial
 from importlib import metadata
 from pathlib import Path
 from typing import Any
+
+Row = dict[str, Any]
 
 
 def command_line() -> str:
@@ -37,11 +50,129 @@ def library_versions() -> dict[str, str]:
     return versions
 
 
-def write_results(path: str | Path, record: dict[str, Any], indent: int = 1) -> Path:
-    """Write ``record`` as JSON, preceded by the command, the date and the library versions."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
+def _stamped_text(record: Mapping[str, Any], indent: int) -> str:
     stamped = {"command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                "versions": library_versions(), **record}
-    target.write_text(json.dumps(stamped, indent=indent) + "\n")
+    return json.dumps(stamped, indent=indent) + "\n"
+
+
+def _replace_text(target: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``target``, then rename it over ``target``: a
+    reader (or a process killed mid-write) sees the old file or the new one, never half of one."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    temporary = target.with_name(f".{target.name}.{os.getpid()}.tmp")  # open() keeps the umask's mode
+    temporary.write_text(text)
+    os.replace(temporary, target)
+
+
+def write_results(path: str | Path, record: Mapping[str, Any], indent: int = 1) -> Path:
+    """Write ``record`` as JSON, preceded by the command, the date and the library versions."""
+    target = Path(path)
+    _replace_text(target, _stamped_text(record, indent))
     return target
+
+
+def read_results(path: str | Path) -> dict[str, Any]:
+    """A results file as stored; a missing file reads as one without rows."""
+    target = Path(path)
+    return json.loads(target.read_text()) if target.exists() else {"rows": []}
+
+
+@contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``path``'s sidecar ``.lock`` file (the file itself is replaced
+    on every write, so it cannot carry the lock)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+Change = Callable[[list[Row]], list[Row]]
+
+
+class ResultTable:
+    """The rows of one results file, each identified by the values of its ``key`` fields.
+
+    A row is a JSON-ready dict; two rows with the same key are the same measurement, so
+    :meth:`upsert` replaces rather than appends. ``defaults`` give the value of a field that rows
+    written before the field existed lack (``frame_stack`` 1, say), so old rows keep their key.
+    ``order`` sorts the rows as written.
+
+    Changes (:meth:`upsert`, :meth:`remove`) apply to :attr:`rows` at once and to the file at
+    :meth:`save`, which replays them on the file as it is then, under a lock: rows another process
+    saved meanwhile survive, and :attr:`rows` comes back with them."""
+
+    def __init__(self, path: str | Path, key: Sequence[str], *, defaults: Mapping[str, Any] | None = None,
+                 order: Callable[[Row], Any] | None = None) -> None:
+        self.path = Path(path)
+        self.key = tuple(key)
+        self.defaults = dict(defaults or {})
+        self.order = order
+        stored = read_results(self.path)
+        self.rows: list[Row] = stored.pop("rows", [])
+        self.header: dict[str, Any] = stored
+        """The stored file's other fields: command, date, versions and what the experiment added."""
+        self._pending: list[Change] = []
+
+    def value(self, row: Mapping[str, Any], field: str) -> Any:
+        """``row``'s ``field``, or its default when the row predates the field."""
+        return row.get(field, self.defaults.get(field))
+
+    def identity(self, row: Mapping[str, Any]) -> tuple[Any, ...]:
+        return tuple(self.value(row, field) for field in self.key)
+
+    def find(self, **key: Any) -> Row | None:
+        """The row with this key. Every key field must be given or have a default: a forgotten
+        field would otherwise match rows that lack it."""
+        unknown = set(key) - set(self.key)
+        missing = set(self.key) - set(key) - set(self.defaults)
+        if unknown or missing:
+            raise TypeError(f"find takes the key {self.key}: unknown {sorted(unknown)}, missing {sorted(missing)}")
+        wanted = self.identity(key)
+        return next((row for row in self.rows if self.identity(row) == wanted), None)
+
+    def select(self, where: Callable[[Row], bool] | None = None, **fields: Any) -> list[Row]:
+        """The rows whose ``fields`` have these values (defaults filled in) and that ``where`` accepts."""
+        return [row for row in self.rows if all(self.value(row, name) == value for name, value in fields.items())
+                and (where is None or where(row))]
+
+    def upsert(self, row: Row) -> None:
+        """Add ``row``, replacing the row with the same key."""
+        self._change(partial(self._upsert, row))
+
+    def remove(self, unwanted: Callable[[Row], bool]) -> None:
+        """Drop the rows ``unwanted`` accepts, also those another process saves before :meth:`save`."""
+        self._change(partial(_remove, unwanted))
+
+    def save(self, **fields: Any) -> dict[str, Any]:
+        """Merge this process's changes into the file with the command, date, versions and
+        ``fields`` as its header; returns the record as stored, for the Markdown and plot writers."""
+        with _locked(self.path):
+            rows = read_results(self.path).get("rows", [])
+            for change in self._pending:
+                rows = change(rows)
+            if self.order is not None:
+                rows.sort(key=self.order)
+            text = _stamped_text({**fields, "rows": rows}, indent=1)
+            _replace_text(self.path, text)
+        self._pending.clear()
+        record = json.loads(text)
+        self.rows = record["rows"]
+        self.header = {name: value for name, value in record.items() if name != "rows"}
+        return record
+
+    def _change(self, change: Change) -> None:
+        self.rows = change(self.rows)
+        self._pending.append(change)
+
+    def _upsert(self, row: Row, rows: list[Row]) -> list[Row]:
+        identity = self.identity(row)
+        return [kept for kept in rows if self.identity(kept) != identity] + [row]
+
+
+def _remove(unwanted: Callable[[Row], bool], rows: list[Row]) -> list[Row]:
+    return [row for row in rows if not unwanted(row)]

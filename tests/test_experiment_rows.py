@@ -1,47 +1,87 @@
-"""The experiment scripts' results rows (experiments/rl_runs.py): stored rows are found by key, two
-processes sharing a results file keep each other's rows, a run's summary carries Algorithm 2's
-teacher counts without clobbering the row's own fields, and greedy_actions keeps the rows of runs
-whose checkpoints are gone."""
+"""The experiment drivers' rows (experiments/*.py on navsuite.experiment and navsuite.results):
+each driver's key tells the committed rows apart and its Markdown writer reproduces the committed
+report from them, a run's summary carries Algorithm 2's teacher counts without clobbering the
+row's own fields, stored runs are reused only while their checkpoints exist, active learning
+drops rows of an older imitation run, the follow-the-line analysis reads a played episode and grid
+imitation trains and plays on the rollout layer.
+
+The drivers are scripts, not a package: they are loaded here from their files, as ``python
+experiments/X.py`` runs them, without putting their folder on ``sys.path``."""
 from __future__ import annotations
 
+import importlib.util
 import json
-import sys
+from collections import Counter
+from collections.abc import Callable
+from functools import cache
 from pathlib import Path
+from types import ModuleType
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import numpy as np
+import pytest
 
-from demos_plus_rl import trained_row  # noqa: E402
-from greedy_actions import _stored_rows  # noqa: E402
-from rl_runs import Rows, run_summary  # noqa: E402
+from navsuite.experiment import imitation_table, run_summary
+from navsuite.learn.runs import save_checkpoint
+from navsuite.results import ResultTable, read_results, write_results
+from navsuite.rollout import TeacherPolicy
+from tests.conftest import small_env
 
-from navsuite.learn.runs import save_checkpoint  # noqa: E402
-
-KEY = ("task", "seed")
-
-
-def test_two_writers_keep_each_others_rows(tmp_path: Path) -> None:
-    path = tmp_path / "results.json"
-    first, second = Rows(path, KEY), Rows(path, KEY)  # both opened before either wrote
-    first.add({"task": "grid15", "seed": 0, "value": 1})
-    first.save()
-    second.add({"task": "grid15", "seed": 1, "value": 2})
-    second.save()
-    stored = json.loads(path.read_text())["rows"]
-    assert sorted((r["seed"], r["value"]) for r in stored) == [(0, 1), (1, 2)]
-    assert second.find(task="grid15", seed=0)["value"] == 1  # save brings in the other's rows
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+RESULTS = EXPERIMENTS / "results"
 
 
-def test_a_row_with_the_same_key_replaces_the_stored_one(tmp_path: Path) -> None:
-    path = tmp_path / "results.json"
-    rows = Rows(path, KEY)
-    rows.add({"task": "grid15", "seed": 0, "value": 1})
-    rows.save()
-    again = Rows(path, KEY)
-    again.add({"task": "grid15", "seed": 0, "value": 3})
-    again.save()
-    stored = json.loads(path.read_text())["rows"]
-    assert [(r["seed"], r["value"]) for r in stored] == [(0, 3)]
-    assert Rows(path, KEY).find(task="grid15", seed=1) is None
+@cache
+def driver(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(f"experiments.{name}", EXPERIMENTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def greedy_table(path: Path) -> ResultTable:
+    stored = read_results(path)
+    return driver("greedy_actions").results_table(path, stored["frames"], stored["frame_seed_base"])
+
+
+TABLES: dict[str, tuple[str, Callable[[Path], ResultTable]]] = {
+    # results file: (driver, how the driver opens it)
+    "active": ("active", lambda path: driver("active").results_table(path)),
+    "demos_plus_rl": ("demos_plus_rl", lambda path: driver("demos_plus_rl").results_table(path)),
+    "follow_line_failures": ("follow_line_failures", lambda path: driver("follow_line_failures").results_table(path)),
+    "greedy_actions_reach_flag": ("greedy_actions", greedy_table),
+    "grid_rl": ("grid_rl", lambda path: driver("grid_rl").results_table(path)),
+    "imitation": ("imitation", imitation_table),
+    "mash_rl": ("mash_rl", lambda path: driver("mash_rl").results_table(path)),
+    "teachers": ("teachers", lambda path: driver("teachers").results_table(path)),
+}
+
+
+@pytest.mark.parametrize("name", TABLES)
+def test_each_committed_row_has_a_key_of_its_own(name: str) -> None:
+    """Else an upsert of one row would drop another."""
+    path = RESULTS / f"{name}.json"
+    table = TABLES[name][1](path)
+    assert len(table.rows) == len(read_results(path)["rows"]) > 0
+    assert Counter(map(table.identity, table.rows)).most_common(1)[0][1] == 1
+
+
+@pytest.mark.parametrize("name", TABLES)
+def test_the_markdown_of_the_committed_rows_is_the_committed_report(name: str, tmp_path: Path) -> None:
+    record = read_results(RESULTS / f"{name}.json")
+    driver(TABLES[name][0]).write_markdown(record, tmp_path / f"{name}.md")
+    assert (tmp_path / f"{name}.md").read_text() == (RESULTS / f"{name}.md").read_text()
+
+
+def test_the_plots_draw_the_committed_rows(tmp_path: Path) -> None:
+    records = {name: read_results(RESULTS / f"{name}.json") for name in ("active", "demos_plus_rl", "grid_rl",
+                                                                         "imitation", "mash_rl")}
+    driver("active").plot(records["active"], tmp_path, "follow_line")
+    driver("demos_plus_rl").plot(records["demos_plus_rl"], "grid15", tmp_path / "demos_plus_rl_grid15.png")
+    driver("grid_rl").plot(records["grid_rl"], tmp_path / "grid_rl.png")
+    driver("imitation").plot_sweep(records["imitation"], tmp_path / "imitation_time_limits.png")
+    driver("mash_rl").plot(records["mash_rl"], tmp_path / "mash_rl.png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["active_follow_line.png", "demos_plus_rl_grid15.png",
+                                                          "grid_rl.png", "imitation_time_limits.png", "mash_rl.png"]
 
 
 def test_run_summary_names_the_training_episodes_apart_from_the_evaluation_episodes(tmp_path: Path) -> None:
@@ -55,19 +95,64 @@ def test_run_summary_names_the_training_episodes_apart_from_the_evaluation_episo
     assert "train_episodes" not in run_summary(tmp_path)
 
 
+def test_a_longer_evaluation_reuses_a_trained_run_only_while_its_checkpoint_exists(tmp_path: Path) -> None:
+    demos_plus_rl = driver("demos_plus_rl")
+    save_checkpoint(tmp_path / "kept" / "checkpoints" / "last.pt", env_steps=100)
+    table = demos_plus_rl.results_table(tmp_path / "results.json")
+    for seed, run in ((0, "gone"), (1, "kept")):
+        table.upsert({"task": "reach_flag", "method": "dqfd", "seed": seed, "steps": 100, "episodes": 100,
+                      "run_dir": str(tmp_path / run)})
+    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 1, 100)["run_dir"] == str(tmp_path / "kept")
+    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 0, 100) is None  # its checkpoint is gone: train again
+    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 1, 200) is None
+
+
 def test_greedy_actions_keeps_rows_only_for_the_same_frames(tmp_path: Path) -> None:
+    results_table = driver("greedy_actions").results_table
     path = tmp_path / "greedy.json"
     rows = [{"method": "dqn", "run_dir": "runs/a"}, {"method": "dqfd"}]  # the second predates run_dir
-    path.write_text(json.dumps({"frames": 2000, "frame_seed_base": 1_000_000, "rows": rows}))
-    assert _stored_rows(path, 2000, 1_000_000) == rows[:1]
-    assert _stored_rows(path, 1000, 1_000_000) == [] and _stored_rows(path, 2000, 5) == []
-    assert _stored_rows(tmp_path / "missing.json", 2000, 1_000_000) == []
+    write_results(path, {"frames": 2000, "frame_seed_base": 1_000_000, "rows": rows})
+    assert results_table(path, 2000, 1_000_000).rows == rows[:1]
+    assert results_table(path, 1000, 1_000_000).rows == [] and results_table(path, 2000, 5).rows == []
+    assert results_table(tmp_path / "missing.json", 2000, 1_000_000).rows == []
 
 
-def test_a_longer_evaluation_reuses_a_trained_run_only_while_its_checkpoint_exists(tmp_path: Path) -> None:
-    save_checkpoint(tmp_path / "kept" / "checkpoints" / "last.pt", env_steps=100)
-    rows = [{"task": "reach_flag", "method": "dqfd", "seed": 0, "steps": 100, "run_dir": str(tmp_path / "gone")},
-            {"task": "reach_flag", "method": "dqfd", "seed": 1, "steps": 100, "run_dir": str(tmp_path / "kept")}]
-    assert trained_row(rows, "reach_flag", "dqfd", 1, 100) is rows[1]
-    assert trained_row(rows, "reach_flag", "dqfd", 0, 100) is None  # its checkpoint is gone: train again
-    assert trained_row(rows, "reach_flag", "dqfd", 1, 200) is None
+def test_active_drops_the_rows_of_an_older_imitation_run(tmp_path: Path) -> None:
+    """A new imitation run (after a teacher change, say) makes its task's refinements stale."""
+    active = driver("active")
+    out = tmp_path / "active"
+    table = active.results_table(out.with_suffix(".json"))
+
+    def row(query: str, init: str, **fields) -> dict:
+        return {"task": "reach_flag", "net": "fast", "frame_stack": 1, "query": query, "budget": 0.1, "episodes": 10,
+                "test_error": 0.1, "result": {"success_rate": 0.5, "success_rate_ci95": [0.2, 0.8]},
+                "run_dir": f"{init}/{query}", "init_run_dir": init, "command": "python experiments/active.py", **fields}
+
+    active.save(table, row("random", "old", seed=0), out)
+    active.save(table, row("random", "old", seed=0, frame_stack=2), out)  # another frame stack: another scope
+    active.save(table, row("entropy", "new", seed=0), out)
+    stored = read_results(out.with_suffix(".json"))["rows"]
+    assert [(r["query"], r["frame_stack"]) for r in stored] == [("entropy", 1), ("random", 2)]
+    base = {"run_dir": "new"}
+    args = type("Args", (), {"net": "fast", "frame_stack": 1, "episodes": 10, "seed": 0})()
+    assert active.stored(table, args, "reach_flag", "entropy", 0.1, 1, base)
+    assert not active.stored(table, args, "reach_flag", "entropy", 0.1, 1, {"run_dir": "old"})
+    assert out.with_suffix(".md").exists()
+
+
+def test_follow_line_failures_reads_where_a_played_episode_ended() -> None:
+    failures = driver("follow_line_failures")
+    env = small_env("follow_line")
+    episode = failures.episode(env, TeacherPolicy(), seed=2_000_000)
+    env.close()
+    assert episode["outcome"] == "success" and episode["where"] == "leg 3" and episode["steps"] > 0
+    assert episode["first_turn"] in ("left", "right") and episode["turn_reversals"] >= 0
+    assert failures.turn_reversals(np.array([1, 2, 0, 2, 2, 1])) == 2  # 1→2 and 2→1; a GO_FORWARD between breaks one
+    assert json.loads(json.dumps(episode)) == episode  # the row is stored as JSON
+
+
+def test_grid_imitation_trains_on_its_demonstrations_and_plays_a_greedy_episode(tmp_path: Path) -> None:
+    row = driver("grid_rl").imitation_row("grid5", 2, seed=0, runs=str(tmp_path / "runs"), data_root=str(tmp_path))
+    assert (tmp_path / "grid5-2demos" / "train").is_dir() and Path(row["run_dir"], "checkpoints", "last.pt").is_file()
+    assert row["samples"] % 2 == 0 and row["samples"] > 0  # two shortest paths from the same start
+    assert row["episode_steps"] >= 1 and isinstance(row["success"], bool) and row["gamma"] is None

@@ -1,0 +1,157 @@
+"""What the drivers in ``experiments/`` share, so that each stays arguments → variants → result
+table → Markdown and plot: one entry point for every DQN/A3C variant and the summary of a run,
+imitation on a grid from a few demonstrations, the imitation rows other experiments start from,
+and a final policy's evaluation and score.
+
+It sits above every other layer (learn, eval, data) and nothing in navsuite imports it; it lives
+in the package, not beside the scripts, so that a driver imports it like any other module instead
+of finding a sibling through the script's folder on ``sys.path``."""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+from navsuite.envs.registration import DISKS_EATEN, MUJOCO_TASKS, task_spec
+from navsuite.learn.runs import load_checkpoint
+from navsuite.results import ResultTable, Row
+from navsuite.seeds import EVAL_SEED_BASE
+
+GRID_IMITATION_DEMOS = 5
+"""Teacher episodes behind imitation on the grid (the paper's Fig. 10 setting)."""
+
+
+def last_checkpoint(run_dir: str | Path) -> Path:
+    """The checkpoint a run ended with: the policy its rows are evaluated on."""
+    return Path(run_dir) / "checkpoints" / "last.pt"
+
+
+# -- learning from experience --------------------------------------------------------------------
+
+
+def train(algo: str, **config: Any) -> Path:
+    """Train a DQN-family (``dqn*``, ``dqfd``) or A3C-family (``a3c*``) run; returns its directory."""
+    if algo.startswith("a3c"):
+        from navsuite.learn.a3c import A3CConfig, train_a3c
+
+        return train_a3c(A3CConfig(algo=algo, **config))
+    from navsuite.learn.dqn import DQNConfig, train_dqn
+
+    return train_dqn(DQNConfig(algo=algo, **config))
+
+
+def read_test_curve(run_dir: Path) -> list[dict[str, float]]:
+    """The test phases of a run, in order: step, epoch, test_return, test_success, test_score."""
+    with (Path(run_dir) / "metrics.csv").open() as f:
+        rows = [row for row in csv.DictReader(f) if row.get("test_success")]
+    fields = ("step", "epoch", "test_return", "test_success", "test_score")
+    return [{name: float(row[name]) for name in fields} for row in rows]
+
+
+def run_summary(run_dir: Path) -> dict[str, Any]:
+    """Env steps, the test curve and its last success, and, for DQN-family runs, the episode count
+    and how many episodes and actions came from the teacher (Algorithm 2's guide)."""
+    state = load_checkpoint(run_dir)
+    curve = read_test_curve(run_dir)
+    teacher = {key: int(state[key]) for key in ("teacher_episodes", "teacher_actions") if key in state}
+    if teacher:
+        teacher["train_episodes"] = int(state["episodes"])  # finished ones; "episodes" in a row is the evaluation's
+    return {"run_dir": str(run_dir), "env_steps": int(state["env_steps"]), "curve": curve,
+            "final_test_success": curve[-1]["test_success"] if curve else None, **teacher}
+
+
+# -- imitation ------------------------------------------------------------------------------------
+
+
+def grid_imitation(task: str, data_dir: Path, seed: int, runs: str,
+                   demonstrations: int = GRID_IMITATION_DEMOS) -> tuple[Path, int]:
+    """BC (fast net) on ``demonstrations`` teacher episodes of a grid, stored as a dataset in
+    ``data_dir`` (``train/`` and a one-episode ``test/``, reused when present) so that methods
+    which read demonstrations (``a3c_demos``) see the same ones. The grid is static, so each
+    episode is the shortest path from the start. Returns the run directory and the sample count."""
+    from navsuite.data import collect_split, load_split
+    from navsuite.learn.imitation import BCConfig, Split, train_bc
+    from navsuite.rollout import EnvFactory, TeacherPolicy, run_episode
+    from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
+
+    probe = EnvFactory(task).make()
+    path_length = run_episode(probe, TeacherPolicy(), seed=TRAIN_SEED_BASE).steps  # frames with a label
+    probe.close()
+    samples = demonstrations * path_length
+    data_dir = Path(data_dir)
+    collect_split(task, data_dir / "train", samples=samples, seed=TRAIN_SEED_BASE, workers=1, progress=False)
+    collect_split(task, data_dir / "test", samples=path_length, seed=TEST_SEED_BASE, workers=1, progress=False)
+    train_split, test_split = load_split(data_dir / "train"), load_split(data_dir / "test")
+    config = BCConfig(task=task, net="fast", epochs=60, batch_size=16, lr=5e-4, seed=seed, threads=1, run_root=runs,
+                      action_names=tuple(train_split.manifest["action_names"]))
+    run_dir = train_bc(config, Split.from_arrays(train_split.frames, train_split.actions),
+                       Split.from_arrays(test_split.frames, test_split.actions), progress=False)
+    return run_dir, samples
+
+
+def imitation_table(path: str | Path) -> ResultTable:
+    """``experiments/imitation.py``'s rows, one per task, network, loss and frame stack (the first
+    rows predate the loss and the stack). Active learning refines them and the RL experiments
+    start from them, so those read them through here too."""
+    from navsuite.learn.nets import NETS
+
+    return ResultTable(path, ("task", "net", "balanced", "frame_stack"), defaults={"balanced": False, "frame_stack": 1},
+                       order=lambda r: (MUJOCO_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
+                                        r.get("frame_stack", 1)))
+
+
+def imitation_row(table: ResultTable, task: str, net: str, frame_stack: int = 1) -> Row:
+    """The unbalanced imitation row of ``task``, ``net`` and ``frame_stack``; stops the driver
+    with what to run when there is none."""
+    row = table.find(task=task, net=net, balanced=False, frame_stack=frame_stack)
+    if row is None:
+        raise SystemExit(f"no {net} imitation row for {task} ({frame_stack} frames) in {table.path}; "
+                         "run experiments/imitation.py")
+    return row
+
+
+# -- evaluation -----------------------------------------------------------------------------------
+
+
+def final_evaluation(task: str, checkpoint: str | Path, episodes: int) -> dict[str, Any]:
+    """The summary of a final policy over ``episodes`` evaluation seeds at the registered time limit."""
+    from navsuite.eval.evaluate import evaluate
+
+    return evaluate(task, str(checkpoint), episodes=episodes, seed=EVAL_SEED_BASE)["results"]["1.0"]
+
+
+def counts_disks(task: str) -> bool:
+    """Whether ``task`` is scored by disks eaten rather than by its success rate."""
+    return task_spec(task).scoring == DISKS_EATEN
+
+
+def score(result: dict[str, Any], task: str) -> float:
+    """An evaluation summary's value in the task's metric: the success rate, or the disks eaten
+    over all its rounds (the paper's Table 4 counts disks over 1000 rounds)."""
+    return result["disks_eaten_total"] if counts_disks(task) else result["success_rate"]
+
+
+def render_score(value: float, task: str) -> str:
+    """A value of the task's metric as tables show it: ``97.3%``, or ``4604 disks``."""
+    scoring = task_spec(task).scoring
+    return f"{scoring.render(value)} disks" if scoring == DISKS_EATEN else scoring.render(value)
+
+
+def outcome(result: dict[str, Any], task: str) -> str:
+    """A table cell for an evaluation summary: the disks eaten, or the success rate with its 95 %
+    interval."""
+    if counts_disks(task):
+        return render_score(score(result, task), task)
+    low, high = result["success_rate_ci95"]
+    return f"{render_score(score(result, task), task)} ({render_score(low, task)}–{render_score(high, task)})"
+
+
+def pyplot() -> Any:
+    """matplotlib's pyplot on the file-only backend: drivers run headless, and matplotlib is
+    imported only by the driver that plots."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
