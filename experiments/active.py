@@ -23,7 +23,7 @@ from navsuite.envs.registration import MUJOCO_TASKS, task_spec
 from navsuite.experiment import (counts_disks, final_evaluation, imitation_row, imitation_table, last_checkpoint,
                                  outcome, pyplot, render_score, score)
 from navsuite.learn.active import ActiveConfig, train_active
-from navsuite.learn.runs import load_checkpoint, new_run_dir, write_config
+from navsuite.learn.runs import load_card, load_checkpoint, new_run_dir, write_config
 from navsuite.results import ResultTable, Row, command_line, read_results
 from navsuite.seeds import EVAL_SEED_BASE
 
@@ -95,7 +95,7 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
     init = last_checkpoint(base["run_dir"])
     config = ActiveConfig(task=task, init_checkpoint=str(init),
                           data_dir=str(dataset_dir(args.data_root, task, args.frame_stack)), budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
-                          threads=args.threads, run_root=args.runs, env_kwargs=load_checkpoint(init).get("env_kwargs", {}))
+                          threads=args.threads, run_root=args.runs, env_kwargs=load_card(init).env_kwargs)
     shorter = shorter_run(table, task, args, query, budget, rounds, base["run_dir"])
     if shorter is None:
         run_dir = train_active(config)

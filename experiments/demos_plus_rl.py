@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from navsuite.envs.registration import task_spec
+from navsuite.learn.algorithms import algorithm
 from navsuite.experiment import (GRID_IMITATION_DEMOS, final_evaluation, grid_imitation, imitation_row,
                                  imitation_table, last_checkpoint, pyplot, run_summary, train)
 from navsuite.results import ResultTable, Row, command_line
@@ -61,7 +62,7 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
     config: dict[str, Any] = {"epoch_steps": epoch_steps, "test_episodes": 1 if grid else args.test_episodes}
     if grid:
         config["gamma"] = 0.9  # grid_rl.py's: at 0.99 DQN's greedy policy broke down on 5x5
-        if not method.startswith("a3c"):
+        if algorithm(ALGO.get(method, method)).family == "dqn":
             config["exploration_steps"] = args.steps // 3
         if method == "dqfd":
             config["demo_transitions"] = grid_demo_samples
@@ -72,7 +73,7 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
     if method in ("a3c_demos", "a3c_init_demos"):
         config["demo_dir"] = str(Path(data_root) / task)  # a dataset directory with train/
         config["demo_decay_steps"] = args.steps
-    if method.startswith("a3c"):
+    if algorithm(ALGO.get(method, method)).family == "a3c":
         config["workers"] = args.a3c_workers
     return config
 
@@ -149,7 +150,7 @@ def plot(record: dict, task: str, path: Path) -> None:
             for ax, field in zip(panels, ("test_return", "test_success")):
                 values = np.array([[p[field] for p in c[:length]] for c in curves])
                 line, = ax.plot(x, values.mean(axis=0), label=f"{method} ({len(curves)} seeds)",
-                                linestyle="-" if method.startswith("dqn") or method == "dqfd" else "--")
+                                linestyle="-" if algorithm(ALGO.get(method, method)).family == "dqn" else "--")
                 ax.fill_between(x, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.15)
         if imitation:
             panels[1].axhline(imitation["eval"]["success_rate"], color="black", linestyle=":", label="direct imitation (eval)")

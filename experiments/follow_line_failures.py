@@ -120,9 +120,9 @@ def main() -> int:
         if not checkpoint:
             raise SystemExit(f"expected NAME=PATH, got {item!r}")
         policy = NetPolicy.from_checkpoint(checkpoint)
-        if policy.meta["task"] != "follow_line":
-            raise SystemExit(f"{checkpoint} was trained on {policy.meta['task']}, not follow_line")
-        env = EnvFactory("follow_line", policy.meta.get("env_kwargs", {})).make(privileged=False)
+        if policy.card.task != "follow_line":
+            raise SystemExit(f"{checkpoint} was trained on {policy.card.task}, not follow_line")
+        env = EnvFactory("follow_line", policy.card.env_kwargs).make(privileged=False)
         row = summarise(name, checkpoint, [episode(env, policy, args.seed + i) for i in range(args.episodes)])
         env.close()
         row.update(command=command_line(), date=datetime.now(timezone.utc).isoformat(timespec="seconds"))

@@ -13,6 +13,7 @@ from typing import Any, Sequence
 
 
 from navsuite.envs.registration import task_spec
+from navsuite.learn.algorithms import ALGORITHMS, algorithm
 from navsuite.learn.imitation import BCConfig
 from navsuite.learn.nets import NETS
 from navsuite.pipeline import PipelineConfig
@@ -96,12 +97,12 @@ def cmd_video(args: argparse.Namespace) -> int:
 
 def _checkpoint_env_kwargs(checkpoint: str, task: str) -> dict[str, Any]:
     """The env options a checkpoint was trained with; refuses a checkpoint of another task."""
-    from navsuite.learn.runs import load_checkpoint
+    from navsuite.learn.runs import load_card
 
-    meta = load_checkpoint(checkpoint)
-    if meta["task"] != task:
-        raise SystemExit(f"error: {checkpoint} was trained on {meta['task']}, not {task}")
-    return dict(meta.get("env_kwargs", {}))
+    card = load_card(checkpoint)
+    if card.task != task:
+        raise SystemExit(f"error: {checkpoint} was trained on {card.task}, not {task}")
+    return dict(card.env_kwargs)
 
 
 def cmd_demos(args: argparse.Namespace) -> int:
@@ -117,16 +118,12 @@ def cmd_demos(args: argparse.Namespace) -> int:
     return 0
 
 
-DQN_ALGOS = ("dqn", "dqn_init", "dqn_demos", "dqfd")
-A3C_ALGOS = ("a3c", "a3c_init", "a3c_demos")
-
-
 def cmd_train(args: argparse.Namespace) -> int:
     from navsuite.data import load_split
     from navsuite.learn.imitation import Split, train_bc
-    from navsuite.learn.runs import load_checkpoint
+    from navsuite.learn.runs import load_card, load_checkpoint
 
-    if args.algo in DQN_ALGOS + A3C_ALGOS:
+    if algorithm(args.algo).family != "imitation":
         return _train_rl(args)
     data = Path(args.data or f"data/{args.task}")
     if args.algo == "active":
@@ -139,7 +136,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             task=args.task, init_checkpoint=init, data_dir=str(data), budget=args.budget, rounds=args.rounds,
             query=args.query, beta=args.beta, epochs=args.epochs or ActiveConfig.epochs, seed=args.seed,
             threads=args.threads or ActiveConfig.threads, run_root=args.runs,
-            env_kwargs=load_checkpoint(init).get("env_kwargs", {}), remote=args.remote,
+            env_kwargs=load_card(init).env_kwargs, remote=args.remote,
         )
         run_dir = train_active(config, resume=args.resume)
         print(f"{run_dir}: test error {load_checkpoint(run_dir)['metrics']['test_error']:.2%}")
@@ -160,31 +157,30 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def _train_rl(args: argparse.Namespace) -> int:
-    """DQN and A3C runs. ``--init`` (the ``*_init`` variants) names an imitation checkpoint whose
-    network the run adopts; ``--data`` (``a3c_demos``) the demonstrations of the loss term."""
-    from navsuite.learn.runs import load_checkpoint
+    """DQN and A3C runs. ``--init`` (algorithms that start from a policy) names an imitation
+    checkpoint whose network the run adopts; ``--data`` (``a3c_demos``) the demonstrations of the
+    loss term."""
+    from navsuite.learn.runs import load_card, load_checkpoint
 
-    if args.algo.endswith("_init") and not (args.init or args.resume):
+    chosen = algorithm(args.algo)
+    if chosen.starts_from_policy and not (args.init or args.resume):
         raise SystemExit(f"error: --algo {args.algo} needs --init CHECKPOINT (an imitation policy)")
     init = args.init
     if init is None and args.resume:  # a resumed run keeps the checkpoint it started from
         init = read_run_config(args.resume).get("init_checkpoint")
-    if not (args.algo.endswith("_init") or args.algo == "a3c_demos"):
+    if not chosen.starts_from_policy:
         init = None
-    net = args.net or (load_checkpoint(init)["net"] if init else "fast")
+    card = load_card(init) if init else None
+    net = args.net or (card.net if card else "fast")
     common = dict(task=args.task, algo=args.algo, steps=args.steps, net=net, seed=args.seed, run_root=args.runs,
-                  init_checkpoint=init, env_kwargs=load_checkpoint(init).get("env_kwargs", {}) if init else {})
-    if args.algo in DQN_ALGOS:
-        from navsuite.learn.dqn import DQNConfig, train_dqn
-
-        run_dir = train_dqn(DQNConfig(**common, threads=args.threads or 1), resume=args.resume)
+                  init_checkpoint=init, env_kwargs=card.env_kwargs if card else {})
+    config_class, train = chosen.trainer()
+    if chosen.family == "dqn":
+        config = config_class(**common, threads=args.threads or 1)
     else:
-        from navsuite.learn.a3c import A3CConfig, train_a3c
-
-        demo_dir = None
-        if args.algo == "a3c_demos":
-            demo_dir = args.data or f"data/{args.task}"  # a dataset directory with train/
-        run_dir = train_a3c(A3CConfig(**common, workers=args.workers, demo_dir=demo_dir), resume=args.resume)
+        demo_dir = (args.data or f"data/{args.task}") if chosen.uses_dataset else None  # a directory with train/
+        config = config_class(**common, workers=args.workers, demo_dir=demo_dir)
+    run_dir = train(config, resume=args.resume)
     state = load_checkpoint(run_dir)
     print(f"{run_dir}: {state.get('env_steps', args.steps)} env steps")
     print(f"checkpoint: {run_dir / 'checkpoints' / 'last.pt'}")
@@ -301,7 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
     train = commands.add_parser("train", help="train a policy")
     train.add_argument("--task", type=_task, required=True)
     train.add_argument("--remote", type=_address, help="active: roll out on `navsuite serve` at HOST:PORT")
-    train.add_argument("--algo", choices=("bc", "active", *DQN_ALGOS, *A3C_ALGOS), default="bc")
+    train.add_argument("--algo", choices=tuple(ALGORITHMS), default="bc",
+                       help="; ".join(f"{slug}: {entry.summary}" for slug, entry in ALGORITHMS.items()))
     train.add_argument("--data", help="dataset directory with train/ and test/ (default data/TASK)")
     train.add_argument("--net", choices=NETS,
                        help="default: paper (bc), fast (dqn, a3c), the --init checkpoint's (*_init)")

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from navsuite.envs.registration import DISKS_EATEN, MUJOCO_TASKS, task_spec
+from navsuite.learn.algorithms import algorithm
 from navsuite.learn.runs import load_checkpoint
 from navsuite.results import ResultTable, Row
 from navsuite.seeds import EVAL_SEED_BASE
@@ -30,14 +31,10 @@ def last_checkpoint(run_dir: str | Path) -> Path:
 
 
 def train(algo: str, **config: Any) -> Path:
-    """Train a DQN-family (``dqn*``, ``dqfd``) or A3C-family (``a3c*``) run; returns its directory."""
-    if algo.startswith("a3c"):
-        from navsuite.learn.a3c import A3CConfig, train_a3c
-
-        return train_a3c(A3CConfig(algo=algo, **config))
-    from navsuite.learn.dqn import DQNConfig, train_dqn
-
-    return train_dqn(DQNConfig(algo=algo, **config))
+    """Train a run of the registered algorithm ``algo`` (:data:`navsuite.learn.algorithms.ALGORITHMS`);
+    returns its directory."""
+    config_class, trainer = algorithm(algo).trainer()
+    return trainer(config_class(algo=algo, **config))
 
 
 def read_test_curve(run_dir: Path) -> list[dict[str, float]]:

@@ -28,7 +28,7 @@ from navsuite.learn.a3c import (
 )
 from navsuite.learn.imitation import BCConfig, Split, train_bc
 from navsuite.learn.nets import PolicyNet
-from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint, save_checkpoint
+from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
 
 TINY = {"task": "grid5", "workers": 2, "n_steps": 10, "epoch_steps": 150, "log_every": 75}
 
@@ -226,9 +226,10 @@ def test_tiny_run_tests_each_epoch_and_leaves_a_loadable_checkpoint(tiny_run):
     assert any(row["episode_return"] for row in training)
 
     checkpoint = load_checkpoint(tiny_run)
-    assert checkpoint["env_steps"] >= 300 and checkpoint["epoch"] == 2 and checkpoint["algo"] == "a3c"
-    net, meta = policy_from_checkpoint(tiny_run)  # what `navsuite eval --checkpoint` loads
-    assert meta["task"] == "grid5" and meta["action_names"] == ["LEFT", "RIGHT", "FORWARD", "BACK"]
+    assert checkpoint["env_steps"] >= 300 and checkpoint["epoch"] == 2
+    net, card = policy_from_checkpoint(tiny_run)  # what `navsuite eval --checkpoint` loads
+    assert (card.task, card.algo, card.action_names) == ("grid5", "a3c", ("LEFT", "RIGHT", "FORWARD", "BACK"))
+    assert card.env_kwargs == {"action_repeat": 1}  # evaluation repeats actions as training did
     model = ActorCritic(PolicyNet("fast", (84, 84, 1), 4))
     model.load_state_dict(checkpoint["actor_critic"])
     frames = torch.randint(0, 256, (3, 84, 84, 1), dtype=torch.uint8)
@@ -291,7 +292,7 @@ def test_a_worker_error_surfaces_in_the_main_process(tmp_path, grid5_demos):
     _, bc_run = grid5_demos
     broken = load_checkpoint(bc_run)
     broken["model"]["head.2.bias"][0] = float("nan")  # the main process loads it; a worker cannot sample from it
-    save_checkpoint(tmp_path / "nan.pt", **broken)
+    torch.save(broken, tmp_path / "nan.pt")
     config = A3CConfig(**{**TINY, "workers": 1}, steps=200, algo="a3c_init", init_checkpoint=str(tmp_path / "nan.pt"),
                        run_root=str(tmp_path))
     with pytest.raises(RuntimeError, match="(?s)A3C worker 0 failed:.*Traceback.*probability tensor"):

@@ -11,7 +11,7 @@ import torch
 from navsuite.data import collect_demos, load_split
 from navsuite.learn.active import ActiveConfig, Rule, should_query, train_active
 from navsuite.learn.imitation import BCConfig, Split, train_bc
-from navsuite.learn.runs import load_checkpoint
+from navsuite.learn.runs import load_card, load_checkpoint
 from tests.conftest import SMALL
 
 
@@ -74,7 +74,7 @@ def test_round_collects_budget_and_fine_tunes_on_the_union(demos_and_policy, que
     assert seen == {"samples": 220, "init": init}  # demonstrations kept, previous weights
     row = next(csv.DictReader((run / "metrics.csv").open()))
     assert row["query"] == query and float(row["query_rate"]) > 0
-    assert load_checkpoint(run)["algo"] == "active"
+    assert load_card(run).algo == "active"
 
 
 def test_fine_tuning_starts_from_the_previous_weights(demos_and_policy):

@@ -75,11 +75,11 @@ def test_demos_train_eval_commands(tmp_path, capsys):
 
 def test_eval_rejects_a_checkpoint_of_another_task(tmp_path):
     from navsuite.learn.nets import PolicyNet
-    from navsuite.learn.runs import save_checkpoint
+    from navsuite.learn.runs import PolicyCard, save_checkpoint
 
     net = PolicyNet("fast", (90, 120, 1), 3)
     path = tmp_path / "c.pt"
-    save_checkpoint(path, net="fast", obs_shape=[90, 120, 1], n_actions=3, task="follow_line", model=net.state_dict())
+    save_checkpoint(path, PolicyCard("follow_line", "bc", "fast", (90, 120, 1), 3), model=net.state_dict())
     result = subprocess.run([sys.executable, "-m", "navsuite", "eval", "--task", "reach_flag", "--checkpoint",
                              str(path), "--episodes", "1"], capture_output=True, text=True)
     assert result.returncode != 0 and "trained on follow_line" in result.stderr

@@ -22,7 +22,7 @@ from navsuite.learn.dqn import (
 )
 from navsuite.learn.nets import PolicyNet
 from navsuite.learn.replay import Batch
-from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint, save_checkpoint
+from navsuite.learn.runs import PolicyCard, load_checkpoint, policy_from_checkpoint, save_checkpoint
 
 TINY = dict(task="grid5", batch_size=8, buffer_size=500, learning_starts=50, log_every=50, threads=1)
 
@@ -166,7 +166,7 @@ def test_dqn_init_starts_from_the_imitation_weights(tmp_path: Path) -> None:
     torch.manual_seed(123)
     imitation = PolicyNet("fast", (84, 84, 1), 4)
     path = tmp_path / "bc.pt"
-    save_checkpoint(path, net="fast", obs_shape=[84, 84, 1], n_actions=4, task="grid5", model=imitation.state_dict())
+    save_checkpoint(path, PolicyCard("grid5", "bc", "fast", (84, 84, 1), 4), model=imitation.state_dict())
     frames = torch.randint(0, 256, (5, 84, 84, 1), dtype=torch.uint8)
     # no update happens before learning_starts, so the Q-net is exactly the imitation net
     run_dir = train_dqn(DQNConfig(**{**TINY, "learning_starts": 1_000}, steps=100, algo="dqn_init",
@@ -175,8 +175,7 @@ def test_dqn_init_starts_from_the_imitation_weights(tmp_path: Path) -> None:
     with torch.no_grad():
         assert torch.equal(q_net(frames), imitation.eval()(frames))
     wrong = tmp_path / "paper.pt"
-    save_checkpoint(wrong, net="paper", obs_shape=[84, 84, 1], n_actions=4, task="grid5",
-                    model=PolicyNet("paper", (84, 84, 1), 4).state_dict())
+    save_checkpoint(wrong, PolicyCard("grid5", "bc", "paper", (84, 84, 1), 4), model=PolicyNet("paper", (84, 84, 1), 4).state_dict())
     with pytest.raises(ValueError, match="holds a paper net"):
         train_dqn(DQNConfig(**TINY, steps=10, algo="dqn_init", init_checkpoint=str(wrong), run_root=str(tmp_path)),
                   progress=False)

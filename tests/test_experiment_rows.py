@@ -21,13 +21,16 @@ import numpy as np
 import pytest
 
 from navsuite.experiment import imitation_table, run_summary
-from navsuite.learn.runs import save_checkpoint
+from navsuite.learn.runs import PolicyCard, save_checkpoint
 from navsuite.results import ResultTable, read_results, write_results
 from navsuite.rollout import TeacherPolicy
 from tests.conftest import small_env
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 RESULTS = EXPERIMENTS / "results"
+
+CARD = PolicyCard("grid5", "dqn", "fast", (84, 84, 1), 4)
+"""The card a fake run's checkpoint carries (every checkpoint has one)."""
 
 
 @cache
@@ -86,18 +89,18 @@ def test_the_plots_draw_the_committed_rows(tmp_path: Path) -> None:
 
 def test_run_summary_names_the_training_episodes_apart_from_the_evaluation_episodes(tmp_path: Path) -> None:
     (tmp_path / "metrics.csv").write_text("step,epoch,test_return,test_success,test_score\n100,1,0.5,1.0,1\n")
-    save_checkpoint(tmp_path / "checkpoints" / "last.pt", env_steps=100, episodes=7, teacher_episodes=3,
+    save_checkpoint(tmp_path / "checkpoints" / "last.pt", CARD, env_steps=100, episodes=7, teacher_episodes=3,
                     teacher_actions=40)
     summary = run_summary(tmp_path)
     assert (summary["train_episodes"], summary["teacher_episodes"], summary["teacher_actions"]) == (7, 3, 40)
     assert "episodes" not in summary and summary["final_test_success"] == 1.0
-    save_checkpoint(tmp_path / "checkpoints" / "last.pt", env_steps=100, episodes=7)  # an A3C run counts no teacher
+    save_checkpoint(tmp_path / "checkpoints" / "last.pt", CARD, env_steps=100, episodes=7)  # an A3C run counts no teacher
     assert "train_episodes" not in run_summary(tmp_path)
 
 
 def test_a_longer_evaluation_reuses_a_trained_run_only_while_its_checkpoint_exists(tmp_path: Path) -> None:
     demos_plus_rl = driver("demos_plus_rl")
-    save_checkpoint(tmp_path / "kept" / "checkpoints" / "last.pt", env_steps=100)
+    save_checkpoint(tmp_path / "kept" / "checkpoints" / "last.pt", CARD, env_steps=100)
     table = demos_plus_rl.results_table(tmp_path / "results.json")
     for seed, run in ((0, "gone"), (1, "kept")):
         table.upsert({"task": "reach_flag", "method": "dqfd", "seed": seed, "steps": 100, "episodes": 100,

@@ -9,7 +9,7 @@ from conftest import SMALL, small_env
 from navsuite.data import collect_demos, load_split
 from navsuite.eval.evaluate import evaluate
 from navsuite.learn.imitation import BCConfig, Split, train_bc
-from navsuite.learn.runs import load_checkpoint
+from navsuite.learn.runs import load_card
 
 
 def test_stack_holds_the_last_frames_oldest_first() -> None:
@@ -46,7 +46,7 @@ def test_stacked_dataset_trains_and_evaluates_in_its_own_env(tmp_path) -> None:
                       env_kwargs=train.manifest["env_kwargs"], action_names=tuple(train.manifest["action_names"]))
     run = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions),
                    progress=False)
-    assert tuple(load_checkpoint(run)["obs_shape"]) == (30, 40, 2)
+    assert load_card(run).obs_shape == (30, 40, 2)
     # No env_kwargs: the evaluator builds the env the checkpoint was trained in (a one-frame env
     # would not fit the network's two input channels).
     report = evaluate("reach_flag", str(run), episodes=2, workers=1, progress=False)

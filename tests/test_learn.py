@@ -10,10 +10,10 @@ import torch
 
 from navsuite.data import collect_demos, load_split
 from navsuite.eval.evaluate import evaluate, summary_at
-from navsuite.rollout import Episode
 from navsuite.learn.imitation import BCConfig, Split, class_weights, classification_error, train_bc
 from navsuite.learn.nets import PolicyNet, entropy_bits
-from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
+from navsuite.learn.runs import load_card, load_checkpoint, policy_from_checkpoint
+from navsuite.rollout import Episode
 from navsuite.seeds import TRAIN_SEED_BASE
 from tests.conftest import SMALL
 
@@ -56,8 +56,8 @@ def test_training_learns_and_resumes_exactly(tmp_path):
     train, test = synthetic_split(600, 0), synthetic_split(200, 1)
     config = BCConfig(task="reach_flag", net="fast", epochs=3, lr=1e-3, threads=1, run_root=str(tmp_path / "a"))
     run = train_bc(config, train, test, progress=False)
-    net, meta = policy_from_checkpoint(run)
-    assert meta["epoch"] == 3 and classification_error(net, test) < 0.05
+    net, _ = policy_from_checkpoint(run)
+    assert load_checkpoint(run)["epoch"] == 3 and classification_error(net, test) < 0.05
     rows = list(csv.DictReader((run / "metrics.csv").open()))
     assert [int(r["epoch"]) for r in rows] == [1, 2, 3] and float(rows[-1]["test_error"]) < 0.05
     assert list(run.glob("events.out.tfevents.*")), "TensorBoard events"
@@ -93,8 +93,9 @@ def test_tiny_end_to_end(tmp_path):
     splits = Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions)
     run = train_bc(config, *splits, progress=False)
     run = train_bc(BCConfig(**{**config.__dict__, "epochs": 2}), *splits, resume=run, progress=False)
-    meta = load_checkpoint(run)
-    assert meta["epoch"] == 2 and meta["env_kwargs"] == SMALL and meta["action_names"] == ["GO_FORWARD", "TURN_LEFT", "TURN_RIGHT"]
+    card = load_card(run)
+    assert load_checkpoint(run)["epoch"] == 2 and card.env_kwargs == SMALL
+    assert card.action_names == ("GO_FORWARD", "TURN_LEFT", "TURN_RIGHT")
     report = evaluate("reach_flag", str(run / "checkpoints" / "last.pt"), episodes=3, workers=1,
                       time_limit_scales=(0.5, 1.0), env_kwargs=SMALL, progress=False)
     half, full = report["results"]["0.5"], report["results"]["1.0"]

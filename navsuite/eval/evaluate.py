@@ -17,6 +17,7 @@ import numpy as np
 
 from navsuite.envs.registration import DISKS_EATEN, decision_limit, task_spec
 from navsuite.eval.policies import policy_factory
+from navsuite.learn.runs import PolicyCard, load_card
 from navsuite.rollout import EnvFactory, Episode, action_count, episode_stream
 from navsuite.seeds import EVAL_SEED_BASE, SEED_RANGE, seed_range_of
 
@@ -52,6 +53,15 @@ def summary_at(traces: Sequence[Episode], limit: int, counts_disks: bool) -> dic
     return summary
 
 
+def check_policy_fits(card: PolicyCard, factory: EnvFactory, source: str) -> None:
+    """Refuse, before any worker starts, a checkpoint whose card does not fit the factory's env."""
+    env = factory.make()
+    try:
+        card.check_env(factory.task, env, source)
+    finally:
+        env.close()
+
+
 def evaluate(
     task: str,
     policy: str,
@@ -70,10 +80,9 @@ def evaluate(
     A checkpoint is evaluated in the env it was trained in (its ``env_kwargs``, e.g. a frame stack)
     unless ``env_kwargs`` says otherwise. ``remote`` runs the envs on ``navsuite serve`` there."""
     spec = task_spec(task)
-    if env_kwargs is None and policy not in ("teacher", "random"):
-        from navsuite.learn.runs import load_checkpoint
-
-        env_kwargs = dict(load_checkpoint(policy).get("env_kwargs", {}))
+    card = None if policy in ("teacher", "random") else load_card(policy)
+    if env_kwargs is None and card is not None:
+        env_kwargs = dict(card.env_kwargs)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if not time_limit_scales or min(time_limit_scales) <= 0:
@@ -91,6 +100,8 @@ def evaluate(
     frames = max(1, round(spec.max_episode_steps * max(time_limit_scales)))
     factory = EnvFactory(spec.slug, {**env_kwargs, "max_episode_steps": frames}, remote=remote)
     n_actions = action_count(factory) if policy == "random" else 0
+    if card is not None:
+        check_policy_fits(card, factory, policy)
     traces = episode_stream(factory, policy_factory(policy, n_actions), range(seed, seed + episodes),
                             workers=workers, envs_per_worker=envs_per_worker)
     if progress:

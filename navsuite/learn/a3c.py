@@ -37,15 +37,17 @@ from tqdm import tqdm
 
 from navsuite.data import load_split
 from navsuite.envs.registration import task_spec
+from navsuite.learn.algorithms import algorithm, slugs
 from navsuite.learn.nets import NETS, PolicyNet
 from navsuite.learn.policy import NetPolicy
-from navsuite.learn.runs import MetricsLog, load_checkpoint, new_run_dir, read_config, save_checkpoint, write_config
+from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, load_checkpoint, new_run_dir, read_config,
+                                 save_checkpoint, write_config)
 from navsuite.rollout import EnvFactory, run_episode
 from navsuite.seeds import SEED_RANGE, TEST_SEED_BASE
 
 log = logging.getLogger(__name__)
 
-ALGOS = ("a3c", "a3c_init", "a3c_demos")
+ALGOS = slugs("a3c")
 FIELDS = [
     "step", "epoch", "episode_return", "episode_success", "episode_length", "sps", "policy_loss", "value_loss",
     "entropy", "demo_loss", "demo_coef", "test_return", "test_success", "test_score",
@@ -157,8 +159,8 @@ class A3CConfig:
             raise ValueError(f"workers must be <= 1000, got {self.workers}")
         if not 0 <= self.seed < SEED_RANGE // 1000:
             raise ValueError(f"seed must be in [0, {SEED_RANGE // 1000}) so training seeds stay below the test range")
-        if self.algo not in ALGOS:
-            raise ValueError(f"unknown algo {self.algo!r}; choose from {ALGOS}")
+        if algorithm(self.algo).family != "a3c":
+            raise ValueError(f"{self.algo!r} is not an A3C-family algorithm; choose from {ALGOS}")
         if self.algo == "a3c" and (self.init_checkpoint or self.demo_dir):
             raise ValueError("algo 'a3c' learns from scratch: use 'a3c_init' for init_checkpoint, 'a3c_demos' for demo_dir")
         if self.algo == "a3c_init" and (not self.init_checkpoint or self.demo_dir):
@@ -323,7 +325,10 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
             continue
         local.load_state_dict(model.state_dict())
         segment = Segment()
-        for _ in range(config.n_steps):
+        # Value pre-training uses whole episodes, so its targets are Monte-Carlo returns of the
+        # initial policy: the segment runs on until every env of the process has ended one.
+        ended = np.zeros(len(envs), dtype=bool)
+        while len(segment.actions) < config.n_steps or (pretraining and not ended.all()):
             batch = np.stack(observations)
             with torch.no_grad():
                 logits, _ = local(torch.from_numpy(batch))
@@ -338,6 +343,7 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
                 segment.terminated[-1].append(terminated)
                 segment.truncated[-1].append(observation if truncated and not terminated else None)
                 if terminated or truncated:
+                    ended[i] = True
                     messages.put(("episode", float(episode_return[i]), bool(info["is_success"]), int(episode_frames[i])))
                     observation, _ = env.reset()
                     episode_return[i], episode_frames[i] = 0.0, 0
@@ -439,32 +445,23 @@ def test_phase(policy: PolicyNet, env: gymnasium.Env, epoch: int, episodes: int)
 
 def _checkpoint_state(config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, action_names: tuple[str, ...],
                       progress: dict[str, Any]) -> dict[str, Any]:
-    """The imitation checkpoint's keys (so ``policy_from_checkpoint`` and ``navsuite eval`` load the
-    policy unchanged) plus what resuming needs."""
-    return {
-        "net": config.net,
-        "obs_shape": list(model.policy.obs_shape),
-        "n_actions": model.policy.n_actions,
-        "task": config.task,
-        "algo": config.algo,
-        "env_kwargs": dict(training_factory(config).env_kwargs),
-        "action_names": list(action_names),
-        "config": asdict(config),
-        "action_repeat": config.action_repeat,
-        "model": model.policy.state_dict(),
-        "actor_critic": model.state_dict(),
-        "optimizer": optimizer.state_dict(),
-        **progress,
-    }
+    """The policy's card and weights under the keys every reader loads (``policy_from_checkpoint``,
+    ``navsuite eval``), the action repeat among its env options, plus what resuming needs."""
+    card = PolicyCard(task=config.task, algo=config.algo, net=config.net, obs_shape=model.policy.obs_shape,
+                      n_actions=model.policy.n_actions, action_names=action_names,
+                      env_kwargs=training_factory(config).env_kwargs)
+    return {"card": card, "config": asdict(config), "model": model.policy.state_dict(),
+            "actor_critic": model.state_dict(), "optimizer": optimizer.state_dict(), **progress}
 
 
 def _init_from_checkpoint(model: ActorCritic, config: A3CConfig) -> None:
     """Copy an imitation checkpoint's PolicyNet into ``model.policy``; the value head stays fresh."""
     source = load_checkpoint(config.init_checkpoint)
-    expected = (config.net, list(model.policy.obs_shape), model.policy.n_actions)
-    found = (source["net"], list(source["obs_shape"]), source["n_actions"])
+    card = PolicyCard.from_state(source, config.init_checkpoint)
+    expected = (config.net, tuple(model.policy.obs_shape), model.policy.n_actions)
+    found = (card.net, card.obs_shape, card.n_actions)
     if found != expected:
-        raise ValueError(f"{config.init_checkpoint} holds a {found} (net, obs_shape, n_actions) policy; this run needs {expected}")
+        raise PolicyMismatch(f"{config.init_checkpoint} holds a {found} (net, obs_shape, n_actions) policy; this run needs {expected}")
     model.policy.load_state_dict(source["model"])
 
 
@@ -583,8 +580,8 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
                 "test_score": state["test_score"]}
         metrics.log(steps, epoch=epoch, **test)
         bar.set_postfix(epoch=epoch, test_success=f"{test['test_success']:.2f}", score=state["test_score"])
-        save_checkpoint(run_dir / "checkpoints" / "last.pt",
-                        **_checkpoint_state(config, model, optimizer, action_names, {**state, "metrics": test}))
+        progress = {**state, "metrics": test}
+        save_checkpoint(run_dir / "checkpoints" / "last.pt", **_checkpoint_state(config, model, optimizer, action_names, progress))
         with lock:
             shared.limit.value = (steps // config.epoch_steps + 1) * config.epoch_steps
         row_time += time.perf_counter() - started

@@ -29,7 +29,7 @@ import itertools
 import logging
 import shutil
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -41,7 +41,8 @@ from navsuite.data import SplitWriter, load_split, load_splits
 from navsuite.learn.imitation import BCConfig, Split, classification_error, train_bc
 from navsuite.learn.nets import entropy_bits
 from navsuite.learn.policy import NetPolicy
-from navsuite.learn.runs import MetricsLog, load_checkpoint, new_run_dir, policy_from_checkpoint, read_config, write_config
+from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, load_checkpoint, new_run_dir,
+                                 policy_from_checkpoint, read_config, write_config)
 from navsuite.rollout import EnvFactory, Episode, PolicyBase, episode_stream
 from navsuite.seeds import TRAIN_SEED_BASE
 
@@ -162,10 +163,10 @@ def active_samples(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
 
 
 def collect_round(config: ActiveConfig, directory: Path, checkpoint: str, rule: Rule, target: int, first_seed: int,
-                  meta: dict) -> dict[str, float]:
+                  card: PolicyCard) -> dict[str, float]:
     """Fill ``directory`` with ``target`` labelled samples (resumes a partial round)."""
     writer = SplitWriter(directory, task=config.task, split="active", seed_base=first_seed, target_samples=target,
-                         env_kwargs=config.env_kwargs, image_shape=meta["obs_shape"], action_names=meta["action_names"])
+                         env_kwargs=config.env_kwargs, image_shape=card.obs_shape, action_names=card.action_names)
     writer.update_extra(query=rule.query, beta=rule.beta, rate=rule.rate, teacher_control=rule.teacher_control)
     extra = writer.manifest.get("extra", {})
     stats = extra.get("stats", {"steps": 0, "queries": 0, "entropy_sum": 0.0, "episodes": 0})
@@ -213,10 +214,13 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
     """Run (or resume) active learning; returns the run directory."""
     data = Path(config.data_dir)
     demos, test = load_split(data / "train"), load_split(data / "test")
-    meta = load_checkpoint(config.init_checkpoint)
-    if meta["task"] != config.task:
-        raise ValueError(f"{config.init_checkpoint} was trained on {meta['task']}, not {config.task}")
-    meta = {**meta, "action_names": meta.get("action_names") or demos.manifest["action_names"]}
+    state = load_checkpoint(config.init_checkpoint)
+    card = PolicyCard.from_state(state, config.init_checkpoint)
+    if card.task != config.task:
+        raise PolicyMismatch(f"{config.init_checkpoint} was trained on {card.task}, not {config.task}")
+    if not card.action_names:
+        card = replace(card, action_names=tuple(demos.manifest["action_names"]))
+    balance_classes = bool(state.get("config", {}).get("balance_classes", False))
     if resume is not None:
         run_dir = Path(resume)
         read_config(run_dir)
@@ -237,12 +241,11 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
         rule = Rule(config.query, beta=beta, rate=rate, teacher_control=0.5**round_index)
         round_dir = run_dir / f"round_{round_index}"
         stats = collect_round(config, round_dir / "samples", checkpoint, rule, target,
-                              ACTIVE_SEED_BASE + 10_000 * round_index, meta)
+                              ACTIVE_SEED_BASE + 10_000 * round_index, card)
         union = load_splits([data / "train", *(run_dir / f"round_{k}" / "samples" for k in range(1, round_index + 1))])
-        bc = BCConfig(task=config.task, net=meta["net"], epochs=config.epochs, lr=config.lr, seed=config.seed,
+        bc = BCConfig(task=config.task, net=card.net, epochs=config.epochs, lr=config.lr, seed=config.seed,
                       algo="active", init_checkpoint=checkpoint, env_kwargs=config.env_kwargs, threads=config.threads,
-                      balance_classes=meta.get("config", {}).get("balance_classes", False),
-                      action_names=tuple(meta["action_names"]))
+                      balance_classes=balance_classes, action_names=card.action_names)
         train_dir = train_bc(bc, Split.from_arrays(union.frames, union.actions), test_split,
                              run_dir=round_dir / "train", progress=True)
         checkpoint = str(train_dir / "checkpoints" / "last.pt")

@@ -40,16 +40,18 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from navsuite.envs.registration import task_spec
+from navsuite.learn.algorithms import algorithm, slugs
 from navsuite.learn.nets import NETS, PolicyNet
 from navsuite.learn.policy import NetPolicy
 from navsuite.learn.replay import Batch, ReplayBuffer, concatenate
-from navsuite.learn.runs import MetricsLog, load_checkpoint, new_run_dir, read_config, save_checkpoint, write_config
+from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, load_checkpoint, new_run_dir, read_config,
+                                 save_checkpoint, write_config)
 from navsuite.rollout import EnvFactory, TeacherPolicy, episode_stream, run_episode
 from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
 
 log = logging.getLogger(__name__)
 
-ALGOS = ("dqn", "dqn_init", "dqn_demos", "dqfd")
+ALGOS = slugs("dqn")
 DEMO_SEED_BASE = TRAIN_SEED_BASE + 600_000
 """Episodes the teacher plays for DQfD's demonstration buffer (training range, apart from the
 training envs' seeds and from active learning's 500 000+)."""
@@ -131,8 +133,8 @@ class DQNConfig:
 
     def __post_init__(self) -> None:
         task_spec(self.task)
-        if self.algo not in ALGOS:
-            raise ValueError(f"unknown algo {self.algo!r}; choose from {ALGOS}")
+        if algorithm(self.algo).family != "dqn":
+            raise ValueError(f"{self.algo!r} is not a DQN-family algorithm; choose from {ALGOS}")
         if self.net not in NETS:
             raise ValueError(f"unknown network {self.net!r}; choose from {NETS}")
         for name in ("steps", "threads", "n_envs", "buffer_size", "batch_size", "train_every", "target_every", "frame_stack",
@@ -287,7 +289,12 @@ class _Learner:
 
     def update(self, replay: ReplayBuffer | None, demos: ReplayBuffer | None, rng: np.random.Generator) -> dict[str, float]:
         """One step on a batch: replay only (DQN), or demonstrations mixed in (DQfD; demos only
-        while pre-training, when ``replay`` is None)."""
+        while pre-training, when ``replay`` is None).
+
+        DQfD's loss needs Q of the batch (with gradient) and, without gradient, the target net's
+        and (double DQN) the online net's values of both the 1-step and the n-step next states:
+        those are one forward pass of each net over the two sets stacked, so an update is three
+        passes whatever the variant, not five."""
         config = self.config
         if demos is None:
             n_demo = 0
@@ -299,14 +306,16 @@ class _Learner:
         if demos is not None and n_demo > 0:
             parts.append(self._sample(demos, n_demo, rng))
         one_step = parts[0][0] if len(parts) == 1 else concatenate(parts[0][0], parts[1][0])
+        n_step = None
+        if config.algo == "dqfd":
+            n_step = parts[0][1] if len(parts) == 1 else concatenate(parts[0][1], parts[1][1])
         q_values = self.online(one_step.observations)
         taken = q_values.gather(1, one_step.actions[:, None]).squeeze(1)
-        double = self.online if config.double_q else None
-        loss = td_loss = F.smooth_l1_loss(taken, td_targets(one_step, self.target, double))
+        targets = self._targets([one_step] if n_step is None else [one_step, n_step])
+        loss = td_loss = F.smooth_l1_loss(taken, targets[0])
         stats = {"td_loss": td_loss.item(), "q_mean": taken.mean().item()}
-        if demos is not None:
-            n_step = parts[0][1] if len(parts) == 1 else concatenate(parts[0][1], parts[1][1])
-            loss = loss + config.n_step_weight * F.smooth_l1_loss(taken, td_targets(n_step, self.target, double))
+        if n_step is not None:
+            loss = loss + config.n_step_weight * F.smooth_l1_loss(taken, targets[1])
             demo_rows = one_step.is_demo.bool()
             if demo_rows.any():
                 supervised = margin_loss(q_values[demo_rows], one_step.actions[demo_rows], config.margin).mean()
@@ -318,6 +327,12 @@ class _Learner:
         self.optimizer.step()
         return stats
 
+    def _targets(self, batches: list[Batch]) -> list[torch.Tensor]:
+        """:func:`td_targets` of each batch, from one pass of each net over all their next states."""
+        combined = batches[0] if len(batches) == 1 else concatenate(*batches)
+        targets = td_targets(combined, self.target, self.online if self.config.double_q else None)
+        return list(targets.split([len(batch.rewards) for batch in batches]))
+
     def _sample(self, buffer: ReplayBuffer, size: int, rng: np.random.Generator) -> tuple[Batch, Batch | None]:
         envs, slots = buffer.sample_indices(size, rng)
         n_step = buffer.gather(envs, slots, self.config.n_step) if self.config.algo == "dqfd" else None
@@ -326,12 +341,10 @@ class _Learner:
 
 def _checkpoint(config: DQNConfig, learner: _Learner, progress: dict[str, Any], action_names: list[str]) -> dict[str, Any]:
     net = learner.online
-    return {
-        "net": net.name, "obs_shape": list(net.obs_shape), "n_actions": net.n_actions, "task": config.task,
-        "algo": config.algo, "env_kwargs": dict(config.env_kwargs), "action_names": action_names,
-        "frame_stack": config.frame_stack, "config": asdict(config), "model": net.state_dict(),
-        "target": learner.target.state_dict(), "optimizer": learner.optimizer.state_dict(), **progress,
-    }
+    card = PolicyCard(task=config.task, algo=config.algo, net=net.name, obs_shape=net.obs_shape, n_actions=net.n_actions,
+                      action_names=tuple(action_names), env_kwargs=config.env_kwargs, frame_stack=config.frame_stack)
+    return {"card": card, "config": asdict(config), "model": net.state_dict(), "target": learner.target.state_dict(),
+            "optimizer": learner.optimizer.state_dict(), **progress}
 
 
 def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: bool = True) -> Path:
@@ -374,9 +387,10 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
         log.info("resuming %s at env step %d", run_dir, counters["env_steps"])
     elif config.init_checkpoint:
         init = load_checkpoint(config.init_checkpoint)
-        if init["net"] != config.net or tuple(init["obs_shape"]) != obs_shape:
-            raise ValueError(f"{config.init_checkpoint} holds a {init['net']} net on {init['obs_shape']} frames, "
-                             f"not {config.net} on {list(obs_shape)}")
+        card = PolicyCard.from_state(init, config.init_checkpoint)
+        if card.net != config.net or card.obs_shape != obs_shape:
+            raise PolicyMismatch(f"{config.init_checkpoint} holds a {card.net} net on {list(card.obs_shape)} frames, "
+                                 f"not {config.net} on {list(obs_shape)}")
         learner.online.load_state_dict(init["model"])
         learner.sync_target()
 

@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from navsuite.learn.nets import NETS, PolicyNet
-from navsuite.learn.runs import MetricsLog, load_checkpoint, new_run_dir, read_config, save_checkpoint, write_config
+from navsuite.learn.runs import MetricsLog, PolicyCard, load_checkpoint, new_run_dir, read_config, save_checkpoint, write_config
 
 log = logging.getLogger(__name__)
 
@@ -122,20 +122,10 @@ def train_epoch(
 
 
 def _checkpoint_state(config: BCConfig, net: PolicyNet, optimizer, epoch: int, metrics: dict) -> dict[str, Any]:
-    return {
-        "net": net.name,
-        "obs_shape": list(net.obs_shape),
-        "n_actions": net.n_actions,
-        "task": config.task,
-        "algo": config.algo,
-        "env_kwargs": dict(config.env_kwargs),
-        "action_names": list(config.action_names),
-        "config": asdict(config),
-        "epoch": epoch,
-        "model": net.state_dict(),
-        "optimizer": optimizer.state_dict(),
-        "metrics": metrics,
-    }
+    card = PolicyCard(task=config.task, algo=config.algo, net=net.name, obs_shape=net.obs_shape, n_actions=net.n_actions,
+                      action_names=config.action_names, env_kwargs=config.env_kwargs)
+    return {"card": card, "config": asdict(config), "epoch": epoch, "model": net.state_dict(),
+            "optimizer": optimizer.state_dict(), "metrics": metrics}
 
 
 def train_bc(

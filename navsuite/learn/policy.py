@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from navsuite.learn.nets import PolicyNet, entropy_bits
-from navsuite.learn.runs import policy_from_checkpoint
+from navsuite.learn.runs import PolicyCard, policy_from_checkpoint
 from navsuite.rollout import PolicyBase
 
 
@@ -21,22 +21,23 @@ class NetPolicy(PolicyBase):
 
     privileged = False
 
-    def __init__(self, net: PolicyNet, meta: dict[str, Any] | None = None, threads: int | None = 1) -> None:
+    def __init__(self, net: PolicyNet, card: PolicyCard | None = None, threads: int | None = 1) -> None:
         if threads is not None:
             torch.set_num_threads(threads)
         self.net = net
-        self.meta = meta or {}
+        self.card = card
+        """What the checkpoint says the policy is (None for a network passed in directly)."""
 
     @classmethod
     def from_checkpoint(cls, checkpoint: str | Path, threads: int | None = 1) -> NetPolicy:
         """The policy stored in a checkpoint (or a run directory's last one)."""
         if threads is not None:
             torch.set_num_threads(threads)
-        net, meta = policy_from_checkpoint(checkpoint)
-        if meta.get("frame_stack", 1) != 1:
-            raise ValueError(f"{checkpoint} stacks {meta['frame_stack']} frames in its replay memory; evaluate it "
+        net, card = policy_from_checkpoint(checkpoint)
+        if card.frame_stack != 1:
+            raise ValueError(f"{checkpoint} stacks {card.frame_stack} frames in its replay memory; evaluate it "
                              "in an env with frame_stack set instead")
-        return cls(net, meta, threads=None)
+        return cls(net, card, threads=None)
 
     @torch.no_grad()
     def probabilities(self, observations: np.ndarray) -> np.ndarray:

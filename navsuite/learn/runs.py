@@ -3,6 +3,12 @@
 A run lives in ``runs/{task}/{algo}/{seed}-{timestamp}/`` with ``config.json``, ``metrics.csv``,
 TensorBoard event files and ``checkpoints/last.pt``. Checkpoints are written atomically (temp file
 then rename), so an interrupted run always leaves a loadable one, and ``--resume`` continues it.
+
+Every checkpoint carries a :class:`PolicyCard` under ``"card"``: what the policy is (task,
+algorithm, network, observation shape, actions) and the env options it acts in. Every reader asks
+the card, never loose keys, and :meth:`PolicyCard.check_env` refuses an env that does not match.
+Checkpoints load with ``weights_only=True``: they hold tensors and plain Python values only, so
+loading one cannot run code.
 """
 from __future__ import annotations
 
@@ -10,10 +16,11 @@ import csv
 import json
 import os
 import time
-from dataclasses import asdict, is_dataclass
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
@@ -68,26 +75,106 @@ class MetricsLog:
         self.tensorboard.close()
 
 
-def save_checkpoint(path: Path, **state: Any) -> None:
+@dataclass(frozen=True)
+class PolicyCard:
+    """What a checkpoint's policy is and the env it acts in."""
+
+    task: str
+    algo: str
+    net: str
+    obs_shape: tuple[int, ...]
+    """What the network sees, (H, W, C); with ``frame_stack`` > 1, C holds the stacked frames."""
+    n_actions: int
+    action_names: tuple[str, ...] = ()
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Options of the env it was trained in (frame stack, action repeat …); evaluation rebuilds it."""
+    frame_stack: int = 1
+    """Frames a DQN run stacks in its replay memory (not an env option: the env gives one frame)."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "obs_shape", tuple(int(n) for n in self.obs_shape))
+        object.__setattr__(self, "action_names", tuple(str(name) for name in self.action_names))
+        object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
+
+    def to_state(self) -> dict[str, Any]:
+        """The card as plain values, for a checkpoint."""
+        state = asdict(self)
+        return {**state, "obs_shape": list(self.obs_shape), "action_names": list(self.action_names)}
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any], source: str | Path = "checkpoint") -> PolicyCard:
+        """The card of a loaded checkpoint; checkpoints written before cards kept the same fields at
+        the top level, and are read from there."""
+        fields = state.get("card", state)
+        try:
+            return cls(task=fields["task"], algo=fields.get("algo", "bc"), net=fields["net"],
+                       obs_shape=fields["obs_shape"], n_actions=int(fields["n_actions"]),
+                       action_names=fields.get("action_names") or (), env_kwargs=fields.get("env_kwargs") or {},
+                       frame_stack=int(fields.get("frame_stack", 1)))
+        except (KeyError, TypeError, ValueError) as error:
+            raise CheckpointError(f"{source}: no usable policy card ({error!r})") from None
+
+    def check_env(self, task: str, env: gymnasium.Env, source: str | Path = "checkpoint") -> None:
+        """Raise :class:`PolicyMismatch` naming every difference between this policy and ``env``."""
+        from navsuite.envs.registration import task_spec
+
+        problems = []
+        if task_spec(task).slug != self.task:
+            problems.append(f"task: the policy's is {self.task}, the env's {task_spec(task).slug}")
+        shape = tuple(env.observation_space.shape)
+        expected = (*self.obs_shape[:2], self.obs_shape[2] // self.frame_stack)
+        if shape != expected:
+            problems.append(f"observation shape: the policy sees {expected} per frame, the env gives {shape}")
+        n_actions = int(env.action_space.n)
+        names = tuple(getattr(env.unwrapped, "action_names", ()) or ())
+        if n_actions != self.n_actions or (self.action_names and names and names != self.action_names):
+            problems.append(f"actions: the policy's are {self.action_names or self.n_actions}, the env's {names or n_actions}")
+        if problems:
+            raise PolicyMismatch(f"{source} does not fit this env: " + "; ".join(problems))
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, unreadable or not a navsuite checkpoint; names the path."""
+
+
+class PolicyMismatch(ValueError):
+    """A policy evaluated in an env it was not trained for (task, observations or actions differ)."""
+
+
+def save_checkpoint(path: Path, card: PolicyCard, **state: Any) -> None:
+    """Write ``card`` and ``state`` to ``path`` atomically (temp file, then rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_suffix(".tmp")
-    torch.save(state, temporary)
+    torch.save({"card": card.to_state(), **state}, temporary)
     os.replace(temporary, path)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """A checkpoint's contents (``path`` may be a run directory: its last checkpoint)."""
     path = Path(path)
     if path.is_dir():  # a run directory
         path = path / "checkpoints" / "last.pt"
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
-    return torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises several types for a truncated or foreign file
+        raise CheckpointError(f"{path}: not a loadable navsuite checkpoint ({type(error).__name__}: {error})") from None
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path}: not a navsuite checkpoint (holds a {type(state).__name__})")
+    return state
 
 
-def policy_from_checkpoint(path: str | Path) -> tuple[PolicyNet, dict[str, Any]]:
-    """The network stored in a checkpoint (or a run directory's last one) and its metadata."""
-    checkpoint = load_checkpoint(path)
-    net = PolicyNet(checkpoint["net"], tuple(checkpoint["obs_shape"]), checkpoint["n_actions"])
-    net.load_state_dict(checkpoint["model"])
+def load_card(path: str | Path) -> PolicyCard:
+    """The :class:`PolicyCard` of the checkpoint at ``path`` (or a run directory's last one)."""
+    return PolicyCard.from_state(load_checkpoint(path), path)
+
+
+def policy_from_checkpoint(path: str | Path) -> tuple[PolicyNet, PolicyCard]:
+    """The network stored in a checkpoint (or a run directory's last one) and its card."""
+    state = load_checkpoint(path)
+    card = PolicyCard.from_state(state, path)
+    net = PolicyNet(card.net, card.obs_shape, card.n_actions)
+    net.load_state_dict(state["model"])
     net.eval()
-    return net, checkpoint
+    return net, card
