@@ -54,9 +54,9 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_grid.py --out experiments/results/bench_grid.json
 	$(BIN)/python benchmarks/bench_learn.py --out experiments/results/bench_learn.json
 	$(BIN)/python benchmarks/bench_remote.py --out experiments/results/bench_remote.json
-	@$(BIN)/python -c "import stable_baselines3" 2>/dev/null || $(BIN)/pip install -q -e '.[bench]'
-	$(BIN)/python benchmarks/bench_dqn.py --out experiments/results/bench_dqn.json
 	$(BIN)/python benchmarks/bench_a3c.py --out experiments/results/bench_a3c.json
+	@$(BIN)/python -c "import stable_baselines3" 2>/dev/null || $(BIN)/pip install -q -e '.[bench]'
+	$(BIN)/python benchmarks/bench_experience.py --out experiments/results/bench_experience.json
 
 teacher: $(STAMP)
 	$(BIN)/python -m navsuite teacher --task $(TASK) --episodes $(EPISODES)

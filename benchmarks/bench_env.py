@@ -9,6 +9,8 @@ one; reset <= 20 ms. For scale, Farama Miniworld does about 850 steps/s at 120x9
 
 Two kinds of two-process runs are measured: Gymnasium's AsyncVectorEnv (lockstep: every step
 waits for the slower worker) and two independent processes (how demos and teacher evaluation run).
+The same comparison with ``privileged=False`` (no teacher computed) is figure 1 of
+``bench_experience.py``.
 """
 from __future__ import annotations
 
@@ -23,29 +25,10 @@ import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is import
 import gymnasium
 import mujoco
 import numpy as np
+from benchlib import bare_renderer, timed_render
 from navsuite.envs.registration import MUJOCO_TASKS, make_env
 from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE
-
-
-def bare_renderer(env: gymnasium.Env, frame_sized_buffer: bool) -> mujoco.Renderer:
-    """A plain ``mujoco.Renderer`` at 120x90 on the env's model: with the model's default
-    640x480 offscreen buffer, or with one of the frame's size (what the env uses)."""
-    model = env.unwrapped.model
-    visual = model.vis.global_
-    saved = (visual.offwidth, visual.offheight)
-    if frame_sized_buffer:
-        visual.offwidth, visual.offheight = 120, 90
-    renderer = mujoco.Renderer(model, 90, 120)
-    visual.offwidth, visual.offheight = saved
-    return renderer
-
-
-def timed_render(renderer: mujoco.Renderer, env: gymnasium.Env) -> float:
-    start = time.perf_counter()
-    renderer.update_scene(env.unwrapped.data, env.unwrapped.robot.camera_id)
-    renderer.render()
-    return time.perf_counter() - start
 
 
 def teacher_loop(task: str, steps: int, seed: int, with_raw: bool) -> dict[str, float]:

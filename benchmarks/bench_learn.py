@@ -1,14 +1,12 @@
 """Learning-side speed: imitation training samples/s beside a bare torch loop on the same network
 and batch (target >= 95 %: the data pipeline must not be the bottleneck), and evaluation steps/s
-of a network policy beside the env with the teacher acting (target >= 70 %), for the paper's
-network and the fast one.
+of a network policy beside the teacher's, for the paper's network and the fast one.
 
-Evaluation is timed twice. ``eval_steps_per_s``: ``evaluate`` end to end (2 worker processes,
-their start-up included, which weighs on short episodes such as the teacher's). ``worker_steps_per_s``:
-one worker's steady state, ``evaluate``'s own chunk loop in this process after a warm-up chunk,
-which is what a 1000-round evaluation runs at per core; the 70 % target is read there. The
-forward pass alone (one thread, the worker's batch) is timed too: with the env's step per worker
-it says where a worker's time goes.
+``eval_steps_per_s`` is ``evaluate`` end to end (2 worker processes, their start-up included,
+which weighs on short episodes such as the teacher's). One worker's steady state, what a
+1000-round evaluation runs at per core, is figure 6 of ``bench_experience.py`` (target >= 90 % of
+the teacher's). The forward pass alone (one thread, the worker's batch) is timed here: with the
+env's step per worker it says where a worker's time goes.
 
     python benchmarks/bench_learn.py --out experiments/results/bench_learn.json
 """
@@ -25,12 +23,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from navsuite.envs.registration import task_spec
-from navsuite.eval.evaluate import evaluate, run_traces
-from navsuite.eval.policies import NetPolicy
+from navsuite.eval.evaluate import evaluate
 from navsuite.learn.imitation import Split, train_epoch
 from navsuite.learn.nets import NETS, PolicyNet
-from navsuite.learn.runs import save_checkpoint
+from navsuite.learn.policy import NetPolicy
+from navsuite.learn.runs import PolicyCard, save_checkpoint
 from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE
 
@@ -64,12 +61,13 @@ def trainer_sps(net: PolicyNet, batch: int, batches: int) -> float:
 
 def forward_ms_per_sample(checkpoint: Path, batch: int, seconds: float = 3.0) -> float:
     """One evaluation worker's forward pass (``NetPolicy``, one thread) per observation."""
-    policy = NetPolicy(checkpoint)
+    policy = NetPolicy.from_checkpoint(checkpoint)
     observations = np.random.default_rng(0).integers(0, 256, (batch, *OBS_SHAPE), dtype=np.uint8)
-    policy.act(observations, [{}] * batch)  # warm up
+    infos, slots = [{}] * batch, list(range(batch))
+    policy.act(observations, infos, slots)  # warm up
     calls, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        policy.act(observations, [{}] * batch)
+        policy.act(observations, infos, slots)
         calls += 1
     elapsed = time.perf_counter() - start
     torch.set_num_threads(2)  # NetPolicy set one; the training loops here use two
@@ -85,23 +83,6 @@ def eval_steps_per_s(task: str, policy: str, episodes: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def worker_steps_per_s(task: str, policy: str, episodes: int) -> float:
-    """One evaluation worker in steady state: ``run_traces`` in this process (so no start-up in
-    the clock), timed from the end of its first chunk of ``EVAL_ENVS_PER_WORKER`` episodes."""
-    max_steps = task_spec(task).max_episode_steps
-    traces = run_traces(task, policy, range(EVAL_SEED_BASE, EVAL_SEED_BASE + episodes), max_steps=max_steps,
-                        workers=1, envs_per_worker=EVAL_ENVS_PER_WORKER)
-    steps, start = 0, None
-    for i, trace in enumerate(traces, start=1):
-        if start is not None:
-            steps += trace.steps
-        if i == EVAL_ENVS_PER_WORKER:  # the warm-up chunk is done
-            start = time.perf_counter()
-    elapsed = time.perf_counter() - start
-    torch.set_num_threads(2)  # a network policy set one
-    return steps / elapsed
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="experiments/results/bench_learn.json")
@@ -114,7 +95,6 @@ def main() -> int:
 
     rows: dict[str, dict[str, float]] = {}
     teacher_sps = eval_steps_per_s(args.task, "teacher", args.episodes)
-    teacher_worker_sps = worker_steps_per_s(args.task, "teacher", args.episodes)
     for name in NETS:
         torch.manual_seed(0)
         net = PolicyNet(name, OBS_SHAPE, 3)
@@ -123,10 +103,9 @@ def main() -> int:
         ours = trainer_sps(net, args.batch, args.batches)
         with tempfile.TemporaryDirectory() as directory:
             checkpoint = Path(directory) / "untrained.pt"
-            save_checkpoint(checkpoint, net=name, obs_shape=list(OBS_SHAPE), n_actions=3, task=args.task,
-                            model=net.state_dict(), env_kwargs={})
+            card = PolicyCard(task=args.task, algo="bc", net=name, obs_shape=OBS_SHAPE, n_actions=3)
+            save_checkpoint(checkpoint, card, model=net.state_dict())
             policy_sps = eval_steps_per_s(args.task, str(checkpoint), args.episodes)
-            worker_sps = worker_steps_per_s(args.task, str(checkpoint), args.episodes)
             forward_ms = forward_ms_per_sample(checkpoint, EVAL_ENVS_PER_WORKER)
         rows[name] = {
             "bare_torch_samples_per_s": round(bare, 1),
@@ -134,14 +113,11 @@ def main() -> int:
             "trainer_vs_bare": round(ours / bare, 3),
             "eval_steps_per_s": round(policy_sps, 1),
             "eval_vs_teacher": round(policy_sps / teacher_sps, 3),
-            "worker_steps_per_s": round(worker_sps, 1),
-            "worker_vs_teacher": round(worker_sps / teacher_worker_sps, 3),
             "forward_ms_per_sample": round(forward_ms, 2),
         }
         print(f"{name:6s} train {ours:7.1f} samples/s vs bare torch {bare:7.1f} ({ours / bare:.0%}) | "
               f"eval {policy_sps:7.1f} steps/s vs teacher {teacher_sps:7.1f} ({policy_sps / teacher_sps:.0%}) | "
-              f"one worker {worker_sps:6.1f} vs teacher {teacher_worker_sps:6.1f} ({worker_sps / teacher_worker_sps:.0%}); "
-              f"forward {forward_ms:.2f} ms/sample, teacher worker {1000 / teacher_worker_sps:.2f} ms/step", flush=True)
+              f"forward {forward_ms:.2f} ms/sample", flush=True)
     record = {
         "seed": EVAL_SEED_BASE,
         "batch": args.batch,
@@ -149,8 +125,8 @@ def main() -> int:
         "torch_threads": 2,
         "eval_workers": EVAL_WORKERS,
         "eval_envs_per_worker": EVAL_ENVS_PER_WORKER,
-        "targets": {"trainer_vs_bare": 0.95, "worker_vs_teacher": 0.7},
-        "teacher": {"eval_steps_per_s": round(teacher_sps, 1), "worker_steps_per_s": round(teacher_worker_sps, 1)},
+        "targets": {"trainer_vs_bare": 0.95},
+        "teacher": {"eval_steps_per_s": round(teacher_sps, 1)},
         "nets": rows,
     }
     print(f"wrote {write_results(args.out, record, indent=2)}")

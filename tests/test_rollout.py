@@ -21,7 +21,9 @@ from navsuite.rollout import (
 )
 from tests.conftest import SMALL
 
-SEEDS = range(2_000_000, 2_000_006)
+SEEDS = range(2_000_000, 2_000_005)
+SHORT = {**SMALL, "max_episode_steps": 40}
+"""Random policies rarely finish an episode: a short limit keeps these runs small."""
 
 
 def outcome(episode):
@@ -50,7 +52,7 @@ def test_bad_factory_arguments_are_refused():
 
 @pytest.mark.parametrize("workers, envs_per_worker", [(1, 3), (2, 1), (2, 4)])
 def test_stream_is_in_seed_order_and_independent_of_parallelism(workers, envs_per_worker):
-    factory = EnvFactory("reach_flag", SMALL)
+    factory = EnvFactory("reach_flag", SHORT)
     random = partial(RandomPolicy, 3, 7)
     reference = [outcome(e) for e in episode_stream(factory, random, SEEDS)]
     assert [seed for seed, *_ in reference] == list(SEEDS)

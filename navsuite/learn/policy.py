@@ -44,8 +44,11 @@ class NetPolicy(PolicyBase):
         logits = self.net(torch.from_numpy(np.ascontiguousarray(observations)))
         return torch.softmax(logits, dim=1).numpy()
 
+    @torch.no_grad()
     def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
-        return self.probabilities(observations).argmax(axis=1)
+        """The argmax of the raw outputs: the same action as the most probable one, without the
+        ties float rounding can make between nearly equal Q-values after a softmax."""
+        return self.net(torch.from_numpy(np.ascontiguousarray(observations))).argmax(dim=1).numpy()
 
     @staticmethod
     def entropy(probabilities: np.ndarray) -> np.ndarray:
