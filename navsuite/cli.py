@@ -179,7 +179,7 @@ def _train_rl(args: argparse.Namespace) -> int:
         config = config_class(**common, threads=args.threads or 1)
     else:
         demo_dir = (args.data or f"data/{args.task}") if chosen.uses_dataset else None  # a directory with train/
-        config = config_class(**common, workers=args.workers, demo_dir=demo_dir)
+        config = config_class(**common, workers=args.workers, processes=args.processes, demo_dir=demo_dir)
     run_dir = train(config, resume=args.resume)
     state = load_checkpoint(run_dir)
     print(f"{run_dir}: {state.get('env_steps', args.steps)} env steps")
@@ -318,7 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--query", choices=("entropy", "random", "dagger"), default="entropy")
     train.add_argument("--beta", type=float, help="entropy threshold in bits (default: from held-out demos)")
     train.add_argument("--steps", type=_positive_int, default=100_000, help="dqn/a3c: env steps of interaction")
-    train.add_argument("--workers", type=_positive_int, default=8, help="a3c: worker processes (the paper's 8)")
+    train.add_argument("--workers", type=_positive_int, default=8, help="a3c: actor-learners, one env each (the paper's 8)")
+    train.add_argument("--processes", type=_positive_int,
+                       help="a3c: processes the workers are spread over (default: one per worker on the grid, one per core on MuJoCo)")
     train.set_defaults(func=cmd_train)
 
     evaluation = commands.add_parser("eval", parents=[on_task], help="evaluate a policy in the simulator")

@@ -23,13 +23,13 @@ import itertools
 import multiprocessing as mp
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import gymnasium
 import numpy as np
 
-from navsuite.envs.registration import TaskSpec, make_env, task_spec
+from navsuite.envs.registration import make_env, task_spec
 from navsuite.envs.wrappers import stack_frames
 
 # -- which env ----------------------------------------------------------------------------------
@@ -57,14 +57,6 @@ class EnvFactory:
             from navsuite.remote.client import parse_address
 
             parse_address(self.remote)
-
-    @property
-    def spec(self) -> TaskSpec:
-        return task_spec(self.task)
-
-    def with_options(self, **env_kwargs: Any) -> EnvFactory:
-        """This factory with ``env_kwargs`` merged over its own."""
-        return replace(self, env_kwargs={**self.env_kwargs, **env_kwargs})
 
     def make(self, **overrides: Any) -> gymnasium.Env:
         """A new env with ``overrides`` merged over ``env_kwargs`` (``render_mode``,
@@ -165,8 +157,6 @@ class Episode:
     frames: int = 0
     end: str = "truncated"
     """``success``, ``failure`` (terminated without success) or ``truncated`` (time limit)."""
-    score: float = 0.0
-    """Sum of rewards (MASH's score)."""
     rewards: list[tuple[int, float]] = field(default_factory=list)
     """(step, reward) for every non-zero reward."""
     eaten: list[int] = field(default_factory=list)
@@ -184,6 +174,11 @@ class Episode:
     @property
     def success(self) -> bool:
         return self.end == "success"
+
+    @property
+    def score(self) -> float:
+        """Sum of rewards (MASH's score)."""
+        return float(sum(reward for _, reward in self.rewards))
 
     @property
     def disks_eaten(self) -> int:
@@ -243,7 +238,6 @@ def run_batch(envs: Sequence[gymnasium.Env], policy: Policy, seeds: Sequence[int
             episode.frames += int(info.get("frames", 1))
             if reward:
                 episode.rewards.append((episode.steps, float(reward)))
-                episode.score += float(reward)
             if info.get("disks_eaten", 0) > len(episode.eaten):
                 episode.eaten.extend([episode.steps] * (info["disks_eaten"] - len(episode.eaten)))
             if recorders[slot]:

@@ -31,10 +31,10 @@ def outcome(episode):
 
 
 def test_factory_is_frozen_picklable_and_builds_the_task():
-    factory = EnvFactory("navsuite/ReachFlag-v0", SMALL)
+    factory = EnvFactory("navsuite/ReachFlag-v0", {**SMALL, "action_repeat": 2})
     assert factory.task == "reach_flag"
     assert pickle.loads(pickle.dumps(factory)) == factory
-    env = factory.with_options(action_repeat=2).make(privileged=False)
+    env = factory.make(privileged=False)
     assert env.observation_space.shape == (30, 40, 1) and env.unwrapped.action_repeat == 2
     assert not env.unwrapped.privileged
     with pytest.raises(AttributeError):

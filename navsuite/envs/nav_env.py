@@ -130,7 +130,7 @@ class NavEnv(gym.Env):
             mujoco.mj_step(self.model, self.data, nstep=self.robot.substeps)
             terms, outcome = self.task.evaluate(self.data)
             for name, value in terms.items():
-                totals[name] = totals.get(name, 0.0) + value
+                totals[name] += value
             if outcome.terminated:
                 break
         reward = float(sum(totals.values()))

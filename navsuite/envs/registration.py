@@ -18,6 +18,7 @@ from typing import Any, Literal
 
 import gymnasium
 
+from navsuite.envs.options import check_action_repeat
 from navsuite.envs.wrappers import stack_frames
 
 
@@ -125,15 +126,18 @@ def make_env(
     return stack_frames(gymnasium.make(spec.env_id, max_episode_steps=steps, **kwargs), frame_stack)
 
 
-def decision_limit(spec: TaskSpec, time_limit_scale: float = 1.0, max_episode_steps: int | None = None,
-                   action_repeat: Any = 1) -> int:
-    """The time limit in env steps (decisions): frames from the scale or the explicit limit,
-    divided by the action repeat, rounded up."""
+def frame_limit(spec: TaskSpec, time_limit_scale: float = 1.0, max_episode_steps: int | None = None) -> int:
+    """The time limit in frames: ``max_episode_steps`` when given, else the registered limit scaled."""
     if not (isinstance(time_limit_scale, (int, float)) and math.isfinite(time_limit_scale) and time_limit_scale > 0):
         raise ValueError(f"time_limit_scale must be > 0 and finite, got {time_limit_scale!r}")
     if max_episode_steps is not None and (isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int)
                                           or max_episode_steps < 1):
         raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
-    frames = max_episode_steps or max(1, round(spec.max_episode_steps * time_limit_scale))
-    repeat = action_repeat if isinstance(action_repeat, int) and not isinstance(action_repeat, bool) and action_repeat >= 1 else 1
-    return math.ceil(frames / repeat)  # a bad repeat is reported by the env itself
+    return max_episode_steps or max(1, round(spec.max_episode_steps * time_limit_scale))
+
+
+def decision_limit(spec: TaskSpec, time_limit_scale: float = 1.0, max_episode_steps: int | None = None,
+                   action_repeat: int = 1) -> int:
+    """The time limit in env steps (decisions): :func:`frame_limit` divided by the action repeat,
+    rounded up."""
+    return math.ceil(frame_limit(spec, time_limit_scale, max_episode_steps) / check_action_repeat(action_repeat))

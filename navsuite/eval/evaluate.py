@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from navsuite.envs.registration import DISKS_EATEN, decision_limit, task_spec
+from navsuite.envs.registration import DISKS_EATEN, decision_limit, frame_limit, task_spec
 from navsuite.eval.policies import policy_factory
 from navsuite.learn.runs import PolicyCard, load_card
-from navsuite.rollout import EnvFactory, Episode, action_count, episode_stream
+from navsuite.rollout import EnvFactory, Episode, episode_stream
 from navsuite.seeds import EVAL_SEED_BASE, SEED_RANGE, seed_range_of
 
 
@@ -53,11 +53,14 @@ def summary_at(traces: Sequence[Episode], limit: int, counts_disks: bool) -> dic
     return summary
 
 
-def check_policy_fits(card: PolicyCard, factory: EnvFactory, source: str) -> None:
-    """Refuse, before any worker starts, a checkpoint whose card does not fit the factory's env."""
+def probe(factory: EnvFactory, card: PolicyCard | None, source: str) -> int:
+    """The number of actions of the factory's env, built once before any worker starts; a
+    checkpoint whose card does not fit that env is refused here (:meth:`PolicyCard.check_env`)."""
     env = factory.make()
     try:
-        card.check_env(factory.task, env, source)
+        if card is not None:
+            card.check_env(factory.task, env, source)
+        return int(env.action_space.n)
     finally:
         env.close()
 
@@ -85,8 +88,8 @@ def evaluate(
         env_kwargs = dict(card.env_kwargs)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if not time_limit_scales or min(time_limit_scales) <= 0:
-        raise ValueError(f"time-limit scales must be positive, got {list(time_limit_scales)}")
+    if not time_limit_scales:
+        raise ValueError("time_limit_scales must name at least one scale")
     if policy not in ("teacher", "random") and (
         seed_range_of(seed) != "eval" or seed_range_of(seed + episodes - 1) != "eval"
     ):
@@ -97,11 +100,9 @@ def evaluate(
     env_kwargs = dict(env_kwargs or {})
     repeat = env_kwargs.get("action_repeat", 1)
     limits = {scale: decision_limit(spec, scale, action_repeat=repeat) for scale in time_limit_scales}
-    frames = max(1, round(spec.max_episode_steps * max(time_limit_scales)))
-    factory = EnvFactory(spec.slug, {**env_kwargs, "max_episode_steps": frames}, remote=remote)
-    n_actions = action_count(factory) if policy == "random" else 0
-    if card is not None:
-        check_policy_fits(card, factory, policy)
+    factory = EnvFactory(spec.slug, {**env_kwargs, "max_episode_steps": frame_limit(spec, max(time_limit_scales))},
+                         remote=remote)
+    n_actions = 0 if policy == "teacher" else probe(factory, card, policy)
     traces = episode_stream(factory, policy_factory(policy, n_actions), range(seed, seed + episodes),
                             workers=workers, envs_per_worker=envs_per_worker)
     if progress:

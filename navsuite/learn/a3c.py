@@ -27,7 +27,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium
 import numpy as np
 import torch
 import torch.multiprocessing as mp
@@ -39,11 +38,11 @@ from navsuite.data import load_split
 from navsuite.envs.registration import task_spec
 from navsuite.learn.algorithms import algorithm, slugs
 from navsuite.learn.nets import NETS, PolicyNet
-from navsuite.learn.policy import NetPolicy
+from navsuite.learn.policy import test_phase
 from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, load_checkpoint, new_run_dir, read_config,
                                  save_checkpoint, write_config)
-from navsuite.rollout import EnvFactory, run_episode
-from navsuite.seeds import SEED_RANGE, TEST_SEED_BASE
+from navsuite.rollout import EnvFactory
+from navsuite.seeds import SEED_RANGE
 
 log = logging.getLogger(__name__)
 
@@ -78,10 +77,10 @@ class A3CConfig:
     """Processes the workers are spread over. Each process steps its workers' envs together,
     chooses their actions in one batched forward pass and applies one update for all of their
     segments; processes update the shared weights asynchronously (Hogwild). With one worker per
-    process this is Mnih et al.'s layout. Default: one per worker on the grid (its env costs
-    nothing, and k workers per process make k times fewer updates: grid5 with 8 workers in 2
-    processes had not learned after 10 000 steps, in 8 processes it had by 5 000); one per core on
-    MuJoCo, where rendering and the network dominate and batching them pays (docs/a3c.md)."""
+    process this is Mnih et al.'s layout. Default: one per worker on the grid (Mnih et al.'s layout;
+    its env costs nothing, so batching has little to save there); one per core on MuJoCo, where
+    rendering and the network dominate and batching them pays. k workers per process make k times
+    fewer, larger updates (docs/a3c.md)."""
     net: str = "fast"
     """``fast`` (strided convolutions; fits 2 cores) or ``paper`` (Table 2)."""
     lr: float = 1e-4
@@ -336,12 +335,9 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
             segment.add(batch, actions)
             for i, (env, action) in enumerate(zip(envs, actions.tolist())):
                 observation, reward, terminated, truncated, info = env.step(action)
-                segment.used += info["frames"]
+                segment.record(reward, terminated, observation if truncated and not terminated else None, info["frames"])
                 episode_return[i] += reward
                 episode_frames[i] += info["frames"]
-                segment.rewards[-1].append(float(reward))
-                segment.terminated[-1].append(terminated)
-                segment.truncated[-1].append(observation if truncated and not terminated else None)
                 if terminated or truncated:
                     ended[i] = True
                     messages.put(("episode", float(episode_return[i]), bool(info["is_success"]), int(episode_frames[i])))
@@ -403,23 +399,32 @@ class Segment:
         """Env frames simulated."""
 
     def add(self, observations: np.ndarray, actions: torch.Tensor) -> None:
+        """A new decision of all envs; :meth:`record` then adds each env's outcome in env order."""
         self.observations.append(observations)
         self.actions.append(actions)
         self.rewards.append([])
         self.terminated.append([])
         self.truncated.append([])
 
+    def record(self, reward: float, terminated: bool, final: np.ndarray | None, frames: int) -> None:
+        """One env's outcome of the current decision; ``final`` is the last observation of an
+        episode the time limit cut, None otherwise."""
+        self.rewards[-1].append(float(reward))
+        self.terminated[-1].append(terminated)
+        self.truncated[-1].append(final)
+        self.used += frames
+
     @torch.no_grad()
     def returns(self, local: ActorCritic, observations: list[np.ndarray], gamma: float) -> torch.Tensor:
         """:func:`n_step_returns` of the segment, flattened decision-major like :meth:`stacked`,
         bootstrapped from ``local``'s values of the envs' current and truncated observations."""
-        truncation_values = np.full((len(self.rewards), len(observations)), np.nan)
         cut = [(t, i) for t, row in enumerate(self.truncated) for i, obs in enumerate(row) if obs is not None]
-        if cut:
-            finals = np.stack([self.truncated[t][i] for t, i in cut])
-            for (t, i), value in zip(cut, local(torch.from_numpy(finals))[1].tolist()):
-                truncation_values[t, i] = value
-        next_values = local(torch.from_numpy(np.stack(observations)))[1].numpy()
+        # one value pass over the envs' current observations and the cut episodes' final ones
+        values = local(torch.from_numpy(np.stack([*observations, *(self.truncated[t][i] for t, i in cut)])))[1].numpy()
+        next_values = values[: len(observations)]
+        truncation_values = np.full((len(self.rewards), len(observations)), np.nan)
+        for (t, i), value in zip(cut, values[len(observations):]):
+            truncation_values[t, i] = value
         returns = n_step_returns(np.array(self.rewards), np.array(self.terminated), truncation_values, next_values, gamma)
         return torch.from_numpy(returns.astype(np.float32)).flatten()
 
@@ -429,15 +434,6 @@ class Segment:
 
 
 # -- test phase ---------------------------------------------------------------------------------
-
-
-def test_phase(policy: PolicyNet, env: gymnasium.Env, epoch: int, episodes: int) -> list[tuple[float, bool]]:
-    """The paper's test after each epoch: greedy episodes (argmax of the policy) on held-out seeds
-    ``TEST_SEED_BASE + epoch * episodes + i``, never a training seed. Returns (return, success)."""
-    policy.eval()
-    greedy = NetPolicy(policy, threads=None)
-    results = [run_episode(env, greedy, TEST_SEED_BASE + epoch * episodes + i) for i in range(episodes)]
-    return [(result.score, result.success) for result in results]
 
 
 # -- the main process ---------------------------------------------------------------------------
@@ -574,9 +570,9 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
         started = time.perf_counter()
         epoch = shared.limit.value // config.epoch_steps
         results = test_phase(model.policy, test_env, epoch, config.test_episodes)
-        successes = sum(success for _, success in results)
+        successes = sum(result.success for result in results)
         state.update(env_steps=steps, updates=shared.updates.value, epoch=epoch, test_score=state["test_score"] + successes)
-        test = {"test_return": float(np.mean([r for r, _ in results])), "test_success": successes / len(results),
+        test = {"test_return": float(np.mean([r.score for r in results])), "test_success": successes / len(results),
                 "test_score": state["test_score"]}
         metrics.log(steps, epoch=epoch, **test)
         bar.set_postfix(epoch=epoch, test_success=f"{test['test_success']:.2f}", score=state["test_score"])

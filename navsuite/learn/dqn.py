@@ -42,12 +42,12 @@ from tqdm import tqdm
 from navsuite.envs.registration import task_spec
 from navsuite.learn.algorithms import algorithm, slugs
 from navsuite.learn.nets import NETS, PolicyNet
-from navsuite.learn.policy import NetPolicy
+from navsuite.learn.policy import test_phase
 from navsuite.learn.replay import Batch, ReplayBuffer, concatenate
 from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, load_checkpoint, new_run_dir, read_config,
                                  save_checkpoint, write_config)
-from navsuite.rollout import EnvFactory, TeacherPolicy, episode_stream, run_episode
-from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
+from navsuite.rollout import EnvFactory, TeacherPolicy, episode_stream
+from navsuite.seeds import TRAIN_SEED_BASE
 
 log = logging.getLogger(__name__)
 
@@ -263,15 +263,6 @@ def _make_vector_env(config: DQNConfig) -> gym.vector.VectorEnv:
     return gym.vector.SyncVectorEnv(factories)
 
 
-def test_phase(net: PolicyNet, env: gym.Env, seeds: list[int]) -> tuple[float, float]:
-    """Mean return and success rate of greedy episodes (argmax Q) on the given seeds; ``env`` stacks
-    frames as the replay memory does (the first frame repeated before the episode starts)."""
-    net.eval()
-    episodes = [run_episode(env, NetPolicy(net, threads=None), seed) for seed in seeds]
-    net.train()
-    return float(np.mean([e.score for e in episodes])), float(np.mean([e.success for e in episodes]))
-
-
 class _Learner:
     """The Q-network, its target, the optimizer and one gradient update."""
 
@@ -469,9 +460,10 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
                 bar.set_postfix(eps=f"{epsilon:.2f}", sps=f"{sps:.0f}", score=counters["test_score"])
             if new_step // config.epoch_steps > step // config.epoch_steps or new_step >= config.steps:
                 counters["epoch"] += 1
-                first = TEST_SEED_BASE + counters["epoch"] * config.test_episodes
-                mean_return, success = test_phase(learner.online, test_env, list(range(first, first + config.test_episodes)))
-                counters["test_score"] += round(success * config.test_episodes)
+                results = test_phase(learner.online, test_env, counters["epoch"], config.test_episodes)
+                mean_return = float(np.mean([e.score for e in results]))
+                success = float(np.mean([e.success for e in results]))
+                counters["test_score"] += sum(e.success for e in results)
                 metrics.log(new_step, epoch=counters["epoch"], test_return=mean_return, test_success=success,
                             test_score=counters["test_score"])
                 save_checkpoint(run_dir / "checkpoints" / "last.pt", **_checkpoint(config, learner, counters, action_names))

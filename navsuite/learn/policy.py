@@ -7,12 +7,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import gymnasium
 import numpy as np
 import torch
 
 from navsuite.learn.nets import PolicyNet, entropy_bits
 from navsuite.learn.runs import PolicyCard, policy_from_checkpoint
-from navsuite.rollout import PolicyBase
+from navsuite.rollout import Episode, PolicyBase, run_episode
+from navsuite.seeds import TEST_SEED_BASE
 
 
 class NetPolicy(PolicyBase):
@@ -54,3 +56,14 @@ class NetPolicy(PolicyBase):
     def entropy(probabilities: np.ndarray) -> np.ndarray:
         """Entropy in bits of each row of action probabilities."""
         return entropy_bits(torch.from_numpy(probabilities)).numpy()
+
+
+def test_phase(net: PolicyNet, env: gymnasium.Env, epoch: int, episodes: int) -> list[Episode]:
+    """The paper's test after each epoch, for DQN and A3C alike: ``episodes`` greedy episodes of
+    ``net`` on held-out seeds ``TEST_SEED_BASE + epoch * episodes + i``, never a training seed. The
+    net is left in training mode."""
+    net.eval()
+    greedy = NetPolicy(net, threads=None)
+    results = [run_episode(env, greedy, TEST_SEED_BASE + epoch * episodes + i) for i in range(episodes)]
+    net.train()
+    return results

@@ -24,6 +24,7 @@ import gymnasium
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
+from navsuite.envs.registration import task_spec
 from navsuite.learn.nets import PolicyNet
 
 
@@ -116,8 +117,6 @@ class PolicyCard:
 
     def check_env(self, task: str, env: gymnasium.Env, source: str | Path = "checkpoint") -> None:
         """Raise :class:`PolicyMismatch` naming every difference between this policy and ``env``."""
-        from navsuite.envs.registration import task_spec
-
         problems = []
         if task_spec(task).slug != self.task:
             problems.append(f"task: the policy's is {self.task}, the env's {task_spec(task).slug}")
