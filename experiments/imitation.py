@@ -14,17 +14,22 @@ runs everything again).
 """
 from __future__ import annotations
 
-import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
-
 import argparse
 from datetime import datetime, timezone
 from pathlib import Path
 
-from navsuite.data import collect_demos, dataset_dir, load_split
+import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
+from navsuite.data import collect_demos, dataset_dir, load_dataset
 from navsuite.envs.registration import MUJOCO_TASKS
 from navsuite.envs.wrappers import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
-from navsuite.experiment import counts_disks, imitation_table, last_checkpoint, outcome, pyplot
+from navsuite.experiment import (
+    counts_disks,
+    imitation_table,
+    last_checkpoint,
+    outcome,
+    pyplot,
+)
 from navsuite.learn.imitation import BCConfig, Split, train_bc
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
@@ -61,7 +66,7 @@ def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -
     data = dataset_dir(args.data_root, task, args.frame_stack)
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
                   test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(args.frame_stack))
-    train, test = load_split(data / "train"), load_split(data / "test")
+    train, test = load_dataset(data, task, frame_stack_kwargs(args.frame_stack))
     config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, threads=args.threads, run_root=args.runs,
                       balance_classes=args.balance_classes, action_names=tuple(train.manifest["action_names"]),
                       env_kwargs=train.manifest["env_kwargs"])

@@ -8,9 +8,11 @@ learning, evaluation, video) and ``serve`` (environments over TCP).
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import sys
 from pathlib import Path
 from typing import Any, Sequence
-
 
 from navsuite.envs.registration import task_spec
 from navsuite.learn.algorithms import ALGORITHMS, algorithm
@@ -28,17 +30,59 @@ def _task(value: str) -> str:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
+class UsageError(Exception):
+    """A request the command cannot carry out as given; ``main`` prints it as one ``error:`` line."""
+
+
+def _integer(value: str) -> int:
+    try:
+        return int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {value!r}") from None
+
+
 def _positive_int(value: str) -> int:
-    number = int(value)
+    number = _integer(value)
     if number < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {number}")
     return number
 
 
+def _seed(value: str) -> int:
+    number = _integer(value)
+    if number < 0:
+        raise argparse.ArgumentTypeError(f"seeds are integers >= 0, got {number}")
+    return number
+
+
+def _port(value: str) -> int:
+    number = _integer(value)
+    if not 0 <= number <= 65535:
+        raise argparse.ArgumentTypeError(f"a TCP port is in [0, 65535], got {number}")
+    return number
+
+
+def _finite_float(value: str) -> float:
+    try:
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {value!r}")
+    return number
+
+
 def _positive_float(value: str) -> float:
-    number = float(value)
+    number = _finite_float(value)
     if not number > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {number}")
+    return number
+
+
+def _fraction(value: str) -> float:
+    number = _finite_float(value)
+    if not 0 <= number <= 1:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {number}")
     return number
 
 
@@ -48,7 +92,7 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     kwargs: dict[str, Any] = {}
     if getattr(args, "teacher", None) is not None:
         if args.task != "reach_correct_object":
-            raise SystemExit("error: --teacher applies to reach_correct_object only")
+            raise UsageError("--teacher applies to reach_correct_object only")
         kwargs["teacher"] = args.teacher
     return {**kwargs, **frame_stack_kwargs(getattr(args, "frame_stack", 1))}
 
@@ -101,7 +145,7 @@ def _checkpoint_env_kwargs(checkpoint: str, task: str) -> dict[str, Any]:
 
     card = load_card(checkpoint)
     if card.task != task:
-        raise SystemExit(f"error: {checkpoint} was trained on {card.task}, not {task}")
+        raise UsageError(f"{checkpoint} was trained on {card.task}, not {task}")
     return dict(card.env_kwargs)
 
 
@@ -119,7 +163,7 @@ def cmd_demos(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from navsuite.data import load_split
+    from navsuite.data import load_dataset
     from navsuite.learn.imitation import Split, train_bc
     from navsuite.learn.runs import load_card, load_checkpoint
 
@@ -130,7 +174,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         from navsuite.learn.active import ActiveConfig, train_active
 
         if not (args.init or args.resume):
-            raise SystemExit("error: --algo active needs --init CHECKPOINT (a direct-imitation policy) or --resume")
+            raise UsageError("--algo active needs --init CHECKPOINT (a direct-imitation policy) or --resume")
         init = args.init or read_run_config(args.resume)["init_checkpoint"]
         config = ActiveConfig(
             task=args.task, init_checkpoint=init, data_dir=str(data), budget=args.budget, rounds=args.rounds,
@@ -142,7 +186,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"{run_dir}: test error {load_checkpoint(run_dir)['metrics']['test_error']:.2%}")
         print(f"checkpoint: {run_dir / 'checkpoints' / 'last.pt'}")
         return 0
-    train, test = load_split(data / "train"), load_split(data / "test")
+    train, test = load_dataset(data, args.task)
     config = BCConfig(
         task=args.task, net=args.net or "paper", balance_classes=args.balance_classes, epochs=args.epochs or BCConfig.epochs, batch_size=args.batch_size, lr=args.lr,
         seed=args.seed, threads=args.threads or 2, run_root=args.runs, env_kwargs=train.manifest.get("env_kwargs", {}),
@@ -164,7 +208,7 @@ def _train_rl(args: argparse.Namespace) -> int:
 
     chosen = algorithm(args.algo)
     if chosen.starts_from_policy and not (args.init or args.resume):
-        raise SystemExit(f"error: --algo {args.algo} needs --init CHECKPOINT (an imitation policy)")
+        raise UsageError(f"--algo {args.algo} needs --init CHECKPOINT (an imitation policy)")
     init = args.init
     if init is None and args.resume:  # a resumed run keeps the checkpoint it started from
         init = read_run_config(args.resume).get("init_checkpoint")
@@ -233,11 +277,17 @@ def cmd_pipeline(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     import logging
 
+    from navsuite.remote.client import TOKEN_VARIABLE
     from navsuite.remote.server import RemoteServer, ServerConfig, run_server
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     config = ServerConfig(host=args.host, port=args.port, tasks=tuple(args.task or ()), max_clients=args.max_clients,
-                          idle_timeout=args.idle_timeout)
+                          max_clients_per_address=args.max_clients_per_address, idle_timeout=args.idle_timeout,
+                          handshake_timeout=args.handshake_timeout, token=args.token or os.environ.get(TOKEN_VARIABLE) or None)
+    if config.exposed and config.token is None:
+        print(f"WARNING: serving {config.host or 'every interface'} without a token: anyone who can reach this port "
+              f"can run simulations here. Set --token or {TOKEN_VARIABLE} (clients read {TOKEN_VARIABLE}).",
+              file=sys.stderr, flush=True)
 
     def ready(server: RemoteServer) -> None:
         host, port = server.address
@@ -253,8 +303,8 @@ def _scales(value: str) -> list[float]:
         scales = [float(part) for part in value.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {value!r}") from None
-    if not scales or min(scales) <= 0:
-        raise argparse.ArgumentTypeError(f"time-limit scales must be positive, got {value!r}")
+    if not scales or not all(math.isfinite(scale) and scale > 0 for scale in scales):
+        raise argparse.ArgumentTypeError(f"time-limit scales must be positive finite numbers, got {value!r}")
     return scales
 
 
@@ -269,7 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     teacher = commands.add_parser("teacher", parents=[on_task], help="evaluate a task's privileged teacher")
     teacher.add_argument("--episodes", type=_positive_int, default=200)
     teacher.add_argument(
-        "--seed", type=int, default=EVAL_SEED_BASE, help="episode i uses reset(seed=SEED+i); default: the eval range"
+        "--seed", type=_seed, default=EVAL_SEED_BASE, help="episode i uses reset(seed=SEED+i); default: the eval range"
     )
     teacher.add_argument("--workers", type=_positive_int, default=2)
     teacher.add_argument("--time-limit-scale", type=_positive_float, default=1.0)
@@ -279,15 +329,15 @@ def build_parser() -> argparse.ArgumentParser:
     video = commands.add_parser("video", parents=[on_task], help="record one episode to mp4")
     video.add_argument("--policy", choices=("teacher", "random"), default="teacher")
     video.add_argument("--checkpoint", help="a trained policy (.pt or run directory); overrides --policy")
-    video.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
+    video.add_argument("--seed", type=_seed, default=EVAL_SEED_BASE)
     video.add_argument("--out", required=True)
     video.set_defaults(func=cmd_video)
 
     demos = commands.add_parser("demos", parents=[on_task], help="collect teacher demonstrations (train and held-out test sets)")
     demos.add_argument("--samples", type=_positive_int, default=20000)
     demos.add_argument("--test-samples", type=_positive_int, default=20000)
-    demos.add_argument("--seed", type=int, default=TRAIN_SEED_BASE, help="first training episode seed")
-    demos.add_argument("--test-seed", type=int, default=TEST_SEED_BASE, help="first test episode seed")
+    demos.add_argument("--seed", type=_seed, default=TRAIN_SEED_BASE, help="first training episode seed")
+    demos.add_argument("--test-seed", type=_seed, default=TEST_SEED_BASE, help="first test episode seed")
     demos.add_argument("--workers", type=_positive_int, default=2)
     demos.add_argument("--out", help="dataset directory (default data/TASK)")
     demos.add_argument("--frame-stack", type=_positive_int, default=1,
@@ -307,7 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--balance-classes", action="store_true",
                        help="bc: weight the loss by inverse action frequency (follow_line is 90 %% GO_FORWARD)")
     train.add_argument("--lr", type=_positive_float, default=BCConfig.lr)
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--seed", type=_seed, default=0)
     train.add_argument("--threads", type=_positive_int,
                        help="torch threads (default 2 for bc and active fine-tuning, 1 for dqn)")
     train.add_argument("--runs", default="runs", help="root of run directories")
@@ -316,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--budget", type=_positive_float, default=0.10, help="active samples per round / training set")
     train.add_argument("--rounds", type=_positive_int, default=1)
     train.add_argument("--query", choices=("entropy", "random", "dagger"), default="entropy")
-    train.add_argument("--beta", type=float, help="entropy threshold in bits (default: from held-out demos)")
+    train.add_argument("--beta", type=_finite_float, help="entropy threshold in bits (default: from held-out demos)")
     train.add_argument("--steps", type=_positive_int, default=100_000, help="dqn/a3c: env steps of interaction")
     train.add_argument("--workers", type=_positive_int, default=8, help="a3c: actor-learners, one env each (the paper's 8)")
     train.add_argument("--processes", type=_positive_int,
@@ -328,7 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_argument("--policy", choices=("teacher", "random"), default="teacher",
                             help="reference policy when no --checkpoint is given")
     evaluation.add_argument("--episodes", type=_positive_int, default=1000)
-    evaluation.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
+    evaluation.add_argument("--seed", type=_seed, default=EVAL_SEED_BASE)
     evaluation.add_argument("--time-limit-scale", type=_scales, default=[1.0], help="e.g. 0.5,1,1.5,2")
     evaluation.add_argument("--workers", type=_positive_int, default=2)
     evaluation.add_argument("--envs-per-worker", type=_positive_int, default=4)
@@ -343,12 +393,12 @@ def build_parser() -> argparse.ArgumentParser:
     pipeline.add_argument("--net", choices=NETS, default=PipelineConfig.net)
     pipeline.add_argument("--epochs", type=_positive_int, default=PipelineConfig.epochs)
     pipeline.add_argument("--episodes", type=_positive_int, default=PipelineConfig.episodes)
-    pipeline.add_argument("--active-budget", type=float, default=PipelineConfig.active_budget,
+    pipeline.add_argument("--active-budget", type=_fraction, default=PipelineConfig.active_budget,
                           help="active samples / training set; 0 skips active learning")
     pipeline.add_argument("--active-query", choices=("entropy", "random", "dagger"), default=PipelineConfig.active_query)
     pipeline.add_argument("--active-rounds", type=_positive_int, default=PipelineConfig.active_rounds)
     pipeline.add_argument("--active-epochs", type=_positive_int, default=PipelineConfig.active_epochs)
-    pipeline.add_argument("--seed", type=int, default=0)
+    pipeline.add_argument("--seed", type=_seed, default=0)
     pipeline.add_argument("--frame-stack", type=_positive_int, default=PipelineConfig.frame_stack,
                           help="observations of the last K frames (data in DATA_ROOT/TASK-stackK)")
     pipeline.add_argument("--data-root", default="data")
@@ -360,10 +410,15 @@ def build_parser() -> argparse.ArgumentParser:
     serve = commands.add_parser("serve", help="serve environments over TCP (protocol: docs/remote.md)")
     serve.add_argument("--task", type=_task, action="append",
                        help="a task clients may ask for (repeatable; the first is the default); default: any, named by the client")
-    serve.add_argument("--host", default="127.0.0.1", help="address to bind; loopback unless told (no authentication)")
-    serve.add_argument("--port", type=int, default=DEFAULT_PORT, help="0 picks a free port (printed)")
-    serve.add_argument("--max-clients", type=_positive_int, default=8)
+    serve.add_argument("--host", default="127.0.0.1",
+                       help="address to bind; loopback unless told (serving others: set a --token)")
+    serve.add_argument("--port", type=_port, default=DEFAULT_PORT, help="0 picks a free port (printed)")
+    serve.add_argument("--max-clients", type=_positive_int, default=8, help="clients served at once")
+    serve.add_argument("--max-clients-per-address", type=_positive_int, help="clients served at once from one IP address")
     serve.add_argument("--idle-timeout", type=_positive_float, default=300.0, help="seconds before an idle client is dropped")
+    serve.add_argument("--handshake-timeout", type=_positive_float, default=5.0,
+                       help="seconds a new connection has to send its HELLO (until then it holds no client slot)")
+    serve.add_argument("--token", help="shared secret clients must send (default: $NAVSUITE_TOKEN; clients read it there)")
     serve.set_defaults(func=cmd_serve)
     return parser
 
@@ -378,6 +433,25 @@ def _address(value: str) -> str:
     return value
 
 
+EXIT_USAGE = 2
+"""What every expected failure exits with, as argparse does for a bad flag."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command. Expected failures — a missing file, a dataset or checkpoint that is broken
+    or does not fit, a bad value, an unreachable server — print one ``error:`` line and return 2;
+    ``NAVSUITE_DEBUG=1`` shows their traceback instead. Anything else is a bug and keeps its
+    traceback."""
+    from navsuite.remote.client import RemoteError
+
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except (UsageError, OSError, ValueError, RemoteError) as error:
+        if os.environ.get("NAVSUITE_DEBUG"):
+            raise
+        message = str(error) or type(error).__name__
+        if isinstance(error, OSError) and error.filename and str(error.filename) not in message:
+            message = f"{error.filename}: {message}"
+        print(f"navsuite {args.command}: error: {' '.join(message.splitlines())}", file=sys.stderr)
+        return EXIT_USAGE

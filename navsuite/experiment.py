@@ -66,7 +66,7 @@ def grid_imitation(task: str, data_dir: Path, seed: int, runs: str,
     ``data_dir`` (``train/`` and a one-episode ``test/``, reused when present) so that methods
     which read demonstrations (``a3c_demos``) see the same ones. The grid is static, so each
     episode is the shortest path from the start. Returns the run directory and the sample count."""
-    from navsuite.data import collect_split, load_split
+    from navsuite.data import collect_split, load_dataset
     from navsuite.learn.imitation import BCConfig, Split, train_bc
     from navsuite.rollout import EnvFactory, TeacherPolicy, run_episode
     from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
@@ -78,7 +78,7 @@ def grid_imitation(task: str, data_dir: Path, seed: int, runs: str,
     data_dir = Path(data_dir)
     collect_split(task, data_dir / "train", samples=samples, seed=TRAIN_SEED_BASE, workers=1, progress=False)
     collect_split(task, data_dir / "test", samples=path_length, seed=TEST_SEED_BASE, workers=1, progress=False)
-    train_split, test_split = load_split(data_dir / "train"), load_split(data_dir / "test")
+    train_split, test_split = load_dataset(data_dir, task)
     config = BCConfig(task=task, net="fast", epochs=60, batch_size=16, lr=5e-4, seed=seed, threads=1, run_root=runs,
                       action_names=tuple(train_split.manifest["action_names"]))
     run_dir = train_bc(config, Split.from_arrays(train_split.frames, train_split.actions),

@@ -11,7 +11,7 @@ import json
 import logging
 from dataclasses import asdict, dataclass
 
-from navsuite.data import collect_demos, dataset_dir, load_split
+from navsuite.data import collect_demos, dataset_dir, load_dataset
 from navsuite.envs.wrappers import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
 from navsuite.eval.video import record_video
@@ -60,7 +60,7 @@ def run_pipeline(config: PipelineConfig) -> dict:
         seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(config.frame_stack),
         remote=config.remote,
     )
-    train, test = load_split(data / "train"), load_split(data / "test")
+    train, test = load_dataset(data, config.task, frame_stack_kwargs(config.frame_stack))
     bc = BCConfig(
         task=config.task, net=config.net, epochs=config.epochs, seed=config.seed, run_root=config.run_root,
         env_kwargs=train.manifest.get("env_kwargs", {}), action_names=tuple(train.manifest["action_names"]),

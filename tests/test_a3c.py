@@ -171,7 +171,7 @@ def test_shared_adam_statistics_are_shared_with_a_spawned_process():
     before = model.weight.detach().clone()
     child = mp.get_context("spawn").Process(target=_step_in_child, args=(optimizer, model))
     child.start()
-    child.join(timeout=60)
+    child.join(timeout=600)  # spawning imports torch again: slow on a loaded machine, never a failure
     assert child.exitcode == 0
     state = optimizer.state[model.weight]
     assert float(state["step"]) == 1.0  # the child's step is this process's statistics

@@ -24,7 +24,7 @@ print(json.dumps({"gl": os.environ["MUJOCO_GL"], "lp": os.environ["LP_NUM_THREAD
 def probe(**env_vars: str) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "LP_NUM_THREADS")}
     env.update(env_vars)
-    out = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout.strip().splitlines()[-1])
 

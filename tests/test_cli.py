@@ -109,11 +109,9 @@ def test_train_dqn_command_then_eval_its_checkpoint(tmp_path, capsys):
     assert "success" in capsys.readouterr().out
 
 
-def test_init_variants_need_an_imitation_checkpoint():
-    import pytest
-
-    with pytest.raises(SystemExit, match="needs --init"):
-        main(["train", "--task", "grid5", "--algo", "dqn_init", "--steps", "10"])
+def test_init_variants_need_an_imitation_checkpoint(capsys):
+    assert main(["train", "--task", "grid5", "--algo", "dqn_init", "--steps", "10"]) == 2
+    assert "error: --algo dqn_init needs --init" in capsys.readouterr().err
 
 
 def test_train_a3c_demos_command_reads_the_dataset_directory(tmp_path, capsys):

@@ -50,6 +50,16 @@ def episode_path(directory: Path, index: int) -> Path:
     return directory / json.loads((directory / "manifest.json").read_text())["episodes"][index]["file"]
 
 
+def rewritten_in_place(directory: Path, index: int) -> Path:
+    """Episode ``index``'s file, its checksum dropped from the manifest (as in a split written
+    before checksums), so that a test rewriting the file reaches the checks behind the checksum."""
+    manifest_path = directory / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    del manifest["episodes"][index]["sha256"]
+    manifest_path.write_text(json.dumps(manifest))
+    return directory / manifest["episodes"][index]["file"]
+
+
 # -- round trip -------------------------------------------------------------------------------
 
 
@@ -182,7 +192,7 @@ def test_truncated_episode_file_is_named(split_copy: Path) -> None:
 
 
 def test_missing_key_is_named(split_copy: Path) -> None:
-    path = episode_path(split_copy, 0)
+    path = rewritten_in_place(split_copy, 0)
     with np.load(path) as archive:
         np.savez_compressed(path, frames=archive["frames"], actions=archive["actions"])
     with pytest.raises(DatasetError, match=f"{path}.*keys"):
@@ -190,7 +200,7 @@ def test_missing_key_is_named(split_copy: Path) -> None:
 
 
 def test_frames_actions_length_mismatch_is_named(split_copy: Path) -> None:
-    path = episode_path(split_copy, 0)
+    path = rewritten_in_place(split_copy, 0)
     with np.load(path) as archive:
         np.savez_compressed(path, frames=archive["frames"], actions=archive["actions"][:-1], seed=archive["seed"])
     with pytest.raises(DatasetError, match=f"{path}.*actions"):

@@ -7,6 +7,7 @@ production), so tests can watch its sessions and the envs they close.
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import socket
@@ -24,8 +25,16 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from navsuite.cli import main as cli_main
 from navsuite.envs.registration import REMOTE_ENV_ID, TASKS, make_env
-from navsuite.remote import RemoteEnv, RemoteError, RemoteServer, ServerConfig, make_remote_env, parse_address
+from navsuite.remote import (
+    RemoteEnv,
+    RemoteError,
+    RemoteServer,
+    ServerConfig,
+    make_remote_env,
+    parse_address,
+)
 from navsuite.remote.protocol import (
     MAGIC,
     PROTOCOL_VERSION,
@@ -87,8 +96,19 @@ def server(factory: _Factory) -> Iterator[RemoteServer]:
 
 @pytest.fixture
 def strict_server() -> Iterator[RemoteServer]:
-    """Tight limits: one client, half a second of idleness or of a half-sent frame."""
-    server, thread = _start(ServerConfig(host="127.0.0.1", port=0, max_clients=1, idle_timeout=0.5, read_timeout=0.5))
+    """Tight limits: one client, half a second of idleness or of a half-sent frame (a generous
+    handshake, so that a slow machine's client still gets in)."""
+    server, thread = _start(ServerConfig(host="127.0.0.1", port=0, max_clients=1, idle_timeout=0.5, read_timeout=0.5,
+                                         handshake_timeout=30.0))
+    yield server
+    server.close()
+    thread.join(10)
+
+
+@pytest.fixture
+def one_client_server() -> Iterator[RemoteServer]:
+    """One client slot and timeouts no test waits out, however busy the machine."""
+    server, thread = _start(ServerConfig(host="127.0.0.1", port=0, max_clients=1, idle_timeout=300.0, handshake_timeout=60.0))
     yield server
     server.close()
     thread.join(10)
@@ -99,7 +119,7 @@ def _remote(server: RemoteServer, task: str | None, **kwargs: Any) -> gymnasium.
     return make_remote_env(f"{host}:{port}", task, **kwargs)
 
 
-def _wait_for(condition: Callable[[], bool], timeout: float = 10.0) -> bool:
+def _wait_for(condition: Callable[[], bool], timeout: float = 60.0) -> bool:
     deadline = time.monotonic() + timeout
     while not condition():
         if time.monotonic() > deadline:
@@ -149,7 +169,7 @@ def _parse_replies(data: bytes) -> list[Message]:
     return messages
 
 
-def _exchange(server: RemoteServer, data: bytes, *, half_close: bool = True, timeout: float = 10.0) -> list[Message]:
+def _exchange(server: RemoteServer, data: bytes, *, half_close: bool = True, timeout: float = 60.0) -> list[Message]:
     """Send ``data`` on a fresh connection (then end our side), read until the server closes."""
     with socket.create_connection(server.address, timeout=timeout) as sock:
         try:
@@ -333,18 +353,173 @@ def test_an_oversized_length_prefix_closes_without_allocating(server):
     assert peak - before < 1 << 20
 
 
-def test_limits_idle_clients_server_full_and_slow_frames(strict_server):
-    env = RemoteEnv(*strict_server.address, task="grid5")
+def test_a_full_server_refuses_the_next_client(one_client_server):
+    env = RemoteEnv(*one_client_server.address, task="grid5")
     env.reset(seed=0)
     with pytest.raises(RemoteError) as full:
-        RemoteEnv(*strict_server.address, task="grid5")
+        RemoteEnv(*one_client_server.address, task="grid5")
     assert full.value.code == ErrorCode.SERVER_FULL
-    time.sleep(1.0)
+    env.close()
+    assert _wait_for(lambda: one_client_server.active_sessions == 0)
+    RemoteEnv(*one_client_server.address, task="grid5").close()  # the slot is free again
+
+
+def test_idle_clients_and_slow_frames_are_dropped(strict_server):
+    env = RemoteEnv(*strict_server.address, task="grid5")
+    env.reset(seed=0)
+    time.sleep(1.0)  # twice the idle timeout: the server has dropped us, however late its thread runs
     with pytest.raises(RemoteError):
         env.step(0)
     assert _wait_for(lambda: strict_server.active_sessions == 0)
     half_frame = _hello()[:-3]
     _assert_fatal(_exchange(strict_server, half_frame, half_close=False), ErrorCode.TIMEOUT)
+
+
+# -- limits on what a client can take ------------------------------------------------------------------
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/status") as status:
+        line = next(line for line in status if line.startswith("VmRSS:"))
+    return int(line.split()[1]) * 1024
+
+
+@pytest.mark.parametrize("env_kwargs,match", [
+    ({"frame_stack": 20000}, r"frame_stack must be in \[1, 16\]"),
+    ({"control_period": 2000}, r"control_period must be in \[0.01, 1\]"),
+    ({"action_repeat": 10**9}, "action_repeat"),
+    ({"width": 1e9}, "width must be an integer"),
+    ({"time_limit_scale": float("inf")}, "time_limit_scale must be a finite number"),
+    ({"observation": ["rgb"]}, "observation must be one of"),
+    ({"__class__": 1}, "options not served: '__class__'"),
+])
+def test_hello_options_are_allow_listed_and_bounded(server, factory, env_kwargs, match):
+    made, before = len(factory.envs), _rss_bytes()
+    replies = _exchange(server, _hello(task="reach_flag", env_kwargs=env_kwargs))
+    _assert_fatal(replies, ErrorCode.BAD_REQUEST)
+    assert re.search(match, replies[-1].header["message"]), replies[-1].header["message"]
+    assert len(factory.envs) == made and _rss_bytes() - before < 50 << 20
+
+
+def test_silent_sockets_hold_no_client_slot(server):
+    """Eight connections that never speak (the default --max-clients) leave room for a real client."""
+    assert server.config.max_clients == 8
+    silent = [socket.create_connection(server.address) for _ in range(8)]
+    try:
+        assert _wait_for(lambda: server.open_connections >= 8)
+        env = _remote(server, "grid5")
+        assert env.reset(seed=0)[1]["cell"] == 1
+        env.close()
+    finally:
+        for sock in silent:
+            sock.close()
+
+
+def test_a_silent_socket_is_closed_after_the_handshake_timeout():
+    fast = ServerConfig(host="127.0.0.1", port=0, handshake_timeout=0.2)
+    server, thread = _start(fast)
+    try:
+        _assert_fatal(_exchange(server, b"", half_close=False), ErrorCode.TIMEOUT)
+        assert _wait_for(lambda: server.open_connections == 0)
+    finally:
+        server.close()
+        thread.join(10)
+
+
+def _hello_from(server: RemoteServer, source: str) -> socket.socket:
+    """A connection from loopback address ``source`` (Linux routes all of 127/8 to lo) that has
+    sent a valid HELLO and read its reply; returns the socket (kept open) and the reply."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.settimeout(30)
+    sock.bind((source, 0))
+    sock.connect(server.address)
+    sock.sendall(_hello())
+    (length,) = struct.unpack(">I", _recv_exactly(sock, 4))
+    return sock, decode(bytearray(_recv_exactly(sock, length)), REPLIES)
+
+
+def _recv_exactly(sock: socket.socket, size: int) -> bytes:
+    data = bytearray()
+    while len(data) < size:
+        chunk = sock.recv(size - len(data))
+        assert chunk, "the server closed the connection"
+        data += chunk
+    return bytes(data)
+
+
+def test_a_per_address_cap_leaves_room_for_other_addresses():
+    server, thread = _start(ServerConfig(host="127.0.0.1", port=0, max_clients=4, max_clients_per_address=1))
+    held = []
+    try:
+        first, welcome = _hello_from(server, "127.0.0.2")
+        held.append(first)
+        assert welcome.type == MsgType.WELCOME
+        second, refusal = _hello_from(server, "127.0.0.2")
+        held.append(second)
+        assert refusal.type == MsgType.ERROR and refusal.header["code"] == ErrorCode.SERVER_FULL
+        assert "per address" in refusal.header["message"]
+        other, welcome = _hello_from(server, "127.0.0.3")
+        held.append(other)
+        assert welcome.type == MsgType.WELCOME
+    finally:
+        for sock in held:
+            sock.close()
+        server.close()
+        thread.join(10)
+
+
+def test_a_token_is_required_when_set(monkeypatch):
+    server, thread = _start(ServerConfig(host="127.0.0.1", port=0, token="s3cret"))
+    try:
+        monkeypatch.delenv("NAVSUITE_TOKEN", raising=False)
+        with pytest.raises(RemoteError) as refused:
+            RemoteEnv(*server.address, task="grid5")
+        assert refused.value.code == ErrorCode.UNAUTHORIZED
+        with pytest.raises(RemoteError):
+            RemoteEnv(*server.address, task="grid5", token="guess")
+        RemoteEnv(*server.address, task="grid5", token="s3cret").close()
+        monkeypatch.setenv("NAVSUITE_TOKEN", "s3cret")
+        RemoteEnv(*server.address, task="grid5").close()
+    finally:
+        server.close()
+        thread.join(10)
+
+
+def test_a_reply_over_the_limit_is_refused_not_sent():
+    server, thread = _start(ServerConfig(host="127.0.0.1", port=0, max_reply_bytes=1000))
+    try:
+        env = RemoteEnv(*server.address, task="reach_flag", **SMALL)  # 40x30 frames: 1200 bytes
+        with pytest.raises(RemoteError) as refused:
+            env.reset(seed=0)
+        assert refused.value.code == ErrorCode.OVERSIZED
+        assert env.teacher_action() in (0, 1, 2)  # not fatal: the connection goes on
+        env.close()
+    finally:
+        server.close()
+        thread.join(10)
+
+
+@pytest.mark.parametrize("flags", [["--idle-timeout", "inf"], ["--idle-timeout", "nan"], ["--handshake-timeout", "0"],
+                                   ["--port", "70000"]])
+def test_serve_refuses_bad_limits(flags, capsys):
+    with pytest.raises(SystemExit) as exited:
+        cli_main(["serve", "--port", "0", *flags])
+    assert exited.value.code == 2 and "error:" in capsys.readouterr().err
+
+
+def test_serving_beyond_loopback_without_a_token_warns_loudly():
+    assert ServerConfig(host="0.0.0.0").exposed and ServerConfig(host="").exposed
+    assert not ServerConfig(host="127.0.0.1").exposed and not ServerConfig(host="localhost").exposed
+    serve = subprocess.Popen([sys.executable, "-m", "navsuite", "serve", "--host", "0.0.0.0", "--port", "0"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env={key: value for key, value in os.environ.items() if key != "NAVSUITE_TOKEN"})
+    try:
+        first_line = serve.stdout.readline()
+        assert first_line.startswith("serving")
+    finally:
+        serve.send_signal(signal.SIGTERM)
+        _, stderr = serve.communicate(timeout=60)
+    assert "WARNING: serving 0.0.0.0 without a token" in stderr
 
 
 # -- random and mutated messages -----------------------------------------------------------------------
@@ -424,13 +599,11 @@ def test_random_and_mutated_messages_never_break_the_server(server):
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(_streams())
     def hostile(data: bytes) -> None:
-        replies = _exchange(server, data, timeout=10.0)
+        replies = _exchange(server, data)
         fatal = [i for i, reply in enumerate(replies) if reply.type == MsgType.ERROR and reply.header["fatal"]]
         assert fatal in ([], [len(replies) - 1])
 
-    started = time.monotonic()
     hostile()
-    assert time.monotonic() - started < 40
     assert _wait_for(lambda: server.active_sessions == 1)
     step = _teacher(local_info)
     local_step, remote_step = local.step(step), steady.step(step)

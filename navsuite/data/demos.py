@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import hashlib
+import io
 import itertools
 import json
 import logging
@@ -166,9 +168,12 @@ class SplitWriter:
         seed = int(seed)
         self._check_episode(seed, frames, actions)
         path = self.directory / episode_filename(seed)
-        arrays = {"frames": frames, "actions": np.asarray(actions, np.int64), "seed": np.int64(seed)}
-        _atomic_write(path, lambda file: np.savez_compressed(file, **arrays))
-        entry = {"file": path.name, "seed": seed, "samples": len(actions), "partial": bool(partial)}
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, frames=frames, actions=np.asarray(actions, np.int64), seed=np.int64(seed))
+        content = buffer.getvalue()
+        _atomic_write(path, lambda file: file.write(content))
+        entry = {"file": path.name, "seed": seed, "samples": len(actions), "partial": bool(partial),
+                 "sha256": hashlib.sha256(content).hexdigest()}
         self._manifest["episodes"].append(entry)
         self._manifest["samples"] += len(actions)
         self._write_manifest()
@@ -231,12 +236,13 @@ class SplitWriter:
         return manifest
 
     def _stored_prefix(self) -> int:
-        """How many leading entries have their file on disk."""
+        """How many leading entries have their file on disk, intact: the checksum the manifest
+        stores for it (entries written before checksums: the file reads and fits its entry)."""
         for index, entry in enumerate(self._manifest["episodes"]):
-            if not (self.directory / entry["file"]).is_file():
-                logger.warning(
-                    "%s: %s is missing; re-recording from seed %d", self.path, entry["file"], entry["seed"]
-                )
+            try:
+                _read_episode(self.directory / entry["file"], entry, self._manifest)
+            except DatasetError as error:
+                logger.warning("%s; re-recording from seed %d on", error, entry["seed"])
                 return index
         return len(self._manifest["episodes"])
 
@@ -564,6 +570,35 @@ _MANIFEST_TYPES: dict[str, type | tuple[type, ...]] = {
 _ENTRY_TYPES: dict[str, type] = {"file": str, "seed": int, "samples": int, "partial": bool}
 
 
+def load_dataset(directory: str | os.PathLike[str], task: str, env_kwargs: dict[str, Any] | None = None) -> tuple[Demos, Demos]:
+    """The ``train`` and ``test`` splits of a dataset directory, checked to hold demonstrations of
+    ``task`` recorded with the same env options (and with ``env_kwargs``, when given): a run must
+    not learn one task's frames under another's name. :class:`DatasetError` names both sides, or
+    says how to record the dataset when there is none."""
+    directory = Path(directory)
+    slug = task_spec(task).slug
+    if not (directory / "train" / MANIFEST).is_file():
+        raise DatasetError(f"{directory}: no demonstrations there (no train/{MANIFEST}); record them first: "
+                           f"navsuite demos --task {slug} --out {directory}")
+    train = load_split(directory / "train")
+    check_dataset(train.manifest, directory / "train", slug, env_kwargs)
+    test = load_split(directory / "test")
+    check_dataset(test.manifest, directory / "test", slug, train.manifest["env_kwargs"])
+    return train, test
+
+
+def check_dataset(manifest: dict[str, Any], where: str | os.PathLike[str], task: str,
+                  env_kwargs: dict[str, Any] | None = None) -> None:
+    """Raise :class:`DatasetError` unless the split of ``manifest`` (at ``where``) holds ``task``'s
+    demonstrations recorded with ``env_kwargs`` (None: any options)."""
+    slug = task_spec(task).slug
+    if manifest["task"] != slug:
+        raise DatasetError(f"{where} holds {manifest['task']} demonstrations, but the run is on {slug}")
+    if env_kwargs is not None and manifest["env_kwargs"] != _json_normalised("env_kwargs", env_kwargs):
+        raise DatasetError(f"{where} was recorded with env options {manifest['env_kwargs']}, "
+                           f"but the run uses {_json_normalised('env_kwargs', env_kwargs)}")
+
+
 def _read_manifest(path: Path) -> dict[str, Any]:
     """The manifest at ``path``, with its fields and episode entries type-checked."""
     if not path.is_file():
@@ -593,11 +628,19 @@ def _check_fields(path: Path, where: str, mapping: Any, types: dict[str, type | 
 
 
 def _read_episode(path: Path, entry: dict[str, Any], manifest: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """An episode's (frames, actions), validated against its manifest entry."""
+    """An episode's (frames, actions), validated against its manifest entry and its checksum."""
     if not path.is_file():
         raise DatasetError(f"{path}: episode file listed in the manifest is missing")
     try:
-        with np.load(path, allow_pickle=False) as archive:
+        content = path.read_bytes()
+    except OSError as error:
+        raise DatasetError(f"{path}: unreadable episode file ({error})") from error
+    checksum = entry.get("sha256")
+    if checksum is not None and hashlib.sha256(content).hexdigest() != checksum:
+        raise DatasetError(f"{path}: checksum mismatch: the file is not the one the manifest recorded "
+                           "(corrupt, or replaced by another)")
+    try:
+        with np.load(io.BytesIO(content), allow_pickle=False) as archive:
             keys = set(archive.files)
             if keys != EPISODE_KEYS:
                 raise DatasetError(f"{path}: keys {sorted(keys)}, expected {sorted(EPISODE_KEYS)}")

@@ -34,13 +34,22 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
-from navsuite.data import load_split
+from navsuite.data import check_dataset, load_split
 from navsuite.envs.registration import task_spec
 from navsuite.learn.algorithms import algorithm, slugs
 from navsuite.learn.nets import NETS, PolicyNet
 from navsuite.learn.policy import test_phase
-from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, load_checkpoint, new_run_dir, read_config,
-                                 save_checkpoint, write_config)
+from navsuite.learn.runs import (
+    MetricsLog,
+    PolicyCard,
+    PolicyMismatch,
+    checkpoint_to_resume,
+    load_checkpoint,
+    new_run_dir,
+    read_config,
+    save_checkpoint,
+    write_config,
+)
 from navsuite.rollout import EnvFactory
 from navsuite.seeds import SEED_RANGE
 
@@ -464,6 +473,7 @@ def _init_from_checkpoint(model: ActorCritic, config: A3CConfig) -> None:
 def _load_demos(config: A3CConfig, obs_shape: tuple[int, ...], n_actions: int) -> tuple[torch.Tensor, torch.Tensor]:
     """The demonstration frames and actions, in shared memory so all workers read one copy."""
     demos = load_split(Path(config.demo_dir) / "train")
+    check_dataset(demos.manifest, Path(config.demo_dir) / "train", config.task, config.env_kwargs)
     if tuple(demos.frames.shape[1:]) != tuple(obs_shape) or int(demos.actions.max()) >= n_actions:
         raise ValueError(f"{config.demo_dir}: frames {demos.frames.shape[1:]} with actions up to {demos.actions.max()} "
                          f"do not fit this env's {tuple(obs_shape)} frames and {n_actions} actions")
@@ -515,13 +525,15 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
     optimizer = SharedAdam(model.parameters(), lr=config.lr)
     state = {"env_steps": 0, "updates": 0, "epoch": 0, "test_score": 0}
     demos = _load_demos(config, obs_shape, n_actions) if config.demo_dir else None
+    checkpoint = None
     if resume is not None:
         run_dir = Path(resume)
         stored = read_config(run_dir)
         for key in ("task", "net", "algo"):
             if stored[key] != getattr(config, key):
                 raise ValueError(f"{run_dir} is a {stored[key]!r} run, not {getattr(config, key)!r} ({key})")
-        checkpoint = load_checkpoint(run_dir)
+        checkpoint = checkpoint_to_resume(run_dir)
+    if checkpoint is not None:
         model.load_state_dict(checkpoint["actor_critic"])
         optimizer.load_state_dict(checkpoint["optimizer"])
         optimizer.share_memory()
@@ -529,10 +541,11 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
             group["lr"] = config.lr
         state = {key: checkpoint[key] for key in state}
         log.info("resuming %s at %d env steps (epoch %d)", run_dir, state["env_steps"], state["epoch"])
-    else:
+    else:  # a new run, or one stopped before its first checkpoint
         if config.init_checkpoint:
             _init_from_checkpoint(model, config)
-        run_dir = new_run_dir(config.run_root, config.task, config.algo, config.seed)
+        if resume is None:
+            run_dir = new_run_dir(config.run_root, config.task, config.algo, config.seed)
     write_config(run_dir, config)
     model.share_memory()
 
@@ -548,7 +561,7 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
         stop=ctx.Event(),
     )
     messages = ctx.Queue()
-    metrics = MetricsLog(run_dir, FIELDS, tags=TAGS)
+    metrics = MetricsLog(run_dir, FIELDS, tags=TAGS, keep_through=None if resume is None else state["env_steps"] if checkpoint else -1)
     bar = tqdm(total=config.steps, initial=min(state["env_steps"], config.steps), unit="step",
                desc=f"{config.algo} {config.task} ({config.net}, {config.workers} workers)", disable=not progress)
     episodes: list[tuple[float, bool, int]] = []

@@ -37,12 +37,20 @@ from typing import Any
 import numpy as np
 import torch
 
-from navsuite.data import SplitWriter, load_split, load_splits
+from navsuite.data import SplitWriter, load_dataset, load_splits
 from navsuite.learn.imitation import BCConfig, Split, classification_error, train_bc
 from navsuite.learn.nets import entropy_bits
 from navsuite.learn.policy import NetPolicy
-from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, load_checkpoint, new_run_dir,
-                                 policy_from_checkpoint, read_config, write_config)
+from navsuite.learn.runs import (
+    MetricsLog,
+    PolicyCard,
+    PolicyMismatch,
+    load_checkpoint,
+    new_run_dir,
+    policy_from_checkpoint,
+    read_config,
+    write_config,
+)
 from navsuite.rollout import EnvFactory, Episode, PolicyBase, episode_stream
 from navsuite.seeds import TRAIN_SEED_BASE
 
@@ -213,11 +221,11 @@ def default_beta(checkpoint: str, test_frames: np.ndarray, percentile: float) ->
 def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> Path:
     """Run (or resume) active learning; returns the run directory."""
     data = Path(config.data_dir)
-    demos, test = load_split(data / "train"), load_split(data / "test")
     state = load_checkpoint(config.init_checkpoint)
     card = PolicyCard.from_state(state, config.init_checkpoint)
     if card.task != config.task:
         raise PolicyMismatch(f"{config.init_checkpoint} was trained on {card.task}, not {config.task}")
+    demos, test = load_dataset(data, config.task, config.env_kwargs)
     if not card.action_names:
         card = replace(card, action_names=tuple(demos.manifest["action_names"]))
     balance_classes = bool(state.get("config", {}).get("balance_classes", False))

@@ -44,8 +44,17 @@ from navsuite.learn.algorithms import algorithm, slugs
 from navsuite.learn.nets import NETS, PolicyNet
 from navsuite.learn.policy import test_phase
 from navsuite.learn.replay import Batch, ReplayBuffer, concatenate
-from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, load_checkpoint, new_run_dir, read_config,
-                                 save_checkpoint, write_config)
+from navsuite.learn.runs import (
+    MetricsLog,
+    PolicyCard,
+    PolicyMismatch,
+    checkpoint_to_resume,
+    load_checkpoint,
+    new_run_dir,
+    read_config,
+    save_checkpoint,
+    write_config,
+)
 from navsuite.rollout import EnvFactory, TeacherPolicy, episode_stream
 from navsuite.seeds import TRAIN_SEED_BASE
 
@@ -367,8 +376,8 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
     learner = _Learner(config, obs_shape, n_actions)
     counters: dict[str, Any] = {"env_steps": 0, "updates": 0, "epoch": 0, "episodes": 0, "test_score": 0,
                                 "pretrained": False, "teacher_episodes": 0, "teacher_actions": 0}
-    if resume is not None:
-        state = load_checkpoint(run_dir)
+    state = checkpoint_to_resume(run_dir) if resume is not None else None
+    if state is not None:
         learner.online.load_state_dict(state["model"])
         learner.target.load_state_dict(state["target"])
         learner.optimizer.load_state_dict(state["optimizer"])
@@ -386,7 +395,8 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
         learner.sync_target()
 
     metrics = MetricsLog(run_dir, METRIC_FIELDS, tags={"td_loss": "losses/td_loss", "margin_loss": "losses/margin_loss",
-                                                       "q_mean": "losses/q_values", "sps": "charts/SPS"})
+                                                       "q_mean": "losses/q_values", "sps": "charts/SPS"},
+                         keep_through=None if resume is None else counters["env_steps"] if state else -1)
     demos = collect_demo_buffer(config, frame_shape) if config.algo == "dqfd" else None
     if demos is not None and not counters["pretrained"]:
         for update in tqdm(range(config.pretrain_updates), desc="dqfd pre-training", disable=not progress):

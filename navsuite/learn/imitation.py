@@ -20,7 +20,16 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from navsuite.learn.nets import NETS, PolicyNet
-from navsuite.learn.runs import MetricsLog, PolicyCard, load_checkpoint, new_run_dir, read_config, save_checkpoint, write_config
+from navsuite.learn.runs import (
+    MetricsLog,
+    PolicyCard,
+    checkpoint_to_resume,
+    load_checkpoint,
+    new_run_dir,
+    read_config,
+    save_checkpoint,
+    write_config,
+)
 
 log = logging.getLogger(__name__)
 
@@ -151,18 +160,22 @@ def train_bc(
     torch.manual_seed(config.seed)
     net = PolicyNet(config.net, obs_shape, n_actions)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    first_epoch = 1
+    first_epoch, state = 1, None
     if resume is not None:
         run_dir = Path(resume)
         stored = read_config(run_dir)
         if stored["task"] != config.task or stored["net"] != config.net:
             raise ValueError(f"{run_dir} was a {stored['net']} run on {stored['task']}, not {config.net} on {config.task}")
-        state = load_checkpoint(run_dir)
+        if stored.get("env_kwargs", {}) != config.env_kwargs:
+            raise ValueError(f"{run_dir} was trained with env options {stored.get('env_kwargs', {})}, "
+                             f"this data was recorded with {config.env_kwargs}")
+        state = checkpoint_to_resume(run_dir)
+    if state is not None:
         net.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         first_epoch = state["epoch"] + 1
         log.info("resuming %s at epoch %d", run_dir, first_epoch)
-    else:
+    else:  # a new run, or one stopped before its first checkpoint
         if config.init_checkpoint:
             net.load_state_dict(load_checkpoint(config.init_checkpoint)["model"])
         if run_dir is None:
@@ -175,6 +188,7 @@ def train_bc(
         run_dir,
         ["epoch", "step", "train_loss", "train_error", "test_error", "samples_per_s"],
         tags={"train_loss": "losses/cross_entropy", "samples_per_s": "charts/SPS"},
+        keep_through=None if resume is None else (first_epoch - 1) * len(train),
     )
     epochs = range(first_epoch, config.epochs + 1)
     bar = tqdm(epochs, desc=f"{config.algo} {config.task} ({config.net})", unit="epoch", disable=not progress)

@@ -8,12 +8,17 @@ Every checkpoint carries a :class:`PolicyCard` under ``"card"``: what the policy
 algorithm, network, observation shape, actions) and the env options it acts in. Every reader asks
 the card, never loose keys, and :meth:`PolicyCard.check_env` refuses an env that does not match.
 Checkpoints load with ``weights_only=True``: they hold tensors and plain Python values only, so
-loading one cannot run code.
+loading one cannot run code. Each also stores a sha256 of everything else it holds (weights,
+optimizer state, counters, card), verified on load, so a flipped bit or a file cut short is a
+:class:`CheckpointError` naming the file instead of a policy that silently acts differently. The
+digest guards against corruption, not against someone who rewrites the file and its digest.
 """
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
+import logging
 import os
 import time
 from dataclasses import asdict, dataclass, field, is_dataclass
@@ -26,6 +31,8 @@ from torch.utils.tensorboard import SummaryWriter
 
 from navsuite.envs.registration import task_spec
 from navsuite.learn.nets import PolicyNet
+
+log = logging.getLogger(__name__)
 
 
 def new_run_dir(root: str | Path, task: str, algo: str, seed: int) -> Path:
@@ -40,8 +47,11 @@ def new_run_dir(root: str | Path, task: str, algo: str, seed: int) -> Path:
 
 
 def write_config(run_dir: Path, config: Any) -> None:
+    """``config.json``, written atomically: a run killed while writing it still resumes."""
     data = asdict(config) if is_dataclass(config) else dict(config)
-    (run_dir / "config.json").write_text(json.dumps(data, indent=2, default=str) + "\n")
+    temporary = run_dir / "config.json.tmp"
+    temporary.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    os.replace(temporary, run_dir / "config.json")
 
 
 def read_config(run_dir: Path) -> dict[str, Any]:
@@ -53,16 +63,39 @@ def read_config(run_dir: Path) -> dict[str, Any]:
 
 class MetricsLog:
     """One row per call to :meth:`log`, to ``metrics.csv`` and TensorBoard. TensorBoard tags follow
-    CleanRL (``losses/...``, ``charts/...``): ``tags`` maps a field to its tag, others go to charts."""
+    CleanRL (``losses/...``, ``charts/...``): ``tags`` maps a field to its tag, others go to charts.
 
-    def __init__(self, run_dir: Path, fields: list[str], tags: dict[str, str] | None = None) -> None:
+    ``keep_through`` is for a resumed run: the step of the checkpoint it resumes from (-1 when it
+    starts over). Rows logged after that step, by the run that was stopped, are dropped from the
+    CSV and purged from TensorBoard, since the resumed run logs those steps again; without it a
+    killed run's tail would stay, and the step column would go backwards."""
+
+    def __init__(self, run_dir: Path, fields: list[str], tags: dict[str, str] | None = None,
+                 keep_through: int | None = None) -> None:
         self.path = run_dir / "metrics.csv"
         self.fields = fields
         self.tags = tags or {}
+        if keep_through is not None and self.path.exists():
+            self._drop_rows_after(keep_through)
         if not self.path.exists():
             with self.path.open("w", newline="") as f:
                 csv.writer(f).writerow(fields)
-        self.tensorboard = SummaryWriter(str(run_dir))
+        purge = None if keep_through is None else keep_through + 1
+        self.tensorboard = SummaryWriter(str(run_dir), purge_step=purge)
+
+    def _drop_rows_after(self, step: int) -> None:
+        with self.path.open(newline="") as f:
+            rows = list(csv.reader(f))
+        if not rows or "step" not in rows[0]:
+            return
+        column = rows[0].index("step")
+        kept = [rows[0]] + [row for row in rows[1:] if len(row) > column and row[column] and float(row[column]) <= step]
+        if len(kept) < len(rows):
+            log.info("%s: dropping %d rows logged after step %d", self.path, len(rows) - len(kept), step)
+        temporary = self.path.with_suffix(".tmp")
+        with temporary.open("w", newline="") as f:
+            csv.writer(f).writerows(kept)
+        os.replace(temporary, self.path)
 
     def log(self, step: int, **values: float) -> None:
         with self.path.open("a", newline="") as f:
@@ -133,35 +166,82 @@ class PolicyCard:
 
 
 class CheckpointError(ValueError):
-    """A checkpoint that is missing, unreadable or not a navsuite checkpoint; names the path."""
+    """A checkpoint that is missing, unreadable, corrupt or not a navsuite checkpoint; names the path."""
 
 
 class PolicyMismatch(ValueError):
     """A policy evaluated in an env it was not trained for (task, observations or actions differ)."""
 
 
+DIGEST_KEY = "sha256"
+
+
+def state_digest(state: dict[str, Any]) -> str:
+    """sha256 over a checkpoint's contents (without its digest): every tensor's dtype, shape and
+    bytes and every other value's type and repr, walked in sorted key order so the digest depends
+    on the contents alone."""
+    digest = hashlib.sha256()
+
+    def feed(key: str, value: Any) -> None:
+        digest.update(key.encode())
+        if isinstance(value, torch.Tensor):
+            tensor = value.detach().cpu().contiguous()
+            digest.update(f"tensor {tensor.dtype} {tuple(tensor.shape)}".encode())
+            digest.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes())
+        elif isinstance(value, dict):
+            for name in sorted(value, key=str):
+                feed(f"{key}/{name}", value[name])
+        elif isinstance(value, (list, tuple)):
+            digest.update(f"{type(value).__name__} {len(value)}".encode())
+            for index, item in enumerate(value):
+                feed(f"{key}[{index}]", item)
+        else:
+            digest.update(f"{type(value).__name__} {value!r}".encode())
+
+    feed("", {key: value for key, value in state.items() if key != DIGEST_KEY})
+    return digest.hexdigest()
+
+
 def save_checkpoint(path: Path, card: PolicyCard, **state: Any) -> None:
-    """Write ``card`` and ``state`` to ``path`` atomically (temp file, then rename)."""
+    """Write ``card``, ``state`` and their digest to ``path`` atomically (temp file, then rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    contents = {"card": card.to_state(), **state}
+    contents[DIGEST_KEY] = state_digest(contents)
     temporary = path.with_suffix(".tmp")
-    torch.save({"card": card.to_state(), **state}, temporary)
+    torch.save(contents, temporary)
     os.replace(temporary, path)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """A checkpoint's contents (``path`` may be a run directory: its last checkpoint)."""
+    """A checkpoint's contents (``path`` may be a run directory: its last checkpoint), its digest
+    verified; checkpoints written before digests load with a warning."""
     path = Path(path)
     if path.is_dir():  # a run directory
         path = path / "checkpoints" / "last.pt"
     if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
+        raise CheckpointError(f"{path}: no checkpoint there")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # torch raises several types for a truncated or foreign file
+    except Exception as error:  # torch raises several types for a truncated, foreign or unsafe file
         raise CheckpointError(f"{path}: not a loadable navsuite checkpoint ({type(error).__name__}: {error})") from None
     if not isinstance(state, dict):
         raise CheckpointError(f"{path}: not a navsuite checkpoint (holds a {type(state).__name__})")
+    stored = state.pop(DIGEST_KEY, None)
+    if stored is None:
+        log.warning("%s has no digest (written before navsuite stored one); its integrity is not checked", path)
+    elif stored != state_digest(state):
+        raise CheckpointError(f"{path}: corrupt: its contents do not match the sha256 stored with them")
     return state
+
+
+def checkpoint_to_resume(run_dir: str | Path) -> dict[str, Any] | None:
+    """The last checkpoint of a run being resumed, or None when the run was stopped before it
+    wrote one: it then starts over in the same directory."""
+    path = Path(run_dir) / "checkpoints" / "last.pt"
+    if not path.exists():
+        log.warning("%s has no checkpoint yet (stopped before its first): starting it over", run_dir)
+        return None
+    return load_checkpoint(path)
 
 
 def load_card(path: str | Path) -> PolicyCard:

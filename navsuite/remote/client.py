@@ -7,6 +7,7 @@ the differences JSON makes to ``info`` (tuples arrive as lists, numpy scalars as
 from __future__ import annotations
 
 import logging
+import os
 import socket
 from typing import Any, ClassVar
 
@@ -32,6 +33,9 @@ from navsuite.remote.protocol import (
 
 log = logging.getLogger(__name__)
 
+TOKEN_VARIABLE = "NAVSUITE_TOKEN"
+"""Where clients (and ``navsuite serve``) find the shared token when none is passed."""
+
 MAX_REPLY_BYTES = 256 << 20
 """Largest reply accepted: a 480x480 env's side-by-side video frame is a few MiB, so this only
 stops a broken server from making the client allocate gigabytes."""
@@ -56,7 +60,8 @@ class RemoteEnv(gymnasium.Env):
     ``observation``, ``max_episode_steps`` ...) go to the server's ``make_env``, merged over
     ``env_kwargs``: through ``gymnasium.make``, which takes ``max_episode_steps`` for itself (and
     would add a second, client-side time limit), pass ``env_kwargs={"max_episode_steps": n}``.
-    ``timeout`` bounds the connection and every reply, in seconds.
+    ``timeout`` bounds the connection and every reply, in seconds. ``token`` is the server's
+    shared secret, when it has one (default: the ``NAVSUITE_TOKEN`` environment variable).
 
     Besides the Gymnasium API it has the in-process envs' :meth:`teacher_action` and
     :meth:`privileged_state`; :attr:`welcome` is the server's handshake reply (task, spaces,
@@ -74,6 +79,7 @@ class RemoteEnv(gymnasium.Env):
         *,
         render_mode: str | None = None,
         timeout: float = 60.0,
+        token: str | None = None,
         env_kwargs: dict[str, Any] | None = None,
         **more_env_kwargs: Any,
     ) -> None:
@@ -85,6 +91,9 @@ class RemoteEnv(gymnasium.Env):
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._channel: Channel | None = Channel(sock, REPLIES, MAX_REPLY_BYTES)
         hello = {"magic": MAGIC, "version": PROTOCOL_VERSION, "task": task, "env_kwargs": env_kwargs}
+        token = token if token is not None else os.environ.get(TOKEN_VARIABLE)
+        if token:
+            hello["token"] = token
         try:
             welcome = self._request(MsgType.HELLO, hello, MsgType.WELCOME).header
         except BaseException:

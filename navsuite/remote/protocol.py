@@ -77,6 +77,7 @@ class ErrorCode(IntEnum):
     ENV_ERROR = 11
     SERVER_FULL = 12
     TIMEOUT = 13
+    UNAUTHORIZED = 14
 
 
 class ProtocolError(Exception):

@@ -10,10 +10,19 @@ without importing navsuite again.
 
 Any failure of one connection — bad bytes, a timeout, a client that vanishes — ends that
 connection alone and closes its env; the other clients never notice.
+
+A connection holds a client slot only once its HELLO has been accepted: before that it has
+``handshake_timeout`` seconds to send one, so sockets that connect and stay silent cannot keep
+clients out. The HELLO's env options are allow-listed and bounded (:mod:`navsuite.remote.limits`)
+before any env is built; with a ``token`` the HELLO must carry it. What the server promises and
+the faults it was tested against: ``docs/security.md``.
 """
 from __future__ import annotations
 
+import hmac
+import ipaddress
 import logging
+import math
 import selectors
 import signal
 import socket
@@ -27,6 +36,7 @@ import numpy as np
 from gymnasium import spaces
 
 from navsuite.envs.registration import make_env, task_spec
+from navsuite.remote.limits import env_kwargs_problem
 from navsuite.remote.protocol import (
     DEFAULT_PORT,
     MAGIC,
@@ -59,27 +69,54 @@ class ServerConfig:
     """Where to listen and the limits every connection gets."""
 
     host: str = "127.0.0.1"
-    """Loopback by default: the protocol has no authentication."""
+    """Loopback by default: without a ``token`` anyone who reaches the port can run envs."""
     port: int = DEFAULT_PORT
     """0 picks a free port (see :attr:`RemoteServer.address`)."""
     tasks: tuple[str, ...] = ()
     """Tasks clients may ask for; the first is the default for a HELLO without a task. Empty: any
     registered task, and the client must name it."""
     max_clients: int = 8
+    """Clients served at once (each holds one env); only connections past HELLO count."""
+    max_clients_per_address: int | None = None
+    """Clients served at once from one IP address; None: no cap beyond ``max_clients``."""
+    max_pending: int = 64
+    """Connections still in their handshake; more are closed at once."""
     max_message_bytes: int = 1 << 20
     """Largest request accepted; requests are small JSON, so 1 MiB is generous."""
+    max_reply_bytes: int = 64 << 20
+    """Largest reply sent; a bigger one (an env asked for huge frames) is refused with OVERSIZED."""
+    handshake_timeout: float = 5.0
+    """Time a new connection has to complete its HELLO."""
     idle_timeout: float = 300.0
     """A connection with no request for this long is dropped (its env freed)."""
     read_timeout: float = 10.0
-    """Time for the handshake, for the rest of a frame once its first byte arrived, and for
-    sending a reply."""
+    """Time for the rest of a frame once its first byte arrived, and for sending a reply."""
+    token: str | None = None
+    """A shared secret every HELLO must carry (``--token`` or ``NAVSUITE_TOKEN``); None: no check."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tasks", tuple(task_spec(task).slug for task in self.tasks))
-        if self.max_clients < 1:
-            raise ValueError(f"max_clients must be >= 1, got {self.max_clients}")
-        if not (self.idle_timeout > 0 and self.read_timeout > 0):
-            raise ValueError("timeouts must be > 0")
+        for name in ("max_clients", "max_pending", "max_message_bytes", "max_reply_bytes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.max_clients_per_address is not None and self.max_clients_per_address < 1:
+            raise ValueError(f"max_clients_per_address must be >= 1 or None, got {self.max_clients_per_address}")
+        for name in ("handshake_timeout", "idle_timeout", "read_timeout"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number of seconds > 0, got {value}")
+        if self.token is not None and not self.token:
+            raise ValueError("token must not be empty (None disables it)")
+
+    @property
+    def exposed(self) -> bool:
+        """Whether the server listens beyond this machine's loopback interface."""
+        if self.host == "localhost":
+            return False
+        try:
+            return not ipaddress.ip_address(self.host).is_loopback
+        except ValueError:  # a host name: it may resolve anywhere
+            return True
 
 
 class RemoteServer:
@@ -99,6 +136,9 @@ class RemoteServer:
         self._not_serving.set()
         self._lock = threading.Lock()
         self._sessions: dict[int, tuple[socket.socket, threading.Thread]] = {}
+        """Every connection with a thread: in its handshake or served."""
+        self._served: dict[int, str] = {}
+        """Connections past HELLO (holding a client slot) -> their IP address."""
         self._next_id = 0
 
     @property
@@ -109,7 +149,13 @@ class RemoteServer:
 
     @property
     def active_sessions(self) -> int:
-        """Connections being served now (each holds one env)."""
+        """Clients being served now (past HELLO; each holds one env)."""
+        with self._lock:
+            return len(self._served)
+
+    @property
+    def open_connections(self) -> int:
+        """Connections with a thread: served, or still in their handshake."""
         with self._lock:
             return len(self._sessions)
 
@@ -159,29 +205,45 @@ class RemoteServer:
             log.warning("accept failed: %s", error)
             return
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        _keepalive(conn)
         with self._lock:
-            full = len(self._sessions) >= self.config.max_clients
-            if not full:
+            pending = len(self._sessions) - len(self._served)
+            if pending >= self.config.max_pending:
+                thread = None
+            else:
                 session_id, self._next_id = self._next_id, self._next_id + 1
                 thread = threading.Thread(
                     target=self._serve, args=(session_id, conn, peer), name=f"navsuite-remote-{session_id}", daemon=True
                 )
                 self._sessions[session_id] = (conn, thread)
-        if full:
-            log.warning("refusing %s: %d clients already", peer, self.config.max_clients)
-            refusal = ProtocolError(ErrorCode.SERVER_FULL, f"the server serves at most {self.config.max_clients} clients", fatal=True)
-            channel = Channel(conn, REQUESTS, self.config.max_message_bytes)
-            # In its own thread: _fail lingers, and the accept loop must not wait for a refused peer.
-            threading.Thread(target=_fail, args=(channel, refusal, self.config), daemon=True).start()
+        if thread is None:  # a flood of handshakes: no thread, no reply, no linger
+            log.warning("refusing %s: %d connections already in their handshake", peer, self.config.max_pending)
+            conn.close()
         else:
             thread.start()
 
     def _serve(self, session_id: int, conn: socket.socket, peer: Any) -> None:
         try:
-            _Session(conn, peer, self.config, self._factory).run()
+            _Session(conn, peer, self.config, self._factory, lambda: self._claim_slot(session_id, peer)).run()
         finally:
             with self._lock:
                 del self._sessions[session_id]
+                self._served.pop(session_id, None)
+
+    def _claim_slot(self, session_id: int, peer: Any) -> None:
+        """Give a connection whose HELLO was accepted a client slot, or raise a fatal SERVER_FULL."""
+        address = str(peer[0]) if isinstance(peer, tuple) else str(peer)
+        cap = self.config.max_clients_per_address
+        with self._lock:
+            if len(self._served) >= self.config.max_clients:
+                message = f"the server serves at most {self.config.max_clients} clients"
+            elif cap is not None and sum(a == address for a in self._served.values()) >= cap:
+                message = f"the server serves at most {cap} clients per address, and {address} has {cap}"
+            else:
+                self._served[session_id] = address
+                return
+        log.warning("refusing %s: %s", peer, message)
+        raise ProtocolError(ErrorCode.SERVER_FULL, message, fatal=True)
 
     def _end_sessions(self) -> None:
         """Wake every session (its blocking read sees EOF), then wait for them to close their envs."""
@@ -195,6 +257,15 @@ class RemoteServer:
         deadline = time.monotonic() + self.config.read_timeout
         for _, thread in sessions:
             thread.join(max(0.0, deadline - time.monotonic()))
+
+
+def _keepalive(conn: socket.socket) -> None:
+    """TCP keepalive, so that a peer that vanished without a FIN (a crashed machine, a dropped
+    network) is noticed within about two minutes even while its session waits for a request."""
+    conn.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
+    for option, value in (("TCP_KEEPIDLE", 60), ("TCP_KEEPINTVL", 15), ("TCP_KEEPCNT", 4)):
+        if hasattr(socket, option):  # Linux names; other systems keep their defaults
+            conn.setsockopt(socket.IPPROTO_TCP, getattr(socket, option), value)
 
 
 def run_server(config: ServerConfig, ready: Callable[[RemoteServer], None] | None = None) -> None:
@@ -238,11 +309,13 @@ def _fail(channel: Channel, error: ProtocolError, config: ServerConfig) -> None:
 class _Session:
     """The handshake, then requests one at a time, each answered by exactly one reply."""
 
-    def __init__(self, conn: socket.socket, peer: Any, config: ServerConfig, factory: EnvFactory) -> None:
+    def __init__(self, conn: socket.socket, peer: Any, config: ServerConfig, factory: EnvFactory,
+                 claim_slot: Callable[[], None]) -> None:
         self.channel = Channel(conn, REQUESTS, config.max_message_bytes)
         self.peer = peer
         self.config = config
         self.factory = factory
+        self.claim_slot = claim_slot
         self.env: gymnasium.Env | None = None
         self.handlers: dict[MsgType, Callable[[dict[str, Any]], Message]] = {
             MsgType.RESET: self._reset,
@@ -277,9 +350,11 @@ class _Session:
     # -- handshake -------------------------------------------------------------------------------
 
     def _handshake(self) -> None:
-        """HELLO -> WELCOME, or a fatal error. Everything wrong before WELCOME is fatal."""
+        """HELLO -> WELCOME, or a fatal error. Everything wrong before WELCOME is fatal; the
+        checks that cost nothing (token, task, options) come before the slot and the env."""
         try:
-            hello = self.channel.receive(self.config.read_timeout, self.config.read_timeout)
+            timeout = self.config.handshake_timeout
+            hello = self.channel.receive(timeout, min(timeout, self.config.read_timeout))
         except ProtocolError as error:
             raise ProtocolError(error.code, error.message, fatal=True, **error.extra) from None
         if hello.type != MsgType.HELLO:
@@ -293,6 +368,10 @@ class _Session:
                 ErrorCode.VERSION_MISMATCH, f"protocol version {version!r} is not supported; this server speaks {PROTOCOL_VERSION}",
                 fatal=True, supported_versions=[PROTOCOL_VERSION],
             )
+        if self.config.token is not None:
+            token = header.get("token")
+            if not (isinstance(token, str) and hmac.compare_digest(token.encode(), self.config.token.encode())):
+                raise ProtocolError(ErrorCode.UNAUTHORIZED, "this server needs its token in HELLO (NAVSUITE_TOKEN)", fatal=True)
         task, env_kwargs = header.get("task"), header.get("env_kwargs", {})
         if not (task is None or isinstance(task, str)) or not isinstance(env_kwargs, dict) or hello.blob:
             raise ProtocolError(ErrorCode.BAD_REQUEST, "HELLO needs task (string or null), env_kwargs (object), no blob", fatal=True)
@@ -300,6 +379,11 @@ class _Session:
         fixed = sorted(set(env_kwargs) & set(task_spec(slug).kwargs))
         if fixed:  # e.g. a grid's size: it is what the task is, and a huge one would exhaust memory
             raise ProtocolError(ErrorCode.BAD_REQUEST, f"{slug} fixes {', '.join(fixed)}", fatal=True)
+        problem = env_kwargs_problem(env_kwargs)
+        if problem:
+            # as ValueError, which the in-process env raises for a bad option, so that clients see the same
+            raise ProtocolError(ErrorCode.BAD_REQUEST, problem, fatal=True, exception="ValueError")
+        self.claim_slot()
         try:
             self.env = self.factory(slug, **env_kwargs)
             welcome = self._welcome(slug)
@@ -335,6 +419,7 @@ class _Session:
             "max_episode_steps": env.spec.max_episode_steps if env.spec else None,
             "limits": {
                 "max_message_bytes": self.config.max_message_bytes,
+                "max_reply_bytes": self.config.max_reply_bytes,
                 "idle_timeout_s": self.config.idle_timeout,
                 "read_timeout_s": self.config.read_timeout,
             },
@@ -352,6 +437,12 @@ class _Session:
             except ProtocolError as error:
                 if error.fatal:
                     raise
+                log.info("%s: %s", self.peer, error)
+                self.channel.send(error.reply(), self.config.read_timeout)
+                continue
+            if len(frame) > self.config.max_reply_bytes:
+                error = ProtocolError(ErrorCode.OVERSIZED, f"the {len(frame)}-byte reply exceeds the server's limit of "
+                                      f"{self.config.max_reply_bytes}", fatal=False)
                 log.info("%s: %s", self.peer, error)
                 self.channel.send(error.reply(), self.config.read_timeout)
                 continue
