@@ -37,11 +37,14 @@ sysdeps:
 		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libgl1 libosmesa6 >/dev/null; \
 	fi
 
-$(STAMP): pyproject.toml
+# Exact versions of the reproducible path (CPU torch, MuJoCo ...) come from constraints.txt.
+PIP_INSTALL := $(BIN)/pip install -q -c constraints.txt
+
+$(STAMP): pyproject.toml constraints.txt
 	@$(MAKE) --no-print-directory sysdeps
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[dev]'
+	$(PIP_INSTALL) -e '.[dev]'
 	@touch $(STAMP)
 
 venv: $(STAMP)
@@ -55,7 +58,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_learn.py --out experiments/results/bench_learn.json
 	$(BIN)/python benchmarks/bench_remote.py --out experiments/results/bench_remote.json
 	$(BIN)/python benchmarks/bench_a3c.py --out experiments/results/bench_a3c.json
-	@$(BIN)/python -c "import stable_baselines3" 2>/dev/null || $(BIN)/pip install -q -e '.[bench]'
+	@$(BIN)/python -c "import stable_baselines3" 2>/dev/null || $(PIP_INSTALL) -e '.[bench]'
 	$(BIN)/python benchmarks/bench_experience.py --out experiments/results/bench_experience.json
 
 teacher: $(STAMP)

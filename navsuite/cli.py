@@ -8,17 +8,17 @@ learning, evaluation, video) and ``serve`` (environments over TCP).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from navsuite.envs.registration import task_spec
+from navsuite.envs.registration import TASKS, task_spec
+from navsuite.flags import add_config_flags, config_values, make_config
 from navsuite.learn.algorithms import ALGORITHMS, algorithm
-from navsuite.learn.imitation import BCConfig
-from navsuite.learn.nets import NETS
-from navsuite.pipeline import PipelineConfig
+from navsuite.learn.configs import NETS, QUERIES, PipelineConfig
 from navsuite.results import write_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
@@ -162,71 +162,62 @@ def cmd_demos(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    from navsuite.data import load_dataset
-    from navsuite.learn.imitation import Split, train_bc
-    from navsuite.learn.runs import load_card, load_checkpoint
-
-    if algorithm(args.algo).family != "imitation":
-        return _train_rl(args)
-    data = Path(args.data or f"data/{args.task}")
-    if args.algo == "active":
-        from navsuite.learn.active import ActiveConfig, train_active
-
-        if not (args.init or args.resume):
-            raise UsageError("--algo active needs --init CHECKPOINT (a direct-imitation policy) or --resume")
-        init = args.init or read_run_config(args.resume)["init_checkpoint"]
-        config = ActiveConfig(
-            task=args.task, init_checkpoint=init, data_dir=str(data), budget=args.budget, rounds=args.rounds,
-            query=args.query, beta=args.beta, epochs=args.epochs or ActiveConfig.epochs, seed=args.seed,
-            threads=args.threads or ActiveConfig.threads, run_root=args.runs,
-            env_kwargs=load_card(init).env_kwargs, remote=args.remote,
-        )
-        run_dir = train_active(config, resume=args.resume)
-        print(f"{run_dir}: test error {load_checkpoint(run_dir)['metrics']['test_error']:.2%}")
-        print(f"checkpoint: {run_dir / 'checkpoints' / 'last.pt'}")
-        return 0
-    train, test = load_dataset(data, args.task)
-    config = BCConfig(
-        task=args.task, net=args.net or "paper", balance_classes=args.balance_classes, epochs=args.epochs or BCConfig.epochs, batch_size=args.batch_size, lr=args.lr,
-        seed=args.seed, threads=args.threads or 2, run_root=args.runs, env_kwargs=train.manifest.get("env_kwargs", {}),
-        action_names=tuple(train.manifest["action_names"]),
-    )
-    run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions),
-                       resume=args.resume)
-    metrics = load_checkpoint(run_dir)["metrics"]
-    print(f"{run_dir}: training loss {metrics['train_loss']:.4f}, test error {metrics['test_error']:.2%}")
-    print(f"checkpoint: {run_dir / 'checkpoints' / 'last.pt'}")
-    return 0
-
-
-def _train_rl(args: argparse.Namespace) -> int:
-    """DQN and A3C runs. ``--init`` (algorithms that start from a policy) names an imitation
-    checkpoint whose network the run adopts; ``--data`` (``a3c_demos``) the demonstrations of the
-    loss term."""
-    from navsuite.learn.runs import load_card, load_checkpoint
-
+def train_config(args: argparse.Namespace) -> Any:
+    """The config ``navsuite train`` runs, built from ``--algo``'s config fields: what the command
+    works out (a resumed run's stored config, the ``--init`` checkpoint's network and env options,
+    the dataset directory), then ``--config FILE``, then the flags given. Loads no data and trains
+    nothing, so a test can check that every flag reaches its field."""
     chosen = algorithm(args.algo)
-    if chosen.starts_from_policy and not (args.init or args.resume):
-        raise UsageError(f"--algo {args.algo} needs --init CHECKPOINT (an imitation policy)")
-    init = args.init
-    if init is None and args.resume:  # a resumed run keeps the checkpoint it started from
-        init = read_run_config(args.resume).get("init_checkpoint")
-    if not chosen.starts_from_policy:
-        init = None
-    card = load_card(init) if init else None
-    net = args.net or (card.net if card else "fast")
-    common = dict(task=args.task, algo=args.algo, steps=args.steps, net=net, seed=args.seed, run_root=args.runs,
-                  init_checkpoint=init, env_kwargs=card.env_kwargs if card else {})
-    config_class, train = chosen.trainer()
-    if chosen.family == "dqn":
-        config = config_class(**common, threads=args.threads or 1)
+    cls = chosen.config_class()
+    base: dict[str, Any] = {"algo": args.algo} if "algo" in _field_names(cls) else {}
+    if args.resume:  # a resumed run keeps what it was started with, unless told otherwise
+        stored = read_run_config(args.resume)
+        base.update({name: value for name, value in stored.items() if name in _field_names(cls)})
+    values = config_values(cls, args, base)
+    task = values.get("task")
+    if task is None:
+        raise UsageError("--task is required")
+    if chosen.uses_dataset and chosen.family != "imitation" or chosen.slug == "active":
+        key = "demo_dir" if "demo_dir" in _field_names(cls) else "data_dir"
+        values.setdefault(key, f"data/{task_spec(task).slug}")
+    if chosen.starts_from_policy:
+        if not values.get("init_checkpoint"):
+            raise UsageError(f"--algo {args.algo} needs --init CHECKPOINT (an imitation policy) or --resume")
+        from navsuite.learn.runs import load_card
+
+        card = load_card(values["init_checkpoint"])
+        values.setdefault("env_kwargs", dict(card.env_kwargs))
+        if "net" in _field_names(cls):
+            values.setdefault("net", card.net)
+    return make_config(cls, values)
+
+
+def _field_names(cls: type) -> set[str]:
+    return {item.name for item in dataclasses.fields(cls)}
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from navsuite.learn.runs import load_checkpoint
+
+    config = train_config(args)
+    _, train = algorithm(args.algo).trainer()
+    if args.algo == "bc":
+        from navsuite.data import load_dataset
+        from navsuite.learn.imitation import Split
+
+        data = Path(args.data or f"data/{config.task}")
+        train_split, test_split = load_dataset(data, config.task)
+        config = dataclasses.replace(config, env_kwargs=train_split.manifest.get("env_kwargs", {}),
+                                     action_names=tuple(train_split.manifest["action_names"]))
+        run_dir = train(config, Split.from_arrays(train_split.frames, train_split.actions),
+                        Split.from_arrays(test_split.frames, test_split.actions), resume=args.resume)
     else:
-        demo_dir = (args.data or f"data/{args.task}") if chosen.uses_dataset else None  # a directory with train/
-        config = config_class(**common, workers=args.workers, processes=args.processes, demo_dir=demo_dir)
-    run_dir = train(config, resume=args.resume)
+        run_dir = train(config, resume=args.resume)
     state = load_checkpoint(run_dir)
-    print(f"{run_dir}: {state.get('env_steps', args.steps)} env steps")
+    if "metrics" in state and "test_error" in state["metrics"]:
+        print(f"{run_dir}: test error {state['metrics']['test_error']:.2%}")
+    else:
+        print(f"{run_dir}: {state.get('env_steps')} env steps")
     print(f"checkpoint: {run_dir / 'checkpoints' / 'last.pt'}")
     return 0
 
@@ -262,15 +253,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_pipeline(args: argparse.Namespace) -> int:
-    from navsuite.pipeline import PipelineConfig, run_pipeline
+    from navsuite.pipeline import run_pipeline
 
-    config = PipelineConfig(
-        task=args.task, samples=args.samples, test_samples=args.test_samples, net=args.net, epochs=args.epochs,
-        episodes=args.episodes, seed=args.seed, data_root=args.data_root, run_root=args.runs,
-        active_budget=args.active_budget, active_epochs=args.active_epochs, frame_stack=args.frame_stack,
-        active_query=args.active_query, active_rounds=args.active_rounds, remote=args.remote,
-    )
-    run_pipeline(config)
+    run_pipeline(make_config(PipelineConfig, config_values(PipelineConfig, args)))
     return 0
 
 
@@ -308,7 +293,16 @@ def _scales(value: str) -> list[float]:
     return scales
 
 
-def build_parser() -> argparse.ArgumentParser:
+_NOT_FLAGS = {"imitation": ("algo", "env_kwargs", "action_names"), "dqn": ("algo",), "a3c": ("algo",)}
+"""Config fields the command sets itself: the algorithm (``--algo``), and for imitation what the
+dataset or the starting checkpoint says (its env options and action names)."""
+_CHOICES = {"net": NETS, "query": QUERIES}
+_CONVERTERS = {"task": _task, "seed": _seed}
+_TASK_HELP = f"One of {', '.join(TASKS)} (or a Gymnasium id)."
+
+
+def build_parser(algo: str = "bc") -> argparse.ArgumentParser:
+    """The command line; ``train``'s flags are the fields of ``algo``'s config."""
     parser = argparse.ArgumentParser(prog="navsuite", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     on_task = argparse.ArgumentParser(add_help=False)
@@ -344,33 +338,18 @@ def build_parser() -> argparse.ArgumentParser:
                        help="observations of the last K frames (docs/imitation.md); training and evaluation follow the dataset")
     demos.set_defaults(func=cmd_demos)
 
-    train = commands.add_parser("train", help="train a policy")
-    train.add_argument("--task", type=_task, required=True)
-    train.add_argument("--remote", type=_address, help="active: roll out on `navsuite serve` at HOST:PORT")
+    train = commands.add_parser(
+        "train", help="train a policy",
+        description=f"Train with --algo {algo}: every field of its config is a flag below "
+                    f"(`navsuite train --algo ALGO --help` shows another algorithm's).")
     train.add_argument("--algo", choices=tuple(ALGORITHMS), default="bc",
                        help="; ".join(f"{slug}: {entry.summary}" for slug, entry in ALGORITHMS.items()))
-    train.add_argument("--data", help="dataset directory with train/ and test/ (default data/TASK)")
-    train.add_argument("--net", choices=NETS,
-                       help="default: paper (bc), fast (dqn, a3c), the --init checkpoint's (*_init)")
-    train.add_argument("--epochs", type=_positive_int, help=f"default: {BCConfig.epochs} (bc), 3 (active fine-tuning)")
-    train.add_argument("--batch-size", type=_positive_int, default=BCConfig.batch_size)
-    train.add_argument("--balance-classes", action="store_true",
-                       help="bc: weight the loss by inverse action frequency (follow_line is 90 %% GO_FORWARD)")
-    train.add_argument("--lr", type=_positive_float, default=BCConfig.lr)
-    train.add_argument("--seed", type=_seed, default=0)
-    train.add_argument("--threads", type=_positive_int,
-                       help="torch threads (default 2 for bc and active fine-tuning, 1 for dqn)")
-    train.add_argument("--runs", default="runs", help="root of run directories")
-    train.add_argument("--resume", help="continue this run directory")
-    train.add_argument("--init", help="active: the direct-imitation checkpoint to refine")
-    train.add_argument("--budget", type=_positive_float, default=0.10, help="active samples per round / training set")
-    train.add_argument("--rounds", type=_positive_int, default=1)
-    train.add_argument("--query", choices=("entropy", "random", "dagger"), default="entropy")
-    train.add_argument("--beta", type=_finite_float, help="entropy threshold in bits (default: from held-out demos)")
-    train.add_argument("--steps", type=_positive_int, default=100_000, help="dqn/a3c: env steps of interaction")
-    train.add_argument("--workers", type=_positive_int, default=8, help="a3c: actor-learners, one env each (the paper's 8)")
-    train.add_argument("--processes", type=_positive_int,
-                       help="a3c: processes the workers are spread over (default: one per worker on the grid, one per core on MuJoCo)")
+    train.add_argument("--config", help="a JSON file of field values; flags override it")
+    train.add_argument("--resume", help="continue this run directory (its stored config is the default)")
+    if algo == "bc":
+        train.add_argument("--data", help="dataset directory with train/ and test/ (default data/TASK)")
+    add_config_flags(train, algorithm(algo).config_class(), skip=_NOT_FLAGS[algorithm(algo).family],
+                     choices=_CHOICES, converters=_CONVERTERS, task_help=_TASK_HELP)
     train.set_defaults(func=cmd_train)
 
     evaluation = commands.add_parser("eval", parents=[on_task], help="evaluate a policy in the simulator")
@@ -386,23 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.set_defaults(func=cmd_eval)
 
     pipeline = commands.add_parser("pipeline", help="the main job: demos -> imitation -> evaluation -> video")
-    pipeline.add_argument("--task", type=_task, required=True)
-    pipeline.add_argument("--remote", type=_address, help="run the envs on `navsuite serve` at HOST:PORT")
-    pipeline.add_argument("--samples", type=_positive_int, default=PipelineConfig.samples)
-    pipeline.add_argument("--test-samples", type=_positive_int, default=PipelineConfig.test_samples)
-    pipeline.add_argument("--net", choices=NETS, default=PipelineConfig.net)
-    pipeline.add_argument("--epochs", type=_positive_int, default=PipelineConfig.epochs)
-    pipeline.add_argument("--episodes", type=_positive_int, default=PipelineConfig.episodes)
-    pipeline.add_argument("--active-budget", type=_fraction, default=PipelineConfig.active_budget,
-                          help="active samples / training set; 0 skips active learning")
-    pipeline.add_argument("--active-query", choices=("entropy", "random", "dagger"), default=PipelineConfig.active_query)
-    pipeline.add_argument("--active-rounds", type=_positive_int, default=PipelineConfig.active_rounds)
-    pipeline.add_argument("--active-epochs", type=_positive_int, default=PipelineConfig.active_epochs)
-    pipeline.add_argument("--seed", type=_seed, default=0)
-    pipeline.add_argument("--frame-stack", type=_positive_int, default=PipelineConfig.frame_stack,
-                          help="observations of the last K frames (data in DATA_ROOT/TASK-stackK)")
-    pipeline.add_argument("--data-root", default="data")
-    pipeline.add_argument("--runs", default="runs")
+    pipeline.add_argument("--config", help="a JSON file of field values; flags override it")
+    add_config_flags(pipeline, PipelineConfig, choices=_CHOICES, converters=_CONVERTERS, task_help=_TASK_HELP)
     pipeline.set_defaults(func=cmd_pipeline)
 
     from navsuite.remote.protocol import DEFAULT_PORT
@@ -433,6 +397,17 @@ def _address(value: str) -> str:
     return value
 
 
+def _algo_of(argv: Sequence[str]) -> str:
+    """The ``--algo`` of a ``train`` command line (its flags depend on it); ``bc`` otherwise, or
+    when the value is not an algorithm (the parser then says so)."""
+    if not argv or argv[0] != "train":
+        return "bc"
+    peek = argparse.ArgumentParser(add_help=False)
+    peek.add_argument("--algo", default="bc")
+    algo = peek.parse_known_args(argv[1:])[0].algo
+    return algo if algo in ALGORITHMS else "bc"
+
+
 EXIT_USAGE = 2
 """What every expected failure exits with, as argparse does for a bad flag."""
 
@@ -444,7 +419,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     traceback."""
     from navsuite.remote.client import RemoteError
 
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(_algo_of(argv)).parse_args(argv)
     try:
         return args.func(args)
     except (UsageError, OSError, ValueError, RemoteError) as error:

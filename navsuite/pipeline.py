@@ -9,14 +9,15 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 from navsuite.data import collect_demos, dataset_dir, load_dataset
 from navsuite.envs.wrappers import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
 from navsuite.eval.video import record_video
-from navsuite.learn.active import ActiveConfig, train_active
-from navsuite.learn.imitation import BCConfig, Split, train_bc
+from navsuite.learn.active import train_active
+from navsuite.learn.configs import ActiveConfig, BCConfig, PipelineConfig
+from navsuite.learn.imitation import Split, train_bc
 from navsuite.learn.policy import NetPolicy
 from navsuite.learn.runs import load_checkpoint
 from navsuite.rollout import EnvFactory
@@ -25,32 +26,6 @@ from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class PipelineConfig:
-    task: str
-    samples: int = 20000
-    """Training demonstrations (the paper: 20 000)."""
-    test_samples: int = 20000
-    """Held-out demonstrations for the classification error (the paper: 20 000)."""
-    net: str = "fast"
-    """``fast`` keeps the default job short on 2 cores; ``paper`` is the paper's Table 2 network."""
-    epochs: int = BCConfig.epochs
-    active_budget: float = 0.10
-    """Active samples as a fraction of the training set (the paper: 5 % and 10 %); 0 skips it."""
-    active_query: str = "entropy"
-    """``entropy`` (Algorithm 1), ``random`` or ``dagger``."""
-    active_rounds: int = 1
-    active_epochs: int = ActiveConfig.epochs
-    episodes: int = 200
-    """Evaluation rounds (the paper: 1000)."""
-    frame_stack: int = 1
-    """Observations of the last k frames (``navsuite.envs.wrappers``); its data lives in
-    ``DATA_ROOT/TASK-stackK``, beside the single-frame dataset."""
-    seed: int = 0
-    data_root: str = "data"
-    run_root: str = "runs"
-    remote: str | None = None
-    """Run every env on ``navsuite serve`` at ``HOST:PORT`` (demonstrations, rollouts, evaluation)."""
 
 
 def run_pipeline(config: PipelineConfig) -> dict:

@@ -17,3 +17,17 @@ def mujoco_task(request) -> str:
 
 def small_env(task: str, **kwargs):
     return make_env(task, **{**SMALL, **kwargs})
+
+
+def _tensorboard_tags(run_dir) -> set[str]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir))
+    events.Reload()
+    return set(events.Tags()["scalars"])
+
+
+@pytest.fixture
+def tensorboard_tags():
+    """``tensorboard_tags(run_dir)``: the scalar tags a run wrote to TensorBoard."""
+    return _tensorboard_tags

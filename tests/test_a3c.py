@@ -212,7 +212,7 @@ def tiny_run(tmp_path_factory):
     return train_a3c(A3CConfig(**TINY, steps=300, run_root=str(tmp_path_factory.mktemp("a3c"))), progress=False)
 
 
-def test_tiny_run_tests_each_epoch_and_leaves_a_loadable_checkpoint(tiny_run):
+def test_tiny_run_tests_each_epoch_and_leaves_a_loadable_checkpoint(tiny_run, tensorboard_tags):
     rows = rows_of(tiny_run)
     assert list(rows[0]) == FIELDS
     tests = phase_rows(rows)
@@ -224,6 +224,7 @@ def test_tiny_run_tests_each_epoch_and_leaves_a_loadable_checkpoint(tiny_run):
     training = [row for row in rows if not row["epoch"]]
     assert training and all(row["sps"] for row in training) and any(row["entropy"] for row in training)
     assert any(row["episode_return"] for row in training)
+    assert {"charts/episodic_return", "charts/episodic_length", "charts/SPS", "losses/policy_loss"} <= tensorboard_tags(tiny_run)
 
     checkpoint = load_checkpoint(tiny_run)
     assert checkpoint["env_steps"] >= 300 and checkpoint["epoch"] == 2

@@ -116,7 +116,7 @@ def _rows(run_dir: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def test_tiny_run_logs_tests_checkpoints_and_resumes(tmp_path: Path) -> None:
+def test_tiny_run_logs_tests_checkpoints_and_resumes(tmp_path: Path, tensorboard_tags) -> None:
     config = DQNConfig(**TINY, steps=300, epoch_steps=100, run_root=str(tmp_path))
     run_dir = train_dqn(config, progress=False)
     tests = [row for row in _rows(run_dir) if row["test_success"]]
@@ -125,6 +125,8 @@ def test_tiny_run_logs_tests_checkpoints_and_resumes(tmp_path: Path) -> None:
     scores = [int(row["test_score"]) for row in tests]
     assert scores == sorted(scores) and all(float(row["test_success"]) in (0.0, 1.0) for row in tests)
     assert any(row["episode_return"] for row in _rows(run_dir)) and any(row["td_loss"] for row in _rows(run_dir))
+    # CleanRL's tags, shared with A3C (test_a3c.py), so the two learners' curves overlay
+    assert {"charts/episodic_return", "charts/episodic_length", "charts/SPS", "losses/td_loss"} <= tensorboard_tags(run_dir)
     state = load_checkpoint(run_dir)
     assert state["env_steps"] == 300 and state["updates"] == len(range(52, 301, 4))  # one per 4 steps after 50
     net, _ = policy_from_checkpoint(run_dir)  # the evaluator can load it

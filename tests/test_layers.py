@@ -16,13 +16,13 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("navsuite.seeds", "navsuite.results"),
     ("navsuite.sim",),
     ("navsuite.tasks",),
-    ("navsuite.envs", "navsuite.remote"),
+    ("navsuite.envs", "navsuite.remote", "navsuite.dm"),
     ("navsuite.rollout",),
     ("navsuite.data",),
     ("navsuite.learn",),
     ("navsuite.eval",),
     ("navsuite.pipeline", "navsuite.experiment"),
-    ("navsuite.cli", "navsuite.__main__"),
+    ("navsuite.cli", "navsuite.flags", "navsuite.__main__"),
 )
 """Bottom to top; ``navsuite`` itself (its ``__init__``) only registers the envs."""
 ENV_SIDE = ("navsuite.sim", "navsuite.tasks", "navsuite.envs", "navsuite.remote", "navsuite.rollout")
@@ -33,7 +33,7 @@ def layer_of(module: str) -> int:
         if any(module == prefix or module.startswith(prefix + ".") for prefix in prefixes):
             return rank
     if module == "navsuite":
-        return LAYERS.index(("navsuite.envs", "navsuite.remote"))
+        return next(rank for rank, prefixes in enumerate(LAYERS) if "navsuite.envs" in prefixes)
     raise AssertionError(f"{module} belongs to no layer; add it to LAYERS")
 
 
@@ -77,3 +77,21 @@ def test_the_env_side_never_imports_torch():
     code = "import sys\n" + "".join(f"import {m}\n" for m in modules) + "print('torch' in sys.modules)\n"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "False", f"importing {modules} pulled in torch"
+
+
+def test_commands_that_neither_train_nor_evaluate_a_network_never_import_torch(tmp_path):
+    """``--help``, ``teacher``, ``video`` of the teacher, ``demos`` and the server run on the core
+    install (no torch); the configs the CLI builds its flags from are torch-free too."""
+    code = f"""
+import sys
+from navsuite.cli import build_parser, main
+import navsuite.learn.configs, navsuite.remote.server
+build_parser().format_help()
+assert main(["teacher", "--task", "grid5", "--episodes", "1", "--workers", "1"]) == 0
+assert main(["video", "--task", "grid5", "--out", {str(tmp_path / "v.mp4")!r}]) == 0
+assert main(["demos", "--task", "grid5", "--samples", "8", "--test-samples", "8", "--workers", "1",
+             "--out", {str(tmp_path / "data")!r}]) == 0
+print("torch" in sys.modules)
+"""
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip().splitlines()[-1] == "False", result.stdout

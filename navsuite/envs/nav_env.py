@@ -15,7 +15,12 @@ import numpy as np
 from gymnasium import spaces
 
 from navsuite.envs.options import check_action_repeat, check_privileged
-from navsuite.sim.camera import LazyRenderer, luminance, top_down_camera, top_down_option
+from navsuite.sim.camera import (
+    LazyRenderer,
+    luminance,
+    top_down_camera,
+    top_down_option,
+)
 from navsuite.sim.model import load_model
 from navsuite.sim.robot import Action, DiffDriveRobot, RobotConfig
 from navsuite.tasks.base import Task, TeacherView
@@ -98,6 +103,8 @@ class NavEnv(gym.Env):
         self.model = load_model(self.task_class.arena)
         self.data = mujoco.MjData(self.model)
         self.robot = DiffDriveRobot(self.model, RobotConfig(step_length, turn_angle, control_period))
+        # one rendered frame per step, and a step lasts action_repeat control periods of simulated time
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / (self.robot.config.control_period * self.action_repeat)}
         fovy = math.radians(float(self.model.cam_fovy[self.robot.camera_id]))
         half_fov = math.atan(math.tan(fovy / 2) * width / height)
         view = TeacherView(half_fov, math.radians(VIEW_MARGIN_DEG), math.radians(turn_angle) / 2)

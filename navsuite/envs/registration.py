@@ -7,6 +7,11 @@ Time limits live here, at registration, as Gymnasium's ``max_episode_steps`` cou
 max_episode_steps=...)`` or :func:`make_env` with ``time_limit_scale`` changes them. Under
 ``action_repeat=k`` :func:`make_env` counts the limit in decisions, ``ceil(frames / k)``.
 
+``gymnasium.make`` takes the env options ``make_env`` takes, ``frame_stack`` included (the
+registered entry point, :func:`create_env`, applies it); ``time_limit_scale`` and the conversion
+of the limit into decisions are :func:`make_env`'s, since Gymnasium applies its time limit outside
+the entry point.
+
 This module builds envs in this process only. Envs on a ``navsuite serve`` server are built by
 :class:`navsuite.rollout.EnvFactory` (``remote="HOST:PORT"``); there is no process-wide switch.
 """
@@ -17,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import gymnasium
+from gymnasium.envs.registration import load_env_creator
 
 from navsuite.envs.options import check_action_repeat
 from navsuite.envs.wrappers import stack_frames
@@ -90,12 +96,18 @@ def register_envs() -> None:
         if spec.env_id not in gymnasium.registry:
             gymnasium.register(
                 id=spec.env_id,
-                entry_point=spec.entry_point,
+                entry_point=create_env,
                 max_episode_steps=spec.max_episode_steps,
-                kwargs=dict(spec.kwargs),
+                kwargs={"env_class": spec.entry_point, **spec.kwargs},
             )
     if REMOTE_ENV_ID not in gymnasium.registry:
         gymnasium.register(id=REMOTE_ENV_ID, entry_point="navsuite.remote.client:RemoteEnv", max_episode_steps=None)
+
+
+def create_env(env_class: str, frame_stack: int = 1, **kwargs: Any) -> gymnasium.Env:
+    """The registered entry point of every task: the env class (``module:Class``) built with
+    ``kwargs``, its observations stacked over ``frame_stack`` frames (:mod:`navsuite.envs.wrappers`)."""
+    return stack_frames(load_env_creator(env_class)(**kwargs), frame_stack)
 
 
 def task_spec(task: str) -> TaskSpec:
@@ -123,7 +135,7 @@ def make_env(
     checkpoints record it in their ``env_kwargs``."""
     spec = task_spec(task)
     steps = decision_limit(spec, time_limit_scale, max_episode_steps, kwargs.get("action_repeat", 1))
-    return stack_frames(gymnasium.make(spec.env_id, max_episode_steps=steps, **kwargs), frame_stack)
+    return gymnasium.make(spec.env_id, max_episode_steps=steps, frame_stack=frame_stack, **kwargs)
 
 
 def frame_limit(spec: TaskSpec, time_limit_scale: float = 1.0, max_episode_steps: int | None = None) -> int:

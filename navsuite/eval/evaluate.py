@@ -11,15 +11,22 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from navsuite.envs.registration import DISKS_EATEN, decision_limit, frame_limit, task_spec
+from navsuite.envs.registration import (
+    DISKS_EATEN,
+    decision_limit,
+    frame_limit,
+    task_spec,
+)
 from navsuite.eval.policies import policy_factory
-from navsuite.learn.runs import PolicyCard, load_card
 from navsuite.rollout import EnvFactory, Episode, episode_stream
 from navsuite.seeds import EVAL_SEED_BASE, SEED_RANGE, seed_range_of
+
+if TYPE_CHECKING:  # torch is imported only to evaluate a checkpoint
+    from navsuite.learn.runs import PolicyCard
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
@@ -83,7 +90,11 @@ def evaluate(
     A checkpoint is evaluated in the env it was trained in (its ``env_kwargs``, e.g. a frame stack)
     unless ``env_kwargs`` says otherwise. ``remote`` runs the envs on ``navsuite serve`` there."""
     spec = task_spec(task)
-    card = None if policy in ("teacher", "random") else load_card(policy)
+    card = None
+    if policy not in ("teacher", "random"):
+        from navsuite.learn.runs import load_card
+
+        card = load_card(policy)
     if env_kwargs is None and card is not None:
         env_kwargs = dict(card.env_kwargs)
     if episodes < 1:

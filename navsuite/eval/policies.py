@@ -1,12 +1,12 @@
 """Policies by name, as the CLI and the experiments give them: ``teacher``, ``random`` or a
 checkpoint path. :func:`policy_factory` returns a picklable factory, so worker processes build
-their own copy (:func:`navsuite.rollout.episode_stream`)."""
+their own copy (:func:`navsuite.rollout.episode_stream`). torch is imported only for a checkpoint,
+so the teacher and random policies run where only the core package is installed."""
 from __future__ import annotations
 
 from functools import partial
 from pathlib import Path
 
-from navsuite.learn.policy import NetPolicy
 from navsuite.rollout import Policy, PolicyFactory, RandomPolicy, TeacherPolicy
 
 
@@ -19,6 +19,8 @@ def policy_factory(spec: str, n_actions: int, seed: int = 0) -> PolicyFactory:
         return partial(RandomPolicy, n_actions, seed)
     if not Path(spec).exists():
         raise FileNotFoundError(f"policy {spec!r} is neither 'teacher', 'random' nor an existing checkpoint")
+    from navsuite.learn.policy import NetPolicy
+
     return partial(NetPolicy.from_checkpoint, spec)
 
 

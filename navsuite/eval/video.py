@@ -15,7 +15,6 @@ import imageio.v2 as imageio
 import numpy as np
 from PIL import Image, ImageDraw
 
-from navsuite.learn.policy import NetPolicy
 from navsuite.rollout import EnvFactory, Episode, Policy, run_episode
 
 
@@ -41,7 +40,7 @@ class Narrator:
     def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
         actions = self.policy.act(observations, infos, slots)
         caption = self.names[int(actions[0])]
-        if isinstance(self.policy, NetPolicy):
+        if hasattr(self.policy, "probabilities"):  # a learned policy (NetPolicy): show how sure it is
             probabilities = self.policy.probabilities(observations)
             caption += f"  H={float(self.policy.entropy(probabilities)[0]):.2f} bits"
         self.writer.append_data(annotate(self.env.render(), f"step {self.steps}  {caption}"))
@@ -49,9 +48,11 @@ class Narrator:
         return actions
 
 
-def record_video(factory: EnvFactory, policy: Policy, seed: int, out: Path, fps: int = 10) -> Episode:
-    """Run one episode of ``policy`` and write every frame to ``out`` (H.264 mp4)."""
+def record_video(factory: EnvFactory, policy: Policy, seed: int, out: Path, fps: float | None = None) -> Episode:
+    """Run one episode of ``policy`` and write every frame to ``out`` (H.264 mp4), at ``fps`` or,
+    by default, the env's ``render_fps`` (real time: one frame per step of simulated time)."""
     env = factory.make(render_mode="rgb_array", privileged=bool(policy.privileged))
+    fps = fps or env.metadata.get("render_fps", 10)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
         with imageio.get_writer(out, fps=fps, codec="libx264", quality=7, macro_block_size=8) as writer:

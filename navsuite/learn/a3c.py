@@ -23,7 +23,7 @@ import os
 import queue
 import time
 import traceback
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,9 +35,8 @@ from torch import nn
 from tqdm import tqdm
 
 from navsuite.data import check_dataset, load_split
-from navsuite.envs.registration import task_spec
-from navsuite.learn.algorithms import algorithm, slugs
-from navsuite.learn.nets import NETS, PolicyNet
+from navsuite.learn.configs import A3CConfig
+from navsuite.learn.nets import PolicyNet
 from navsuite.learn.policy import test_phase
 from navsuite.learn.runs import (
     MetricsLog,
@@ -51,11 +50,9 @@ from navsuite.learn.runs import (
     write_config,
 )
 from navsuite.rollout import EnvFactory
-from navsuite.seeds import SEED_RANGE
 
 log = logging.getLogger(__name__)
 
-ALGOS = slugs("a3c")
 FIELDS = [
     "step", "epoch", "episode_return", "episode_success", "episode_length", "sps", "policy_loss", "value_loss",
     "entropy", "demo_loss", "demo_coef", "test_return", "test_success", "test_score",
@@ -64,121 +61,10 @@ FIELDS = [
 ``episode_*`` and loss columns; test rows fill ``epoch`` and ``test_*``."""
 TAGS = {
     "policy_loss": "losses/policy_loss", "value_loss": "losses/value_loss", "entropy": "losses/entropy",
-    "demo_loss": "losses/demo_loss", "sps": "charts/SPS", "episode_return": "charts/episodic_return",
+    "demo_loss": "losses/demo_loss",
 }
-# Task-dependent defaults (grid, MuJoCo); see docs/a3c.md for the reasons.
-_GRID_DEFAULTS = {"action_repeat": 1, "n_steps": 20, "epoch_steps": 2_500, "test_episodes": 1}
-_MUJOCO_DEFAULTS = {"action_repeat": 5, "n_steps": 5, "epoch_steps": 25_000, "test_episodes": 10}
 
 
-@dataclass(frozen=True)
-class A3CConfig:
-    """A3C run. Fields left ``None`` take the task's default at construction (grid / MuJoCo), so
-    ``config.json`` always records the values a run used."""
-
-    task: str
-    """Task slug (or Gymnasium id, stored as the slug)."""
-    steps: int = 1_000_000
-    """Budget in env steps: frames of the unwrapped env, summed over workers."""
-    workers: int = 8
-    """Actor-learners, each with its own env (the paper: 8)."""
-    processes: int | None = None
-    """Processes the workers are spread over. Each process steps its workers' envs together,
-    chooses their actions in one batched forward pass and applies one update for all of their
-    segments; processes update the shared weights asynchronously (Hogwild). With one worker per
-    process this is Mnih et al.'s layout. Default: one per worker on the grid (Mnih et al.'s layout;
-    its env costs nothing, so batching has little to save there); one per core on MuJoCo, where
-    rendering and the network dominate and batching them pays. k workers per process make k times
-    fewer, larger updates (docs/a3c.md)."""
-    net: str = "fast"
-    """``fast`` (strided convolutions; fits 2 cores) or ``paper`` (Table 2)."""
-    lr: float = 1e-4
-    """Shared Adam learning rate."""
-    gamma: float = 0.99
-    """Discount per decision (a frame-skipped action is one decision)."""
-    n_steps: int | None = None
-    """Decisions per update (t_max): 20 on the grid, 5 on MuJoCo."""
-    entropy_coef: float = 0.01
-    value_coef: float = 0.5
-    """Weight of the mean squared advantage in the loss."""
-    max_grad_norm: float = 40.0
-    """Each worker's gradient is clipped to this norm before it is applied."""
-    action_repeat: int | None = None
-    """Frames per decision, rewards summed (the env's ``action_repeat``, rendered once): 1 on the
-    grid, 5 on MuJoCo (paper §5.4's frame skip)."""
-    epoch_steps: int | None = None
-    """Env steps between test phases: 2500 on the grid (paper §5.1), 25 000 on MuJoCo."""
-    test_episodes: int | None = None
-    """Greedy test episodes per phase: 1 on the grid (paper §5.1), 10 on MuJoCo."""
-    log_every: int = 1_000
-    """Env steps between training rows of metrics.csv (means over what happened in between)."""
-    seed: int = 0
-    """Seeds the initial weights, each worker's action sampling and its first env reset."""
-    run_root: str = "runs"
-    algo: str = "a3c"
-    """``a3c``, ``a3c_init`` (needs ``init_checkpoint``) or ``a3c_demos`` (needs ``demo_dir``)."""
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    """Passed to ``make_env``; stored in checkpoints so evaluation rebuilds the same env."""
-    init_checkpoint: str | None = None
-    """An imitation checkpoint (same ``net``) whose weights start the policy."""
-    demo_dir: str | None = None
-    """A dataset directory whose ``train/`` split feeds the demonstration loss."""
-    demo_coef: float = 1.0
-    """Weight of the demonstration cross-entropy at step 0 (``a3c_demos``)."""
-    demo_decay_steps: int = 250_000
-    """Env steps over which that weight falls linearly to 0 (one epoch of the paper's 3D runs)."""
-    demo_batch_size: int = 32
-    """Demonstration frames per worker update."""
-    value_pretrain_steps: int = 200
-    """With ``init_checkpoint``: the first updates train only the value head (trunk frozen) on
-    Monte-Carlo returns of the initial policy's own episodes."""
-
-    def __post_init__(self) -> None:
-        spec = task_spec(self.task)
-        object.__setattr__(self, "task", spec.slug)
-        defaults = _GRID_DEFAULTS if spec.is_grid else _MUJOCO_DEFAULTS
-        for name, value in defaults.items():
-            if getattr(self, name) is None:
-                object.__setattr__(self, name, value)
-        if self.net not in NETS:
-            raise ValueError(f"unknown network {self.net!r}; choose from {NETS}")
-        for name in ("steps", "workers", "n_steps", "action_repeat", "epoch_steps", "test_episodes", "log_every",
-                     "demo_decay_steps", "demo_batch_size"):
-            if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
-        if self.value_pretrain_steps < 0:
-            raise ValueError(f"value_pretrain_steps must be >= 0, got {self.value_pretrain_steps}")
-        if not self.lr > 0:
-            raise ValueError(f"lr must be > 0, got {self.lr}")
-        if not 0 <= self.gamma <= 1:
-            raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
-        for name in ("entropy_coef", "demo_coef"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("value_coef", "max_grad_norm"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if self.processes is None:
-            object.__setattr__(self, "processes", self.workers if spec.is_grid else min(self.workers, os.cpu_count() or 1))
-        if isinstance(self.processes, bool) or not isinstance(self.processes, int) or not 1 <= self.processes <= self.workers:
-            raise ValueError(f"processes must be an integer in [1, workers={self.workers}], got {self.processes!r}")
-        # Worker w's first reset uses seed*1000 + w: keep every training seed in the train range.
-        if self.workers > 1000:
-            raise ValueError(f"workers must be <= 1000, got {self.workers}")
-        if not 0 <= self.seed < SEED_RANGE // 1000:
-            raise ValueError(f"seed must be in [0, {SEED_RANGE // 1000}) so training seeds stay below the test range")
-        if algorithm(self.algo).family != "a3c":
-            raise ValueError(f"{self.algo!r} is not an A3C-family algorithm; choose from {ALGOS}")
-        if self.algo == "a3c" and (self.init_checkpoint or self.demo_dir):
-            raise ValueError("algo 'a3c' learns from scratch: use 'a3c_init' for init_checkpoint, 'a3c_demos' for demo_dir")
-        if self.algo == "a3c_init" and (not self.init_checkpoint or self.demo_dir):
-            raise ValueError("algo 'a3c_init' needs init_checkpoint and no demo_dir (use 'a3c_demos' to add demos)")
-        if self.algo == "a3c_demos" and not self.demo_dir:
-            raise ValueError("algo 'a3c_demos' needs demo_dir (a dataset directory with train/)")
-        if not isinstance(self.env_kwargs, dict):
-            raise ValueError(f"env_kwargs must be a dict, got {type(self.env_kwargs).__name__}")
-        if "action_repeat" in self.env_kwargs:
-            raise ValueError("set A3CConfig.action_repeat, not env_kwargs['action_repeat']")
 
 
 # -- network and optimizer ----------------------------------------------------------------------

@@ -29,7 +29,7 @@ import itertools
 import logging
 import shutil
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -38,7 +38,8 @@ import numpy as np
 import torch
 
 from navsuite.data import SplitWriter, load_dataset, load_splits
-from navsuite.learn.imitation import BCConfig, Split, classification_error, train_bc
+from navsuite.learn.configs import ActiveConfig, BCConfig
+from navsuite.learn.imitation import Split, classification_error, train_bc
 from navsuite.learn.nets import entropy_bits
 from navsuite.learn.policy import NetPolicy
 from navsuite.learn.runs import (
@@ -56,46 +57,11 @@ from navsuite.seeds import TRAIN_SEED_BASE
 
 log = logging.getLogger(__name__)
 
-QUERIES = ("entropy", "random", "dagger")
 ACTIVE_SEED_BASE = TRAIN_SEED_BASE + 500_000
 """Active rollouts use training-range seeds past any demonstration set; round k starts at
 ``ACTIVE_SEED_BASE + 10_000 * k``. Evaluation seeds stay untouched."""
 
 
-@dataclass(frozen=True)
-class ActiveConfig:
-    task: str
-    init_checkpoint: str
-    """The direct-imitation policy to refine."""
-    data_dir: str
-    """Demonstrations: ``train/`` (kept in every fine-tuning set) and ``test/`` (test error, β)."""
-    budget: float = 0.10
-    """Active samples per round, as a fraction of the training-set size (the paper: 5 % and 10 %)."""
-    rounds: int = 1
-    query: str = "entropy"
-    beta: float | None = None
-    """Entropy threshold in bits; default: the ``beta_percentile`` of the initial policy's entropies
-    on the held-out demonstrations."""
-    beta_percentile: float = 90.0
-    epochs: int = 3
-    """Fine-tuning epochs per round over demonstrations + active samples."""
-    lr: float = 2.5e-4
-    seed: int = 0
-    workers: int = 2
-    threads: int = 2
-    """torch threads of the fine-tuning; use 1 when another process is busy on the other core."""
-    run_root: str = "runs"
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    remote: str | None = None
-    """Roll out on ``navsuite serve`` at ``HOST:PORT`` instead of in this machine's processes."""
-
-    def __post_init__(self) -> None:
-        if self.query not in QUERIES:
-            raise ValueError(f"query must be one of {QUERIES}, got {self.query!r}")
-        if not 0 < self.budget <= 1:
-            raise ValueError(f"budget must be a fraction in (0, 1], got {self.budget}")
-        if self.rounds < 1 or self.epochs < 1:
-            raise ValueError("rounds and epochs must be >= 1")
 
 
 # -- the query rule ---------------------------------------------------------------------------

@@ -27,12 +27,19 @@ class Algorithm:
     """Adopts an imitation checkpoint's network (``init_checkpoint`` / ``--init``)."""
     uses_dataset: bool = False
     """Reads a demonstration dataset directory (``--data``)."""
+    entry: tuple[str, str, str] | None = None
+    """(trainer module, config class, train function); default: its family's."""
+
+    def config_class(self) -> type:
+        """Its config dataclass, from :mod:`navsuite.learn.configs` (no torch imported)."""
+        from navsuite.learn import configs
+
+        return getattr(configs, (self.entry or _TRAINERS[self.family])[1])
 
     def trainer(self) -> tuple[type, Callable[..., Any]]:
-        """(config class, train function) of the algorithm's family."""
-        module, config, train = _TRAINERS[self.family]
-        loaded = importlib.import_module(module)
-        return getattr(loaded, config), getattr(loaded, train)
+        """(config class, train function); imports the trainer (and torch)."""
+        module, _, train = self.entry or _TRAINERS[self.family]
+        return self.config_class(), getattr(importlib.import_module(module), train)
 
 
 ALGORITHMS: dict[str, Algorithm] = {
@@ -40,7 +47,8 @@ ALGORITHMS: dict[str, Algorithm] = {
     for algorithm in (
         Algorithm("bc", "imitation", "behavioural cloning on teacher demonstrations (paper §4.1)", uses_dataset=True),
         Algorithm("active", "imitation", "entropy-queried active learning from an imitation policy (Algorithm 1)",
-                  starts_from_policy=True, uses_dataset=True),
+                  starts_from_policy=True, uses_dataset=True,
+                  entry=("navsuite.learn.active", "ActiveConfig", "train_active")),
         Algorithm("dqn", "dqn", "DQN from scratch (paper §3.1)"),
         Algorithm("dqn_init", "dqn", "DQN whose Q-network starts from an imitation policy (§4.2)", starts_from_policy=True),
         Algorithm("dqn_demos", "dqn", "DQN with teacher-guided exploration (Algorithm 2)"),

@@ -28,7 +28,7 @@ import itertools
 import logging
 import time
 from contextlib import closing
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -39,9 +39,8 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from navsuite.envs.registration import task_spec
-from navsuite.learn.algorithms import algorithm, slugs
-from navsuite.learn.nets import NETS, PolicyNet
+from navsuite.learn.configs import DQNConfig
+from navsuite.learn.nets import PolicyNet
 from navsuite.learn.policy import test_phase
 from navsuite.learn.replay import Batch, ReplayBuffer, concatenate
 from navsuite.learn.runs import (
@@ -60,7 +59,6 @@ from navsuite.seeds import TRAIN_SEED_BASE
 
 log = logging.getLogger(__name__)
 
-ALGOS = slugs("dqn")
 DEMO_SEED_BASE = TRAIN_SEED_BASE + 600_000
 """Episodes the teacher plays for DQfD's demonstration buffer (training range, apart from the
 training envs' seeds and from active learning's 500 000+)."""
@@ -71,115 +69,6 @@ METRIC_FIELDS = [
 """Shared with A3C's metrics.csv for the columns both have, so experiments plot them together."""
 
 
-@dataclass(frozen=True)
-class DQNConfig:
-    """Defaults follow Mnih et al. 2015 scaled to 2 cores; ``algo`` picks the variant."""
-
-    task: str
-    steps: int = 100_000
-    """Env steps of interaction (pre-training updates are not counted)."""
-    algo: str = "dqn"
-    net: str = "fast"
-    """``fast`` (strided, DQN-like) or ``paper`` (Table 2, ~10x the compute per frame)."""
-    n_envs: int = 1
-    buffer_size: int = 50_000
-    batch_size: int = 32
-    lr: float = 1e-4
-    gamma: float = 0.99
-    learning_starts: int = 1_000
-    """Env steps of ε-greedy acting before the first update."""
-    train_every: int = 4
-    """Env steps per gradient update."""
-    target_every: int = 1_000
-    """Env steps between target-network copies."""
-    epsilon_start: float = 1.0
-    epsilon_end: float = 0.05
-    exploration_steps: int | None = None
-    """Env steps over which ε decays linearly; default a tenth of ``steps``."""
-    double_q: bool = True
-    """Double DQN targets (van Hasselt et al. 2016) instead of Mnih et al.'s max. On by default:
-    in our debugging runs on the 5x5 grid, Mnih et al.'s targets drove Q-values above the largest
-    possible return (1.0) everywhere, and the greedy policy failed its tests from the moment ε
-    reached its floor (see docs/dqn.md)."""
-    frame_stack: int = 1
-    """Frames per state; the paper uses one (its MDP argument, §4.2)."""
-    epoch_steps: int | None = None
-    """Env steps between test phases; default 2500 on the grid (the paper's epoch), 10 000 otherwise."""
-    test_episodes: int | None = None
-    """Greedy episodes per test phase; default 1 on the grid (the paper's), 10 otherwise."""
-    log_every: int = 1_000
-    seed: int = 0
-    threads: int = 1
-    """torch threads. One: with a subprocess env the other core renders, and with two threads a
-    batch-1 forward pass was measured 22x slower whenever another process was busy."""
-    async_env: bool | None = None
-    """Step the envs in a subprocess while the network updates (default: on for MuJoCo tasks)."""
-    run_root: str = "runs"
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    # --- dqn_init ---
-    init_checkpoint: str | None = None
-    """An imitation checkpoint (same ``net``) to start the Q-network from."""
-    # --- dqn_demos (Algorithm 2) ---
-    alpha_start: float = 0.5
-    """Probability that an episode's guide is the teacher (else random), decaying to ``alpha_end``."""
-    alpha_end: float = 0.0
-    alpha_steps: int | None = None
-    """Env steps over which α decays linearly; default all of ``steps``. The paper gives no
-    schedule, only that control "gradually shifts" to the learned policy."""
-    # --- dqfd ---
-    demo_transitions: int = 5_000
-    """Teacher transitions in the permanent demonstration buffer."""
-    demo_fraction: float = 0.25
-    """Share of each batch drawn from the demonstration buffer."""
-    pretrain_updates: int = 2_000
-    """Updates on demonstrations alone before interaction."""
-    margin: float = 0.8
-    """Large-margin l(a_E, a) for a != a_E (Hester et al. 2018)."""
-    margin_weight: float = 1.0
-    n_step: int = 10
-    n_step_weight: float = 1.0
-    weight_decay: float = 1e-5
-
-    def __post_init__(self) -> None:
-        task_spec(self.task)
-        if algorithm(self.algo).family != "dqn":
-            raise ValueError(f"{self.algo!r} is not a DQN-family algorithm; choose from {ALGOS}")
-        if self.net not in NETS:
-            raise ValueError(f"unknown network {self.net!r}; choose from {NETS}")
-        for name in ("steps", "threads", "n_envs", "buffer_size", "batch_size", "train_every", "target_every", "frame_stack",
-                     "log_every", "n_step"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.alpha_steps is not None and self.alpha_steps < 1:
-            raise ValueError(f"alpha_steps must be >= 1, got {self.alpha_steps}")
-        for name in ("epsilon_start", "epsilon_end", "alpha_start", "alpha_end", "demo_fraction"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if not 0.0 < self.gamma <= 1.0 or not self.lr > 0:
-            raise ValueError(f"need 0 < gamma <= 1 and lr > 0, got gamma={self.gamma}, lr={self.lr}")
-        if self.algo == "dqn_init" and not self.init_checkpoint:
-            raise ValueError("dqn_init needs init_checkpoint (an imitation checkpoint)")
-        if self.init_checkpoint and self.frame_stack != 1:
-            raise ValueError("an imitation checkpoint sees single frames: use frame_stack=1 with init_checkpoint")
-        if self.algo == "dqfd" and self.demo_transitions < 1:
-            raise ValueError("dqfd needs demo_transitions >= 1")
-
-    @property
-    def on_grid(self) -> bool:
-        return task_spec(self.task).is_grid
-
-    def resolved(self) -> "DQNConfig":
-        """The config with every ``None`` default filled in for this task."""
-        async_env = (not self.on_grid) if self.async_env is None else self.async_env
-        return replace(
-            self,
-            task=task_spec(self.task).slug,
-            exploration_steps=self.exploration_steps or max(1, self.steps // 10),
-            alpha_steps=self.alpha_steps or self.steps,
-            epoch_steps=self.epoch_steps or (2_500 if self.on_grid else 10_000),
-            test_episodes=self.test_episodes or (1 if self.on_grid else 10),
-            async_env=async_env,
-        )
 
 
 # --- schedules and losses ----------------------------------------------------------------------
@@ -395,7 +284,7 @@ def train_dqn(config: DQNConfig, *, resume: str | Path | None = None, progress: 
         learner.sync_target()
 
     metrics = MetricsLog(run_dir, METRIC_FIELDS, tags={"td_loss": "losses/td_loss", "margin_loss": "losses/margin_loss",
-                                                       "q_mean": "losses/q_values", "sps": "charts/SPS"},
+                                                       "q_mean": "losses/q_values"},
                          keep_through=None if resume is None else counters["env_steps"] if state else -1)
     demos = collect_demo_buffer(config, frame_shape) if config.algo == "dqfd" else None
     if demos is not None and not counters["pretrained"]:

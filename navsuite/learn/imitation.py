@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +19,8 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from navsuite.learn.nets import NETS, PolicyNet
+from navsuite.learn.configs import BCConfig
+from navsuite.learn.nets import PolicyNet
 from navsuite.learn.runs import (
     MetricsLog,
     PolicyCard,
@@ -34,45 +35,6 @@ from navsuite.learn.runs import (
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class BCConfig:
-    """Behavioural cloning. Defaults are the paper's network and a budget that fits 2 cores."""
-
-    task: str
-    """Task slug; it names the run directory and is stored in checkpoints."""
-    net: str = "paper"
-    """``paper`` (Table 2) or ``fast`` (strided convolutions)."""
-    epochs: int = 8
-    """Passes over the training set."""
-    batch_size: int = 64
-    lr: float = 5e-4
-    """Adam learning rate."""
-    weight_decay: float = 0.0
-    balance_classes: bool = False
-    """Weight each action's cross-entropy by the inverse of its frequency in the training set. On
-    follow the line 9 frames in 10 say GO_FORWARD, and an unweighted net can reach 91 % accuracy by
-    never turning; weighting makes the rare corner frames count as much as the straights."""
-    seed: int = 0
-    """Seeds weight initialisation and the batch order."""
-    threads: int = 2
-    """torch threads; use 1 when another process is busy on the other core."""
-    run_root: str = "runs"
-    algo: str = "bc"
-    """Run directory component; active learning reuses this trainer under its own name."""
-    init_checkpoint: str | None = None
-    """Start from these weights (fine-tuning, as active learning does) instead of random ones."""
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    """Env options the data was collected with, stored so evaluation rebuilds the same env."""
-    action_names: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.net not in NETS:
-            raise ValueError(f"unknown network {self.net!r}; choose from {NETS}")
-        for name in ("epochs", "batch_size", "threads"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not self.lr > 0:
-            raise ValueError(f"lr must be > 0, got {self.lr}")
 
 
 @dataclass(frozen=True)

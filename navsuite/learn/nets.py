@@ -18,7 +18,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-NETS = ("paper", "fast")
+from navsuite.learn.configs import NETS
 
 
 def _paper_features(channels: int) -> nn.Sequential:

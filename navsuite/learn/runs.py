@@ -61,9 +61,15 @@ def read_config(run_dir: Path) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
+CLEANRL_TAGS = {"episode_return": "charts/episodic_return", "episode_length": "charts/episodic_length",
+                "sps": "charts/SPS"}
+"""The TensorBoard tags every learner shares, CleanRL's, so DQN's and A3C's curves overlay."""
+
+
 class MetricsLog:
     """One row per call to :meth:`log`, to ``metrics.csv`` and TensorBoard. TensorBoard tags follow
-    CleanRL (``losses/...``, ``charts/...``): ``tags`` maps a field to its tag, others go to charts.
+    CleanRL (``losses/...``, ``charts/...``): :data:`CLEANRL_TAGS`, then ``tags`` (a learner's
+    losses), map a field to its tag; other fields go to ``charts/FIELD``.
 
     ``keep_through`` is for a resumed run: the step of the checkpoint it resumes from (-1 when it
     starts over). Rows logged after that step, by the run that was stopped, are dropped from the
@@ -74,7 +80,7 @@ class MetricsLog:
                  keep_through: int | None = None) -> None:
         self.path = run_dir / "metrics.csv"
         self.fields = fields
-        self.tags = tags or {}
+        self.tags = {**CLEANRL_TAGS, **(tags or {})}
         if keep_through is not None and self.path.exists():
             self._drop_rows_after(keep_through)
         if not self.path.exists():

@@ -1,11 +1,12 @@
-"""Loading the MJCF arenas shipped in ``assets/xml``."""
+"""Loading the MJCF arenas shipped in ``navsuite/assets/xml`` (package data, so an installed
+wheel has them; the repository's top-level ``assets/xml`` is a link to the same files)."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import mujoco
 
-ASSETS_DIR = Path(__file__).resolve().parents[2] / "assets" / "xml"
+ASSETS_DIR = Path(__file__).resolve().parents[1] / "assets" / "xml"
 
 
 def arena_path(name: str) -> Path:

@@ -1,0 +1,56 @@
+"""The package as a user installs it: build the wheel, install it into a fresh venv with the core
+dependencies only (no torch), and from outside the repository make every registered env, step
+it, run one teacher episode of each task and the ``navsuite teacher`` command."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+USER_SCRIPT = """
+    import importlib.util
+    import gymnasium
+    import navsuite
+    from navsuite.envs.registration import DISKS_EATEN, TASKS, make_env
+    from navsuite.rollout import TeacherPolicy, run_episode
+
+    assert importlib.util.find_spec("torch") is None, "the core install must not bring torch"
+    assert "site-packages" in navsuite.__file__, navsuite.__file__
+    for spec in TASKS.values():
+        env = gymnasium.make(spec.env_id)
+        observation, _ = env.reset(seed=0)
+        assert observation.shape == env.observation_space.shape
+        env.step(env.action_space.sample())
+        env.close()
+        episode = run_episode(make_env(spec.slug), TeacherPolicy(), seed=1)
+        assert episode.disks_eaten > 0 if spec.scoring == DISKS_EATEN else episode.success, spec.slug
+        print(spec.slug, "ok", episode.steps)
+"""
+
+
+@pytest.fixture(scope="module")
+def fresh_venv(tmp_path_factory) -> Path:
+    """A venv holding the built wheel and the core dependencies, at the pinned versions."""
+    root = tmp_path_factory.mktemp("wheel")
+    run = lambda *cmd: subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=900)  # noqa: E731
+    run(sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(root / "dist"), str(REPO))
+    (wheel,) = (root / "dist").glob("navsuite-*.whl")
+    run(sys.executable, "-m", "venv", str(root / "venv"))
+    run(str(root / "venv" / "bin" / "pip"), "install", "-q", "-c", str(REPO / "constraints.txt"), str(wheel))
+    return root / "venv"
+
+
+def test_the_wheel_runs_every_env_and_teacher_without_torch(fresh_venv, tmp_path):
+    python = fresh_venv / "bin" / "python"
+    result = subprocess.run([str(python), "-c", textwrap.dedent(USER_SCRIPT)], cwd=tmp_path, capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.count(" ok ") == 7, result.stdout
+    teacher = subprocess.run([str(fresh_venv / "bin" / "navsuite"), "teacher", "--task", "follow_line", "--episodes", "1",
+                              "--workers", "1"], cwd=tmp_path, capture_output=True, text=True, timeout=900)
+    assert teacher.returncode == 0 and "follow_line: success 100.0%" in teacher.stdout, teacher.stderr
