@@ -169,10 +169,12 @@ def train_config(args: argparse.Namespace) -> Any:
     nothing, so a test can check that every flag reaches its field."""
     chosen = algorithm(args.algo)
     cls = chosen.config_class()
-    base: dict[str, Any] = {"algo": args.algo} if "algo" in _field_names(cls) else {}
+    base: dict[str, Any] = {}
     if args.resume:  # a resumed run keeps what it was started with, unless told otherwise
         stored = read_run_config(args.resume)
         base.update({name: value for name, value in stored.items() if name in _field_names(cls)})
+    if "algo" in _field_names(cls):
+        base["algo"] = args.algo  # the trainer refuses to resume a run of another algorithm
     values = config_values(cls, args, base)
     task = values.get("task")
     if task is None:
@@ -180,9 +182,9 @@ def train_config(args: argparse.Namespace) -> Any:
     if chosen.uses_dataset and chosen.family != "imitation" or chosen.slug == "active":
         key = "demo_dir" if "demo_dir" in _field_names(cls) else "data_dir"
         values.setdefault(key, f"data/{task_spec(task).slug}")
-    if chosen.starts_from_policy:
-        if not values.get("init_checkpoint"):
-            raise UsageError(f"--algo {args.algo} needs --init CHECKPOINT (an imitation policy) or --resume")
+    if chosen.starts_from_policy and not values.get("init_checkpoint"):
+        raise UsageError(f"--algo {args.algo} needs --init CHECKPOINT (an imitation policy) or --resume")
+    if values.get("init_checkpoint"):  # the run adopts the policy's network and env options
         from navsuite.learn.runs import load_card
 
         card = load_card(values["init_checkpoint"])

@@ -317,3 +317,32 @@ def test_writer_checks_order_and_target_and_keeps_extra(tmp_path: Path) -> None:
     assert manifest["extra"] == {"round": 1} and [e["seed"] for e in manifest["episodes"]] == [11, 14]
     demos = load_split(tmp_path / "round1")
     assert demos.seeds.tolist() == [11, 11, 11, 14, 14] and demos.actions.tolist() == [0, 1, 1, 1, 0]
+
+
+# -- per-step outcomes ----------------------------------------------------------------------------
+
+
+def test_each_sample_stores_the_outcome_of_the_step_taken_from_it(reference: Path) -> None:
+    """Rewards, terminations and time limits travel with the frames (offline RL, DQfD): each
+    episode's rewards add up to its score, and it ends where its last step ended it."""
+    demos = load_split(reference)
+    assert demos.rewards.dtype == np.float32 and demos.terminated.dtype == bool == demos.truncated.dtype
+    env = make_env(TASK, **SMALL)
+    for seed in np.unique(demos.seeds)[:-1]:  # the last episode is cut to the sample count
+        mine = demos.seeds == seed
+        from navsuite.rollout import TeacherPolicy, run_episode
+
+        episode = run_episode(env, TeacherPolicy(), seed=int(seed))
+        assert demos.rewards[mine].sum() == pytest.approx(episode.score)
+        ended = np.flatnonzero(demos.terminated[mine] | demos.truncated[mine])
+        assert list(ended) == [episode.steps - 1], "the step from the next-to-last frame ends it"
+        assert bool(demos.terminated[mine][-2]) == (episode.end != "truncated")
+        assert demos.rewards[mine][-1] == 0.0, "no step is taken from the final observation"
+
+
+def test_files_written_before_outcomes_still_load(split_copy: Path) -> None:
+    path = rewritten_in_place(split_copy, 0)
+    with np.load(path) as archive:
+        np.savez_compressed(path, frames=archive["frames"], actions=archive["actions"], seed=archive["seed"])
+    demos = load_split(split_copy)
+    assert len(demos) == SAMPLES and demos.rewards is None

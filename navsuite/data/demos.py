@@ -28,7 +28,7 @@ import zlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, NamedTuple
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -44,12 +44,29 @@ FORMAT = 1
 """Version of the on-disk layout; bumped on any incompatible change."""
 MANIFEST = "manifest.json"
 EPISODE_KEYS = frozenset({"frames", "actions", "seed"})
+STEP_KEYS = frozenset({"rewards", "terminated", "truncated"})
+"""Per-sample outcome of the step taken from each frame, in teacher demonstrations (files written
+before they were stored hold :data:`EPISODE_KEYS` only, and still load)."""
 _TEMP_PREFIX = ".tmp-"
 _IDENTITY = ("task", "env_id", "split", "seed_base", "image_shape", "action_names", "env_kwargs")
 """Manifest fields that define what a split contains; a writer reopening a split must agree on all."""
 
-Demonstration = tuple[int, np.ndarray, np.ndarray]
-"""(seed, frames (T,H,W,C) uint8, teacher actions (T,) int64)."""
+class Demonstration(NamedTuple):
+    """One teacher episode's samples, aligned: sample ``i`` is a frame, the teacher's action there
+    and the outcome of the step taken from it."""
+
+    seed: int
+    frames: np.ndarray
+    """(T, H, W, C) uint8."""
+    actions: np.ndarray
+    """(T,) int64: the teacher's action, which is also the one taken."""
+    rewards: np.ndarray
+    """(T,) float32: the reward of the step taken from the frame; 0 for the episode's final
+    observation, from which no step was taken."""
+    terminated: np.ndarray
+    """(T,) bool: that step ended the episode (the goal reached, or failed)."""
+    truncated: np.ndarray
+    """(T,) bool: that step hit the time limit."""
 
 
 class DatasetError(ValueError):
@@ -80,6 +97,12 @@ class Demos:
     """(N,) int64: the episode seed of each sample, to group or split samples by episode."""
     manifest: dict[str, Any]
     """The split's manifest (for :func:`load_splits`, a summary holding each split's manifest)."""
+
+    rewards: np.ndarray | None = None
+    """(N,) float32, the reward of the step taken from each frame (see :class:`Demonstration`);
+    None when some episode file predates per-step outcomes (or holds active-learning samples)."""
+    terminated: np.ndarray | None = None
+    truncated: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -162,14 +185,17 @@ class SplitWriter:
         return copy.deepcopy(self._manifest["episodes"])
 
     # -- changes ----------------------------------------------------------------------------
-    def add_episode(self, seed: int, frames: np.ndarray, actions: np.ndarray, *, partial: bool = False) -> None:
+    def add_episode(self, seed: int, frames: np.ndarray, actions: np.ndarray, *, partial: bool = False,
+                    outcomes: dict[str, np.ndarray] | None = None) -> None:
         """Store one episode's samples; ``partial`` marks an episode cut short of its end, which
-        a later, larger collection must re-record in full."""
+        a later, larger collection must re-record in full. ``outcomes`` holds the per-sample
+        ``rewards``, ``terminated`` and ``truncated`` (:class:`Demonstration`), when known."""
         seed = int(seed)
         self._check_episode(seed, frames, actions)
+        steps = _checked_outcomes(outcomes, len(frames)) if outcomes is not None else {}
         path = self.directory / episode_filename(seed)
         buffer = io.BytesIO()
-        np.savez_compressed(buffer, frames=frames, actions=np.asarray(actions, np.int64), seed=np.int64(seed))
+        np.savez_compressed(buffer, frames=frames, actions=np.asarray(actions, np.int64), seed=np.int64(seed), **steps)
         content = buffer.getvalue()
         _atomic_write(path, lambda file: file.write(content))
         entry = {"file": path.name, "seed": seed, "samples": len(actions), "partial": bool(partial),
@@ -326,6 +352,16 @@ def _fsync_directory(directory: Path) -> None:
             os.close(fd)
 
 
+def _checked_outcomes(outcomes: dict[str, np.ndarray], samples: int) -> dict[str, np.ndarray]:
+    if set(outcomes) != STEP_KEYS:
+        raise ValueError(f"outcomes must have exactly {sorted(STEP_KEYS)}, got {sorted(outcomes)}")
+    checked = {"rewards": np.asarray(outcomes["rewards"], np.float32),
+               "terminated": np.asarray(outcomes["terminated"], bool), "truncated": np.asarray(outcomes["truncated"], bool)}
+    if any(array.shape != (samples,) for array in checked.values()):
+        raise ValueError(f"outcomes need one value per sample ({samples})")
+    return checked
+
+
 def _json_normalised(name: str, value: dict[str, Any]) -> dict[str, Any]:
     """``value`` as it reads back from JSON (tuples become lists), so stored and requested compare equal."""
     if not isinstance(value, dict):
@@ -354,8 +390,9 @@ def _actions_in_range(actions: np.ndarray, manifest: dict[str, Any]) -> bool:
 
 
 def demonstration(episode: Episode) -> Demonstration:
-    """The (frame, teacher action) pairs of a recorded teacher episode: every frame that has a
-    valid teacher label, the last one included (the teacher still has an opinion there).
+    """The samples of a recorded teacher episode: every frame that has a valid teacher label, the
+    last one included (the teacher still has an opinion there), each with the outcome of the step
+    taken from it.
 
     Frames whose label is outside the action space are skipped: the grid teacher's ``NO_ACTION``
     on the target, where the episode is already over."""
@@ -367,7 +404,16 @@ def demonstration(episode: Episode) -> Demonstration:
         raise RuntimeError(f"episode {episode.seed}: the teacher gave no valid action ({labels[step]}) before its end")
     if not valid.any():
         raise RuntimeError(f"episode {episode.seed} has no frame with a valid teacher action")
-    return episode.seed, episode.observations[valid], labels[valid]
+    rewards = np.zeros(episode.steps + 1, np.float32)  # per observation: the reward of the step taken from it
+    for step, reward in episode.rewards:
+        rewards[step - 1] += reward
+    ended = np.zeros(episode.steps + 1, bool)
+    if episode.steps:
+        ended[episode.steps - 1] = True
+    terminated = ended if episode.end != "truncated" else np.zeros_like(ended)
+    truncated = ended if episode.end == "truncated" else np.zeros_like(ended)
+    return Demonstration(episode.seed, episode.observations[valid], labels[valid], rewards[valid], terminated[valid],
+                         truncated[valid])
 
 
 def teacher_episodes(factory: EnvFactory, first_seed: int, workers: int) -> Iterator[Demonstration]:
@@ -441,9 +487,11 @@ def _fill(writer: SplitWriter, factory: EnvFactory, first_seed: int, workers: in
         desc=f"{factory.task}/{writer.directory.name}", disable=not progress,
     )
     with bar, contextlib.closing(teacher_episodes(factory, first_seed, workers)) as stream:
-        for seed, frames, actions in stream:
-            keep = min(len(actions), writer.target_samples - writer.samples)
-            writer.add_episode(seed, frames[:keep], actions[:keep], partial=keep < len(actions))
+        for demo in stream:
+            keep = min(len(demo.actions), writer.target_samples - writer.samples)
+            outcomes = {"rewards": demo.rewards[:keep], "terminated": demo.terminated[:keep], "truncated": demo.truncated[:keep]}
+            writer.add_episode(demo.seed, demo.frames[:keep], demo.actions[:keep], partial=keep < len(demo.actions),
+                               outcomes=outcomes)
             bar.update(keep)
             if writer.samples == writer.target_samples:
                 break
@@ -523,13 +571,20 @@ def load_split(directory: str | os.PathLike[str], *, require_complete: bool = Tr
     frames = np.empty((total, *manifest["image_shape"]), dtype=np.uint8)
     actions = np.empty(total, dtype=np.int64)
     seeds = np.empty(total, dtype=np.int64)
+    outcomes: dict[str, list[np.ndarray]] | None = {key: [] for key in sorted(STEP_KEYS)}
     offset = 0
     for entry in manifest["episodes"]:
-        episode_frames, episode_actions = _read_episode(directory / entry["file"], entry, manifest)
+        episode_frames, episode_actions, steps = _read_episode(directory / entry["file"], entry, manifest)
         end = offset + entry["samples"]
         frames[offset:end], actions[offset:end], seeds[offset:end] = episode_frames, episode_actions, entry["seed"]
         offset = end
-    return Demos(frames, actions, seeds, manifest)
+        if outcomes is not None and steps is not None:
+            for key, values in steps.items():
+                outcomes[key].append(values)
+        else:
+            outcomes = None
+    joined = {key: np.concatenate(parts) if parts else np.empty(0) for key, parts in outcomes.items()} if outcomes else {}
+    return Demos(frames, actions, seeds, manifest, **joined)
 
 
 def load_splits(directories: Sequence[str | os.PathLike[str]], *, require_complete: bool = True) -> Demos:
@@ -554,11 +609,14 @@ def load_splits(directories: Sequence[str | os.PathLike[str]], *, require_comple
         "action_names": first["action_names"],
         "splits": [{"directory": str(d), "manifest": part.manifest} for d, part in zip(directories, parts)],
     }
+    outcomes = {key: np.concatenate([getattr(part, key) for part in parts]) for key in sorted(STEP_KEYS)
+                if all(getattr(part, key) is not None for part in parts)}
     return Demos(
         np.concatenate([part.frames for part in parts]),
         np.concatenate([part.actions for part in parts]),
         np.concatenate([part.seeds for part in parts]),
         manifest,
+        **outcomes,
     )
 
 
@@ -627,8 +685,10 @@ def _check_fields(path: Path, where: str, mapping: Any, types: dict[str, type | 
             raise DatasetError(f"{path}: {where}[{key!r}] must be {expected}, got {value!r}")
 
 
-def _read_episode(path: Path, entry: dict[str, Any], manifest: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """An episode's (frames, actions), validated against its manifest entry and its checksum."""
+def _read_episode(path: Path, entry: dict[str, Any],
+                  manifest: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray] | None]:
+    """An episode's frames, actions and per-sample outcomes (None in files written before them),
+    validated against its manifest entry and its checksum."""
     if not path.is_file():
         raise DatasetError(f"{path}: episode file listed in the manifest is missing")
     try:
@@ -642,9 +702,11 @@ def _read_episode(path: Path, entry: dict[str, Any], manifest: dict[str, Any]) -
     try:
         with np.load(io.BytesIO(content), allow_pickle=False) as archive:
             keys = set(archive.files)
-            if keys != EPISODE_KEYS:
-                raise DatasetError(f"{path}: keys {sorted(keys)}, expected {sorted(EPISODE_KEYS)}")
+            if keys not in (EPISODE_KEYS, EPISODE_KEYS | STEP_KEYS):
+                raise DatasetError(f"{path}: keys {sorted(keys)}, expected {sorted(EPISODE_KEYS)} "
+                                   f"(and, since they are stored, {sorted(STEP_KEYS)})")
             frames, actions, seed = archive["frames"], archive["actions"], archive["seed"]
+            steps = {key: archive[key] for key in sorted(STEP_KEYS)} if STEP_KEYS <= keys else None
     except DatasetError:
         raise
     except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, zlib.error) as error:
@@ -663,6 +725,8 @@ def _read_episode(path: Path, entry: dict[str, Any], manifest: dict[str, Any]) -
         problems.append(f"{len(frames)} samples, the manifest says {entry['samples']}")
     if seed.shape != () or int(seed) != entry["seed"]:
         problems.append(f"seed {seed!r}, the manifest says {entry['seed']}")
+    if steps is not None and any(values.shape != (len(frames),) for values in steps.values()):
+        problems.append(f"rewards, terminated and truncated must hold one value per frame ({len(frames)})")
     if problems:
         raise DatasetError(f"{path}: " + "; ".join(problems))
-    return frames, actions
+    return frames, actions, steps

@@ -96,7 +96,7 @@ def register_envs() -> None:
         if spec.env_id not in gymnasium.registry:
             gymnasium.register(
                 id=spec.env_id,
-                entry_point=create_env,
+                entry_point="navsuite.envs.registration:create_env",
                 max_episode_steps=spec.max_episode_steps,
                 kwargs={"env_class": spec.entry_point, **spec.kwargs},
             )
