@@ -138,7 +138,7 @@ def _default(item: dataclasses.Field) -> Any:
 
 def _show(value: Any) -> str:
     if value is None:
-        return "none (the task's or the data's)"
+        return "none"
     if isinstance(value, dict):
         return json.dumps(value)
     return str(value)
