@@ -13,10 +13,11 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from navsuite.envs.registration import TASKS, task_spec
-from navsuite.flags import add_config_flags, config_values, make_config
+from navsuite.flags import add_config_flags, config_values, make_config, parse_finite, parse_integer
 from navsuite.learn.algorithms import ALGORITHMS, algorithm
 from navsuite.learn.configs import NETS, QUERIES, PipelineConfig
 from navsuite.results import write_results
@@ -34,55 +35,26 @@ class UsageError(Exception):
     """A request the command cannot carry out as given; ``main`` prints it as one ``error:`` line."""
 
 
-def _integer(value: str) -> int:
-    try:
-        return int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {value!r}") from None
+def _ranged(parse: Callable[[str], Any], low: float | None, high: float | None, what: str) -> Callable[[str], Any]:
+    """A flag type: ``parse`` (an integer or a finite number), then ``low <= value <= high``."""
+    def check(value: str) -> Any:
+        number = parse(value)
+        if (low is not None and number < low) or (high is not None and number > high):
+            raise argparse.ArgumentTypeError(f"{what}, got {number}")
+        return number
+
+    return check
 
 
-def _positive_int(value: str) -> int:
-    number = _integer(value)
-    if number < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {number}")
-    return number
-
-
-def _seed(value: str) -> int:
-    number = _integer(value)
-    if number < 0:
-        raise argparse.ArgumentTypeError(f"seeds are integers >= 0, got {number}")
-    return number
-
-
-def _port(value: str) -> int:
-    number = _integer(value)
-    if not 0 <= number <= 65535:
-        raise argparse.ArgumentTypeError(f"a TCP port is in [0, 65535], got {number}")
-    return number
-
-
-def _finite_float(value: str) -> float:
-    try:
-        number = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {value!r}")
-    return number
+_positive_int = _ranged(parse_integer, 1, None, "must be >= 1")
+_seed = _ranged(parse_integer, 0, None, "seeds are integers >= 0")
+_port = _ranged(parse_integer, 0, 65535, "a TCP port is in [0, 65535]")
 
 
 def _positive_float(value: str) -> float:
-    number = _finite_float(value)
+    number = parse_finite(value)
     if not number > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {number}")
-    return number
-
-
-def _fraction(value: str) -> float:
-    number = _finite_float(value)
-    if not 0 <= number <= 1:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {number}")
     return number
 
 
@@ -179,9 +151,9 @@ def train_config(args: argparse.Namespace) -> Any:
     task = values.get("task")
     if task is None:
         raise UsageError("--task is required")
-    if chosen.uses_dataset and chosen.family != "imitation" or chosen.slug == "active":
-        key = "demo_dir" if "demo_dir" in _field_names(cls) else "data_dir"
-        values.setdefault(key, f"data/{task_spec(task).slug}")
+    dataset_field = next((name for name in ("data_dir", "demo_dir") if name in _field_names(cls)), None)
+    if chosen.uses_dataset and dataset_field:  # (bc reads its data through --data, not a config field)
+        values.setdefault(dataset_field, f"data/{task_spec(task).slug}")
     if chosen.starts_from_policy and not values.get("init_checkpoint"):
         raise UsageError(f"--algo {args.algo} needs --init CHECKPOINT (an imitation policy) or --resume")
     if values.get("init_checkpoint"):  # the run adopts the policy's network and env options

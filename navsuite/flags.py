@@ -71,7 +71,7 @@ def add_config_flags(parser: argparse.ArgumentParser, cls: type, *, skip: tuple[
         elif typing.get_origin(kind) is dict or kind is dict:
             options.update(type=_json_object, metavar="JSON")
         else:
-            options["type"] = converters.get(item.name) or {int: _integer, float: _finite}.get(kind, kind)
+            options["type"] = converters.get(item.name) or {int: parse_integer, float: parse_finite}.get(kind, kind)
             if item.name in choices:
                 options["choices"] = choices[item.name]
             if optional:
@@ -144,14 +144,16 @@ def _show(value: Any) -> str:
     return str(value)
 
 
-def _integer(value: str) -> int:
+def parse_integer(value: str) -> int:
+    """An integer flag value; argparse's error otherwise."""
     try:
         return int(value)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an integer, got {value!r}") from None
 
 
-def _finite(value: str) -> float:
+def parse_finite(value: str) -> float:
+    """A finite float flag value (``inf`` and ``nan`` are refused); argparse's error otherwise."""
     try:
         number = float(value)
     except ValueError:

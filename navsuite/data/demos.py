@@ -265,8 +265,9 @@ class SplitWriter:
         """How many leading entries have their file on disk, intact: the checksum the manifest
         stores for it (entries written before checksums: the file reads and fits its entry)."""
         for index, entry in enumerate(self._manifest["episodes"]):
-            try:
-                _read_episode(self.directory / entry["file"], entry, self._manifest)
+            path = self.directory / entry["file"]
+            try:  # a matching checksum says it all; only older entries need the file decompressed
+                _episode_bytes(path, entry) if "sha256" in entry else _read_episode(path, entry, self._manifest)
             except DatasetError as error:
                 logger.warning("%s; re-recording from seed %d on", error, entry["seed"])
                 return index
@@ -571,20 +572,18 @@ def load_split(directory: str | os.PathLike[str], *, require_complete: bool = Tr
     frames = np.empty((total, *manifest["image_shape"]), dtype=np.uint8)
     actions = np.empty(total, dtype=np.int64)
     seeds = np.empty(total, dtype=np.int64)
-    outcomes: dict[str, list[np.ndarray]] | None = {key: [] for key in sorted(STEP_KEYS)}
+    steps = []
     offset = 0
     for entry in manifest["episodes"]:
-        episode_frames, episode_actions, steps = _read_episode(directory / entry["file"], entry, manifest)
+        episode_frames, episode_actions, episode_steps = _read_episode(directory / entry["file"], entry, manifest)
         end = offset + entry["samples"]
         frames[offset:end], actions[offset:end], seeds[offset:end] = episode_frames, episode_actions, entry["seed"]
         offset = end
-        if outcomes is not None and steps is not None:
-            for key, values in steps.items():
-                outcomes[key].append(values)
-        else:
-            outcomes = None
-    joined = {key: np.concatenate(parts) if parts else np.empty(0) for key, parts in outcomes.items()} if outcomes else {}
-    return Demos(frames, actions, seeds, manifest, **joined)
+        steps.append(episode_steps)
+    outcomes = {}
+    if steps and all(episode is not None for episode in steps):  # else some file predates them
+        outcomes = {key: np.concatenate([episode[key] for episode in steps]) for key in sorted(STEP_KEYS)}
+    return Demos(frames, actions, seeds, manifest, **outcomes)
 
 
 def load_splits(directories: Sequence[str | os.PathLike[str]], *, require_complete: bool = True) -> Demos:
@@ -685,10 +684,8 @@ def _check_fields(path: Path, where: str, mapping: Any, types: dict[str, type | 
             raise DatasetError(f"{path}: {where}[{key!r}] must be {expected}, got {value!r}")
 
 
-def _read_episode(path: Path, entry: dict[str, Any],
-                  manifest: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray] | None]:
-    """An episode's frames, actions and per-sample outcomes (None in files written before them),
-    validated against its manifest entry and its checksum."""
+def _episode_bytes(path: Path, entry: dict[str, Any]) -> bytes:
+    """The bytes of an episode file, checked against the entry's sha256 when it has one."""
     if not path.is_file():
         raise DatasetError(f"{path}: episode file listed in the manifest is missing")
     try:
@@ -699,6 +696,14 @@ def _read_episode(path: Path, entry: dict[str, Any],
     if checksum is not None and hashlib.sha256(content).hexdigest() != checksum:
         raise DatasetError(f"{path}: checksum mismatch: the file is not the one the manifest recorded "
                            "(corrupt, or replaced by another)")
+    return content
+
+
+def _read_episode(path: Path, entry: dict[str, Any],
+                  manifest: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray] | None]:
+    """An episode's frames, actions and per-sample outcomes (None in files written before them),
+    validated against its manifest entry and its checksum."""
+    content = _episode_bytes(path, entry)
     try:
         with np.load(io.BytesIO(content), allow_pickle=False) as archive:
             keys = set(archive.files)

@@ -38,17 +38,8 @@ from navsuite.data import check_dataset, load_split
 from navsuite.learn.configs import A3CConfig
 from navsuite.learn.nets import PolicyNet
 from navsuite.learn.policy import test_phase
-from navsuite.learn.runs import (
-    MetricsLog,
-    PolicyCard,
-    PolicyMismatch,
-    checkpoint_to_resume,
-    load_checkpoint,
-    new_run_dir,
-    read_config,
-    save_checkpoint,
-    write_config,
-)
+from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, checkpoint_to_resume, load_checkpoint,
+                                 new_run_dir, read_config, save_checkpoint, write_config)
 from navsuite.rollout import EnvFactory
 
 log = logging.getLogger(__name__)

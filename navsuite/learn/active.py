@@ -42,16 +42,8 @@ from navsuite.learn.configs import ActiveConfig, BCConfig
 from navsuite.learn.imitation import Split, classification_error, train_bc
 from navsuite.learn.nets import entropy_bits
 from navsuite.learn.policy import NetPolicy
-from navsuite.learn.runs import (
-    MetricsLog,
-    PolicyCard,
-    PolicyMismatch,
-    load_checkpoint,
-    new_run_dir,
-    policy_from_checkpoint,
-    read_config,
-    write_config,
-)
+from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, load_checkpoint, new_run_dir,
+                                 policy_from_checkpoint, read_config, write_config)
 from navsuite.rollout import EnvFactory, Episode, PolicyBase, episode_stream
 from navsuite.seeds import TRAIN_SEED_BASE
 

@@ -43,17 +43,8 @@ from navsuite.learn.configs import DQNConfig
 from navsuite.learn.nets import PolicyNet
 from navsuite.learn.policy import test_phase
 from navsuite.learn.replay import Batch, ReplayBuffer, concatenate
-from navsuite.learn.runs import (
-    MetricsLog,
-    PolicyCard,
-    PolicyMismatch,
-    checkpoint_to_resume,
-    load_checkpoint,
-    new_run_dir,
-    read_config,
-    save_checkpoint,
-    write_config,
-)
+from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, checkpoint_to_resume, load_checkpoint,
+                                 new_run_dir, read_config, save_checkpoint, write_config)
 from navsuite.rollout import EnvFactory, TeacherPolicy, episode_stream
 from navsuite.seeds import TRAIN_SEED_BASE
 

@@ -21,16 +21,8 @@ from tqdm import tqdm
 
 from navsuite.learn.configs import BCConfig
 from navsuite.learn.nets import PolicyNet
-from navsuite.learn.runs import (
-    MetricsLog,
-    PolicyCard,
-    checkpoint_to_resume,
-    load_checkpoint,
-    new_run_dir,
-    read_config,
-    save_checkpoint,
-    write_config,
-)
+from navsuite.learn.runs import (MetricsLog, PolicyCard, checkpoint_to_resume, load_checkpoint, new_run_dir,
+                                 read_config, save_checkpoint, write_config)
 
 log = logging.getLogger(__name__)
 
