@@ -47,7 +47,7 @@ class GridNavEnv(gymnasium.Env):
 
     **Rewards.** +1 and ``terminated=True`` on reaching the target; −1 for an action that would
     leave the grid (the agent stays put, as in the paper); 0 otherwise. The episode's step limit is
-    Gymnasium's ``max_episode_steps`` from registration (100 / 300 / 600), giving ``truncated``.
+    the task's ``max_episode_steps`` from registration (100 / 300 / 600), giving ``truncated``.
 
     **Teacher.** :meth:`teacher_action` is the deterministic optimal policy used for the paper's
     demonstrations. Its rule: fix the row first (FORWARD/BACK), then the column (LEFT/RIGHT). Each

@@ -58,8 +58,8 @@ class NavEnv(gym.Env):
     periods) and renders once, at the end: rewards and reward terms are summed, and the repeat
     stops at the frame that ends the episode. One frame is one physics action of
     ``control_period`` simulated seconds; a step under ``action_repeat=k`` is one *decision* of up
-    to ``k`` frames. The time limit set at registration counts steps (decisions); ``make_env``
-    converts the registered limit, which is in frames, for ``k`` (paper §5.4: frame skip 5).
+    to ``k`` frames. The time limit registered in frames is counted in steps (decisions),
+    ``ceil(frames / k)`` (:func:`navsuite.envs.registration.create_env`; paper §5.4: frame skip 5).
 
     **Privileged** — ``privileged=False`` leaves ``teacher_action`` out of ``info``, so the teacher
     (a few geometric tests per step) runs only for those who read it: demonstrations, active

@@ -2,15 +2,15 @@
 ``navsuite/FollowLine-v0``), and what each task *is* as data: its family (MuJoCo room or grid)
 and how it is scored (success rate, or disks eaten), so that no caller tests a slug by name.
 
-Time limits live here, at registration, as Gymnasium's ``max_episode_steps`` counted in frames
-(physics actions); the paper sweeps them (its Fig. 11), so ``gymnasium.make(id,
-max_episode_steps=...)`` or :func:`make_env` with ``time_limit_scale`` changes them. Under
-``action_repeat=k`` :func:`make_env` counts the limit in decisions, ``ceil(frames / k)``.
+Time limits live here, at registration, in frames (physics actions): each task's
+``max_episode_steps``, which the paper sweeps (its Fig. 11). The registered entry point,
+:func:`create_env`, applies the limit itself, so ``gymnasium.make`` and :func:`make_env` take the
+same options and build the same env: ``time_limit_scale`` scales it, ``max_episode_frames`` replaces
+it, and under ``action_repeat=k`` it is counted in decisions, ``ceil(frames / k)``. The Gymnasium
+spec therefore registers no limit of its own; ``gymnasium.make(id, max_episode_steps=n)`` still
+works, but adds Gymnasium's ``TimeLimit`` on top, which can only shorten episodes.
 
-``gymnasium.make`` takes the env options ``make_env`` takes, ``frame_stack`` included (the
-registered entry point, :func:`create_env`, applies it); ``time_limit_scale`` and the conversion
-of the limit into decisions are :func:`make_env`'s, since Gymnasium applies its time limit outside
-the entry point.
+``gymnasium.make`` also takes ``frame_stack`` (:mod:`navsuite.envs.wrappers`).
 
 This module builds envs in this process only. Envs on a ``navsuite serve`` server are built by
 :class:`navsuite.rollout.EnvFactory` (``remote="HOST:PORT"``); there is no process-wide switch.
@@ -23,6 +23,7 @@ from typing import Any, Literal
 
 import gymnasium
 from gymnasium.envs.registration import load_env_creator
+from gymnasium.wrappers import TimeLimit
 
 from navsuite.envs.options import check_action_repeat
 from navsuite.envs.wrappers import stack_frames
@@ -97,17 +98,23 @@ def register_envs() -> None:
             gymnasium.register(
                 id=spec.env_id,
                 entry_point="navsuite.envs.registration:create_env",
-                max_episode_steps=spec.max_episode_steps,
-                kwargs={"env_class": spec.entry_point, **spec.kwargs},
+                max_episode_steps=None,  # create_env applies the task's limit
+                kwargs={"env_class": spec.entry_point, "max_episode_frames": spec.max_episode_steps, **spec.kwargs},
             )
     if REMOTE_ENV_ID not in gymnasium.registry:
         gymnasium.register(id=REMOTE_ENV_ID, entry_point="navsuite.remote.client:RemoteEnv", max_episode_steps=None)
 
 
-def create_env(env_class: str, frame_stack: int = 1, **kwargs: Any) -> gymnasium.Env:
+def create_env(env_class: str, max_episode_frames: int, time_limit_scale: float = 1.0, frame_stack: int = 1,
+               **kwargs: Any) -> gymnasium.Env:
     """The registered entry point of every task: the env class (``module:Class``) built with
-    ``kwargs``, its observations stacked over ``frame_stack`` frames (:mod:`navsuite.envs.wrappers`)."""
-    return stack_frames(load_env_creator(env_class)(**kwargs), frame_stack)
+    ``kwargs``, truncated after ``max_episode_frames`` frames scaled by ``time_limit_scale`` (in
+    decisions under ``action_repeat``, :func:`decision_limit`), its observations stacked over
+    ``frame_stack`` frames (:mod:`navsuite.envs.wrappers`)."""
+    frames = scaled_limit(_check_frames(max_episode_frames), time_limit_scale)
+    env = load_env_creator(env_class)(**kwargs)
+    limit = math.ceil(frames / check_action_repeat(kwargs.get("action_repeat", 1)))
+    return stack_frames(TimeLimit(env, limit), frame_stack)
 
 
 def task_spec(task: str) -> TaskSpec:
@@ -124,28 +131,38 @@ def make_env(
     *,
     time_limit_scale: float = 1.0,
     max_episode_steps: int | None = None,
+    max_episode_frames: int | None = None,
     frame_stack: int = 1,
     **kwargs: Any,
 ) -> gymnasium.Env:
     """``gymnasium.make`` for a task slug or id, in this process. The time limit is the registered
-    one scaled by ``time_limit_scale``, or ``max_episode_steps`` when given, both in frames; with
+    one scaled by ``time_limit_scale``, or ``max_episode_steps`` when given (``max_episode_frames``
+    is the same option under the entry point's name), both in frames; with
     ``action_repeat=k`` among ``kwargs`` the env's limit becomes ``ceil(frames / k)`` decisions.
     ``frame_stack=k`` makes each observation the last ``k`` frames as channels
     (:mod:`navsuite.envs.wrappers`); it is an env option like the others, so datasets and
-    checkpoints record it in their ``env_kwargs``."""
+    checkpoints record it in their ``env_kwargs``. The env's spec records the resolved limit as
+    ``max_episode_frames``, so ``gymnasium.make(env.spec)`` rebuilds the same env."""
     spec = task_spec(task)
-    steps = decision_limit(spec, time_limit_scale, max_episode_steps, kwargs.get("action_repeat", 1))
-    return gymnasium.make(spec.env_id, max_episode_steps=steps, frame_stack=frame_stack, **kwargs)
+    if max_episode_steps is not None and max_episode_frames is not None:
+        raise ValueError("give max_episode_steps or max_episode_frames, not both (they are the same limit, in frames)")
+    limit = max_episode_frames if max_episode_frames is not None else max_episode_steps
+    return gymnasium.make(spec.env_id, max_episode_frames=frame_limit(spec, time_limit_scale, limit),
+                          frame_stack=frame_stack, **kwargs)
 
 
 def frame_limit(spec: TaskSpec, time_limit_scale: float = 1.0, max_episode_steps: int | None = None) -> int:
     """The time limit in frames: ``max_episode_steps`` when given, else the registered limit scaled."""
+    if max_episode_steps is not None:
+        _check_frames(max_episode_steps, "max_episode_steps")
+    return max_episode_steps or scaled_limit(spec.max_episode_steps, time_limit_scale)
+
+
+def scaled_limit(frames: int, time_limit_scale: float) -> int:
+    """``frames`` times ``time_limit_scale``, rounded, at least one frame."""
     if not (isinstance(time_limit_scale, (int, float)) and math.isfinite(time_limit_scale) and time_limit_scale > 0):
         raise ValueError(f"time_limit_scale must be > 0 and finite, got {time_limit_scale!r}")
-    if max_episode_steps is not None and (isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int)
-                                          or max_episode_steps < 1):
-        raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
-    return max_episode_steps or max(1, round(spec.max_episode_steps * time_limit_scale))
+    return max(1, round(frames * time_limit_scale))
 
 
 def decision_limit(spec: TaskSpec, time_limit_scale: float = 1.0, max_episode_steps: int | None = None,
@@ -153,3 +170,9 @@ def decision_limit(spec: TaskSpec, time_limit_scale: float = 1.0, max_episode_st
     """The time limit in env steps (decisions): :func:`frame_limit` divided by the action repeat,
     rounded up."""
     return math.ceil(frame_limit(spec, time_limit_scale, max_episode_steps) / check_action_repeat(action_repeat))
+
+
+def _check_frames(value: Any, name: str = "max_episode_frames") -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return value

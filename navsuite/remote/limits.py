@@ -44,6 +44,7 @@ HELLO_OPTIONS: dict[str, Bound] = {
     "frame_stack": Bound(1, 16, integer=True),
     "action_repeat": Bound(1, 32, integer=True),
     "max_episode_steps": Bound(1, 100_000, integer=True),
+    "max_episode_frames": Bound(1, 100_000, integer=True),
     "time_limit_scale": Bound(0.01, 10.0),
     "privileged": _FLAG,
     "render_mode": Bound(choices=(None, "rgb_array")),
