@@ -131,6 +131,16 @@ def cmd_demos(args: argparse.Namespace) -> int:
     )
     for split, manifest in manifests.items():
         print(f"{split}: {manifest['samples']} samples in {len(manifest['episodes'])} episodes")
+    if args.export == "minari":
+        from navsuite.data.minari_export import export_minari
+
+        for split in manifests:
+            directory = Path(args.out or f"data/{args.task}") / split
+            dataset_id = f"{args.minari_namespace or 'navsuite/' + args.task}/{split}-v0"
+            dataset = export_minari(directory, dataset_id, author=args.author)
+            ours = sum(path.stat().st_size for path in directory.iterdir()) / 1e6
+            print(f"{split}: Minari dataset {dataset_id}, {dataset.storage.get_size():.1f} MB "
+                  f"(the .npz split: {ours:.1f} MB)")
     return 0
 
 
@@ -310,6 +320,10 @@ def build_parser(algo: str = "bc") -> argparse.ArgumentParser:
     demos.add_argument("--out", help="dataset directory (default data/TASK)")
     demos.add_argument("--frame-stack", type=_positive_int, default=1,
                        help="observations of the last K frames (docs/imitation.md); training and evaluation follow the dataset")
+    demos.add_argument("--export", choices=("minari",),
+                       help="also write each split as a local Minari dataset NAMESPACE/SPLIT-v0 (extra [minari]; docs/data.md)")
+    demos.add_argument("--minari-namespace", help="Minari namespace of the export (default navsuite/TASK)")
+    demos.add_argument("--author", help="author recorded in the Minari dataset")
     demos.set_defaults(func=cmd_demos)
 
     train = commands.add_parser(
@@ -397,7 +411,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser(_algo_of(argv)).parse_args(argv)
     try:
         return args.func(args)
-    except (UsageError, OSError, ValueError, RemoteError) as error:
+    except (UsageError, OSError, ValueError, ImportError, RemoteError) as error:
         if os.environ.get("NAVSUITE_DEBUG"):
             raise
         message = str(error) or type(error).__name__

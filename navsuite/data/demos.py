@@ -550,13 +550,22 @@ def collect_demos(
 # -- loading ------------------------------------------------------------------------------------
 
 
-def load_split(directory: str | os.PathLike[str], *, require_complete: bool = True) -> Demos:
-    """Load a split, checking every file against the manifest.
+class StoredEpisode(NamedTuple):
+    """One episode file of a split, as stored and checked (:func:`split_episodes`)."""
 
-    Raises :class:`DatasetError` naming the file for a missing manifest or episode file, an
-    unreadable or truncated ``.npz``, wrong keys, dtypes or shapes, or counts that disagree with
-    the manifest. An unfinished split is refused unless ``require_complete=False``.
-    """
+    seed: int
+    partial: bool
+    """The split's sample target cut this episode short."""
+    frames: np.ndarray
+    actions: np.ndarray
+    outcomes: dict[str, np.ndarray] | None
+    """``rewards``, ``terminated``, ``truncated`` per sample; None in files written before them."""
+
+
+def split_episodes(directory: str | os.PathLike[str], *,
+                   require_complete: bool = True) -> tuple[dict[str, Any], Iterator[StoredEpisode]]:
+    """A split's manifest and its episodes, read one at a time in seed order, each checked
+    against the manifest like :func:`load_split` checks them (the manifest is checked at once)."""
     directory = Path(directory)
     path = directory / MANIFEST
     manifest = _read_manifest(path)
@@ -565,21 +574,37 @@ def load_split(directory: str | os.PathLike[str], *, require_complete: bool = Tr
             f"{path}: the collection is unfinished ({manifest['samples']}/{manifest['target_samples']} "
             "samples); resume it with collect_split, or pass require_complete=False"
         )
-    total = manifest["samples"]
     listed = sum(entry["samples"] for entry in manifest["episodes"])
-    if listed != total:
-        raise DatasetError(f"{path}: episodes list {listed} samples but the manifest says {total}")
+    if listed != manifest["samples"]:
+        raise DatasetError(f"{path}: episodes list {listed} samples but the manifest says {manifest['samples']}")
+
+    def episodes() -> Iterator[StoredEpisode]:
+        for entry in manifest["episodes"]:
+            frames, actions, outcomes = _read_episode(directory / entry["file"], entry, manifest)
+            yield StoredEpisode(entry["seed"], entry["partial"], frames, actions, outcomes)
+
+    return manifest, episodes()
+
+
+def load_split(directory: str | os.PathLike[str], *, require_complete: bool = True) -> Demos:
+    """Load a split, checking every file against the manifest.
+
+    Raises :class:`DatasetError` naming the file for a missing manifest or episode file, an
+    unreadable or truncated ``.npz``, wrong keys, dtypes or shapes, or counts that disagree with
+    the manifest. An unfinished split is refused unless ``require_complete=False``.
+    """
+    manifest, episodes = split_episodes(directory, require_complete=require_complete)
+    total = manifest["samples"]
     frames = np.empty((total, *manifest["image_shape"]), dtype=np.uint8)
     actions = np.empty(total, dtype=np.int64)
     seeds = np.empty(total, dtype=np.int64)
     steps = []
     offset = 0
-    for entry in manifest["episodes"]:
-        episode_frames, episode_actions, episode_steps = _read_episode(directory / entry["file"], entry, manifest)
-        end = offset + entry["samples"]
-        frames[offset:end], actions[offset:end], seeds[offset:end] = episode_frames, episode_actions, entry["seed"]
+    for episode in episodes:
+        end = offset + len(episode.actions)
+        frames[offset:end], actions[offset:end], seeds[offset:end] = episode.frames, episode.actions, episode.seed
         offset = end
-        steps.append(episode_steps)
+        steps.append(episode.outcomes)
     outcomes = {}
     if steps and all(episode is not None for episode in steps):  # else some file predates them
         outcomes = {key: np.concatenate([episode[key] for episode in steps]) for key in sorted(STEP_KEYS)}
