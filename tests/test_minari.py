@@ -61,7 +61,7 @@ def test_a_split_round_trips_through_minari(tmp_path, capsys, task, samples):
 
     env = dataset.recover_environment()
     assert env.spec.kwargs["max_episode_frames"] == env.spec.max_episode_steps
-    observation, info = env.reset(seed=stored.manifest["episodes"][0]["seed"])
+    observation, _ = env.reset(seed=stored.manifest["episodes"][0]["seed"])
     np.testing.assert_array_equal(observation, stored.frames[0])
     assert "teacher_action" in env.step(int(stored.actions[0]))[4]
     evaluation = dataset.recover_environment(eval_env=True)
