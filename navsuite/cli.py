@@ -291,7 +291,7 @@ def build_parser(algo: str = "bc") -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
     on_task = argparse.ArgumentParser(add_help=False)
     on_task.add_argument("--task", type=_task, required=True)
-    on_task.add_argument("--teacher", choices=("avoid", "mash"), help="reach_correct_object's teacher")
+    on_task.add_argument("--teacher", choices=("avoid", "mash", "reveal"), help="reach_correct_object's teacher")
     on_task.add_argument("--remote", type=_address, help="run the envs on `navsuite serve` at HOST:PORT")
 
     teacher = commands.add_parser("teacher", parents=[on_task], help="evaluate a task's privileged teacher")

@@ -3,12 +3,15 @@ seeds (``make teacher`` / ``python -m navsuite teacher`` measure the full figure
 property active learning relies on: the action is a function of the current state alone."""
 from __future__ import annotations
 
+import math
 import pickle
 
 import pytest
 
 from navsuite.rollout import TeacherPolicy, run_episode
 from navsuite.seeds import EVAL_SEED_BASE
+from navsuite.tasks.reach_correct_object import REACH_RADIUS, REVEAL_DISTANCE
+from navsuite.tasks.steering import distance
 from tests.conftest import small_env
 
 EPISODES = 25
@@ -21,6 +24,7 @@ EPISODES = 25
         ("follow_line", {}, 0.96),
         ("reach_correct_object", {}, 0.96),
         ("reach_correct_object", {"teacher": "mash"}, 0.80),
+        ("reach_correct_object", {"teacher": "reveal"}, 0.96),
     ],
 )
 def test_teacher_success_rate(task, kwargs, min_success):
@@ -48,6 +52,25 @@ def test_avoiding_teacher_beats_mash_teacher_when_the_distractor_blocks():
     ]
     assert mash_failures, "expected MASH's teacher to hit the distractor on some seeds"
     assert all(run_episode(avoid, TeacherPolicy(), seed).success for seed in mash_failures)
+
+
+def test_revealing_teacher_drives_to_the_nearer_pedestal_until_it_can_tell_which_it_is():
+    """The ``reveal`` teacher treats both pedestals alike beyond REVEAL_DISTANCE: on some seeds it
+    heads for the distractor first, turns away once within that distance, and still never
+    reaches it."""
+    env = small_env("reach_correct_object", teacher="reveal")
+    task = env.unwrapped.task
+    turned_away = 0
+    for seed in range(EVAL_SEED_BASE, EVAL_SEED_BASE + 20):
+        _, info = env.reset(seed=seed)
+        closest, terminated, truncated = math.inf, False, False
+        while not (terminated or truncated):
+            _, _, terminated, truncated, info = env.step(info["teacher_action"])
+            closest = min(closest, distance(task.robot.pose(env.unwrapped.data), task.distractor))
+        assert info["is_success"], seed
+        assert closest > REACH_RADIUS
+        turned_away += closest < REVEAL_DISTANCE
+    assert turned_away >= 3, f"the teacher approached the distractor on {turned_away} of 20 seeds"
 
 
 def test_teacher_is_a_function_of_the_current_state(mujoco_task):

@@ -56,7 +56,7 @@ HELLO_OPTIONS: dict[str, Bound] = {
     "step_length": Bound(0.001, 1.0),
     "turn_angle": Bound(0.1, 180.0),
     "control_period": Bound(0.01, 1.0),
-    "teacher": Bound(choices=("avoid", "mash")),
+    "teacher": Bound(choices=("avoid", "mash", "reveal")),
     # grid tasks
     "start": _CELL,
     "target": _CELL,

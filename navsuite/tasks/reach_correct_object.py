@@ -12,6 +12,14 @@ Teachers (both TURN_LEFT while the trophy is out of view, as MASH's does):
   is a function of the current state; a detour starts only when one of the objects is in view.
 - ``mash``: straight at the trophy, ignoring the distractor (MASH's teacher; the paper measured
   80.2 % success for it).
+- ``reveal``: behaves as a student that cannot yet tell the objects apart would have to: it heads
+  for the nearer pedestal in view, whichever object it carries, until it is within
+  ``REVEAL_DISTANCE``, where the objects' shapes can be told apart in the frame
+  (``experiments/results/correct_object.md``); there it keeps going if it is the trophy and turns
+  away (the search turn) if it is the distractor, which is not a candidate again while it is that
+  close. On the way to the trophy it takes ``avoid``'s detour. Both objects look alike from afar,
+  so ``avoid``'s demonstrations show a choice the frame does not explain (the student learns
+  "drive to a pedestal"), while these show one made where the frame does.
 """
 from __future__ import annotations
 
@@ -38,7 +46,9 @@ CLEARANCE = 1.0
 """The straight path is blocked when it passes closer than this to the distractor."""
 CIRCLE_RADIUS = 1.2
 """Radius of the detour around a blocking distractor."""
-TEACHERS = ("avoid", "mash")
+REVEAL_DISTANCE = 2.5
+"""Within this distance of a pedestal's axis the ``reveal`` teacher treats its object as recognised."""
+TEACHERS = ("avoid", "mash", "reveal")
 
 
 class ReachCorrectObjectTask(Task):
@@ -83,6 +93,8 @@ class ReachCorrectObjectTask(Task):
 
     def teacher_action(self, data: mujoco.MjData) -> Action:
         pose = self.robot.pose(data)
+        if self.teacher == "reveal":
+            return self._reveal_action(pose)
         to_trophy = bearing(pose, self.trophy)
         detour = self._detour_bearing(pose) if self.teacher == "avoid" else None
         if detour is not None and self._distractor_noticed(pose, to_trophy):
@@ -90,6 +102,21 @@ class ReachCorrectObjectTask(Task):
         if not self.view.sees(to_trophy):
             return Action.TURN_LEFT
         return steer(to_trophy, self.view.tolerance)
+
+    def _reveal_action(self, pose: Pose) -> Action:
+        to_trophy, to_distractor = bearing(pose, self.trophy), bearing(pose, self.distractor)
+        recognised = distance(pose, self.distractor) < REVEAL_DISTANCE
+        detour = self._detour_bearing(pose) if recognised else None  # from afar it could be the trophy
+        if detour is not None:
+            return steer(detour, self.view.tolerance)
+        candidates = []
+        if self.view.sees(to_trophy):
+            candidates.append((distance(pose, self.trophy), to_trophy))
+        if self.view.sees(to_distractor) and not recognised:
+            candidates.append((distance(pose, self.distractor), to_distractor))
+        if not candidates:
+            return Action.TURN_LEFT
+        return steer(min(candidates)[1], self.view.tolerance)
 
     def _distractor_noticed(self, pose: Pose, to_trophy: float) -> bool:
         """A detour starts only from what the camera shows (either object in view) and continues

@@ -1,0 +1,161 @@
+"""Reach the correct object: students of each teacher and scene variant, with their failures (#20).
+
+For each variant (env options: the teacher, the camera ...): teacher demonstrations (train and
+held-out test, the usual disjoint seeds) -> behavioural cloning (the fast net) -> evaluation over
+``--episodes`` rounds on evaluation seeds, the variant's teacher on the same seeds, and every
+episode's end broken down by the distractor it was paired with.
+
+    python experiments/correct_object.py --variants reveal
+    python experiments/correct_object.py --variants avoid reveal --episodes 1000
+
+Results: ``experiments/results/correct_object.json`` (one row per variant and budget), summarised
+with the probe's rows (``correct_object_probe.py``) in ``correct_object.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from collections import Counter
+from datetime import datetime, timezone
+from pathlib import Path
+
+import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
+from navsuite.data import collect_demos, load_dataset
+from navsuite.envs.registration import make_env
+from navsuite.eval.evaluate import evaluate
+from navsuite.experiment import last_checkpoint
+from navsuite.learn.imitation import BCConfig, Split, train_bc
+from navsuite.learn.runs import load_checkpoint
+from navsuite.results import ResultTable, Row, command_line, library_versions, read_results
+from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
+
+TASK = "reach_correct_object"
+VARIANTS: dict[str, dict] = {
+    "avoid": {},
+    "reveal": {"teacher": "reveal"},
+}
+"""Variant name -> env options of its demonstrations, student and evaluation."""
+PAPER_SUCCESS = 53.1
+RESULTS = Path("experiments/results/correct_object.json")
+PROBE = Path("experiments/results/correct_object_probe.json")
+
+
+def distractor_kinds(seeds: range, env_kwargs: dict) -> dict[int, str]:
+    """The distractor of each episode seed (a reset draws the layout; nothing is stepped)."""
+    env = make_env(TASK, **env_kwargs)
+    try:
+        kinds = {}
+        for seed in seeds:
+            env.reset(seed=seed)
+            kinds[seed] = env.unwrapped.task.distractor_kind
+        return kinds
+    finally:
+        env.close()
+
+
+def by_distractor(traces: list[dict], kinds: dict[int, str]) -> dict[str, dict[str, int]]:
+    counts: dict[str, Counter] = {}
+    for trace in traces:
+        counts.setdefault(kinds[trace["seed"]], Counter())[trace["end"]] += 1
+    return {kind: dict(sorted(counter.items())) for kind, counter in sorted(counts.items())}
+
+
+def run_variant(name: str, args: argparse.Namespace) -> Row:
+    start = time.perf_counter()
+    env_kwargs = VARIANTS[name]
+    data = Path(args.data_root) / f"{TASK}-{name}"
+    collect_demos(TASK, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
+                  test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers)
+    train, test = load_dataset(data, TASK, env_kwargs)
+    config = BCConfig(task=TASK, net="fast", epochs=args.epochs, seed=args.seed, threads=args.threads,
+                      run_root=args.runs, action_names=tuple(train.manifest["action_names"]), env_kwargs=env_kwargs)
+    run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions))
+    checkpoint = last_checkpoint(run_dir)
+    seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + args.episodes)
+    kinds = distractor_kinds(seeds, env_kwargs)
+    student = evaluate(TASK, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, workers=args.workers)
+    teacher = evaluate(TASK, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, env_kwargs=env_kwargs,
+                       workers=args.workers)
+    return {
+        "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "versions": library_versions(), "variant": name, "env_kwargs": env_kwargs, "net": "fast",
+        "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes, "seed": args.seed,
+        "demo_seeds": {"train": TRAIN_SEED_BASE, "test": TEST_SEED_BASE}, "eval_seeds": [seeds.start, seeds.stop],
+        "run_dir": str(run_dir), "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
+        "student": student["results"]["1.0"], "teacher": teacher["results"]["1.0"],
+        "student_by_distractor": by_distractor(student["traces"], kinds),
+        "teacher_by_distractor": by_distractor(teacher["traces"], kinds),
+        "wall_time_s": round(time.perf_counter() - start, 1),
+    }
+
+
+def write_markdown(rows: list[Row], probe_rows: list[Row], path: Path) -> None:
+    lines = ["# Reach the correct object: what the frame holds, and students that use it (issue #20)", ""]
+    if probe_rows:
+        distances = sorted({float(d) for row in probe_rows for d in row["accuracy_by_distance"]})
+        lines += [
+            "## Probe: can one frame tell the trophy from the distractor?", "",
+            "`python experiments/correct_object_probe.py` (each row's command below): the robot posed facing one "
+            "pedestal (±8°) at each distance; a classifier of \"trophy or distractor\" trained on frames of probe "
+            "layouts from seed 500 000 and scored on held-out layouts from 1 500 000 (50 % is chance). Probe "
+            "`full`: the whole 120x90 frame, the student's fast net. Probe `crop`: the 24x24 window of the same "
+            "frame where the object projects, a small CNN.", "",
+            "| scene | probe | env options | " + " | ".join(f"{d:g} m" for d in distances) + " | frames (train/test) | epochs |",
+            "|---|---|---|" + "---|" * len(distances) + "---|---|",
+        ]
+        for row in probe_rows:
+            cells = [f"{row['accuracy_by_distance'][f'{d:g}']['accuracy']:.0%}"
+                     if f"{d:g}" in row["accuracy_by_distance"] else "—" for d in distances]
+            lines.append(f"| {row['name']} | {row.get('probe', 'full')} | `{row['env_kwargs']}` | " + " | ".join(cells)
+                         + f" | {row['train_frames']}/{row['test_frames']} | {row['epochs']} |")
+        lines += [""] + [f"- {row['name']} / {row.get('probe', 'full')}: `{row['command']}` ({row['date']}, "
+                         f"{row['wall_time_s']} s)" for row in probe_rows] + [""]
+    if rows:
+        lines += [
+            "## Students", "",
+            "Fast net, behavioural cloning on the variant's teacher demonstrations (train seeds from "
+            f"{TRAIN_SEED_BASE}, test from {TEST_SEED_BASE}); evaluation on seeds from {EVAL_SEED_BASE}. "
+            f"Paper (direct imitation): {PAPER_SUCCESS} %.", "",
+            "| variant | env options | samples | epochs | test error | student success | student failure (at the distractor) | teacher success | rounds | wall time |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for row in rows:
+            student, teacher = row["student"], row["teacher"]
+            lines.append(
+                f"| {row['variant']} | `{row['env_kwargs']}` | {row['samples']} | {row['epochs']} | "
+                f"{row['test_error']:.2%} | {student['success_rate']:.1%} | {student['failure_rate']:.1%} | "
+                f"{teacher['success_rate']:.1%} | {row['episodes']} | {row['wall_time_s'] / 60:.0f} min |")
+        lines += ["", "Student episodes by distractor (success / failure / truncated):", ""]
+        for row in rows:
+            cells = ", ".join(f"{kind} {ends.get('success', 0)}/{ends.get('failure', 0)}/{ends.get('truncated', 0)}"
+                              for kind, ends in row["student_by_distractor"].items())
+            lines.append(f"- {row['variant']}: {cells}")
+        lines += [""] + [f"- {row['variant']}: `{row['command']}` ({row['date']}; {row['versions']})" for row in rows]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
+    parser.add_argument("--samples", type=int, default=20000)
+    parser.add_argument("--epochs", type=int, default=BCConfig.epochs)
+    parser.add_argument("--episodes", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads for training (1 when the other core is busy)")
+    parser.add_argument("--data-root", default="data")
+    parser.add_argument("--runs", default="runs/experiments/correct_object")
+    parser.add_argument("--markdown-only", action="store_true", help="rewrite correct_object.md from the stored rows")
+    args = parser.parse_args()
+    table = ResultTable(RESULTS, key=("variant", "samples", "epochs", "episodes", "seed"))
+    if not args.markdown_only:
+        for name in args.variants:
+            table.upsert(run_variant(name, args))
+            table.save()
+    write_markdown(table.rows, read_results(PROBE)["rows"], RESULTS.with_suffix(".md"))
+    print(RESULTS.with_suffix(".md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
