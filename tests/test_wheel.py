@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from navsuite.envs.registration import TASKS
+
 REPO = Path(__file__).resolve().parents[1]
 
 USER_SCRIPT = """
@@ -50,7 +52,7 @@ def test_the_wheel_runs_every_env_and_teacher_without_torch(fresh_venv, tmp_path
     result = subprocess.run([str(python), "-c", textwrap.dedent(USER_SCRIPT)], cwd=tmp_path, capture_output=True,
                             text=True, timeout=900)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.count(" ok ") == 7, result.stdout
+    assert result.stdout.count(" ok ") == len(TASKS), result.stdout
     teacher = subprocess.run([str(fresh_venv / "bin" / "navsuite"), "teacher", "--task", "follow_line", "--episodes", "1",
                               "--workers", "1"], cwd=tmp_path, capture_output=True, text=True, timeout=900)
     assert teacher.returncode == 0 and "follow_line: success 100.0%" in teacher.stdout, teacher.stderr

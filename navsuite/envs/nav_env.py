@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import replace
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -22,7 +23,8 @@ from navsuite.sim.camera import (
     top_down_option,
 )
 from navsuite.sim.model import load_model
-from navsuite.sim.robot import Action, DiffDriveRobot, RobotConfig
+from navsuite.sim.profiles import get_profile, mount_camera
+from navsuite.sim.robot import Action, DiffDriveRobot
 from navsuite.tasks.base import Task, TeacherView
 from navsuite.tasks.eat_all_disks import EatAllDisksTask
 from navsuite.tasks.follow_line import FollowLineTask
@@ -42,6 +44,12 @@ class NavEnv(gym.Env):
     network outputs); ``backward=True`` adds 3 GO_BACKWARD (MASH's fourth). Each action holds wheel
     velocities for ``control_period`` simulated seconds; the nominal motion is ``step_length``
     metres or ``turn_angle`` degrees, the real one follows from the physics.
+
+    **Profile** — ``profile="default"`` (0.15 m, 10°, camera 1.5 m high pitched 10° down) or
+    ``"mash"`` (MASH's agent: 0.033 m, 3°, camera 1.75 m high and level); see
+    :mod:`navsuite.sim.profiles`. ``step_length``, ``turn_angle`` and ``control_period`` left at
+    ``None`` take the profile's values. The ``*-mash-v0`` ids fix ``profile="mash"`` and carry
+    time limits that fit its slower motion.
 
     **Observation** — ``Box(0, 255, (height, width, 1), uint8)``: BT.601 luminance of the 120x90
     egocentric frame (the paper's input); ``observation="rgb"`` gives ``(height, width, 3)``.
@@ -66,7 +74,7 @@ class NavEnv(gym.Env):
     learning and DAgger ask for it, RL and the evaluation of learned policies do not.
 
     **Arguments** — ``render_mode`` (``None`` or ``"rgb_array"``: egocentric and top-down views
-    side by side, 360 px high), ``observation``, ``width``, ``height``, ``backward``,
+    side by side, 360 px high), ``observation``, ``width``, ``height``, ``backward``, ``profile``,
     ``step_length``, ``turn_angle``, ``control_period``, ``action_repeat``, ``privileged`` and task
     options (``teacher`` for reach_correct_object). Time limits are set at registration (``max_episode_steps``).
     """
@@ -82,9 +90,10 @@ class NavEnv(gym.Env):
         width: int = 120,
         height: int = 90,
         backward: bool = False,
-        step_length: float = RobotConfig.step_length,
-        turn_angle: float = RobotConfig.turn_angle,
-        control_period: float = RobotConfig.control_period,
+        profile: str = "default",
+        step_length: float | None = None,
+        turn_angle: float | None = None,
+        control_period: float | None = None,
         action_repeat: int = 1,
         privileged: bool = True,
         **task_options: Any,
@@ -100,14 +109,20 @@ class NavEnv(gym.Env):
         self.privileged = check_privileged(privileged)
         self.render_mode = render_mode
         self.observation_kind = observation
+        agent = get_profile(profile)
+        self.profile = profile
+        motion = {"step_length": step_length, "turn_angle": turn_angle, "control_period": control_period}
+        config = replace(agent.robot, **{name: value for name, value in motion.items() if value is not None})
         self.model = load_model(self.task_class.arena)
+        if agent.camera is not None:
+            mount_camera(self.model, self.model.camera("ego").id, agent.camera)
         self.data = mujoco.MjData(self.model)
-        self.robot = DiffDriveRobot(self.model, RobotConfig(step_length, turn_angle, control_period))
+        self.robot = DiffDriveRobot(self.model, config)
         # one rendered frame per step, and a step lasts action_repeat control periods of simulated time
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / (self.robot.config.control_period * self.action_repeat)}
         fovy = math.radians(float(self.model.cam_fovy[self.robot.camera_id]))
         half_fov = math.atan(math.tan(fovy / 2) * width / height)
-        view = TeacherView(half_fov, math.radians(VIEW_MARGIN_DEG), math.radians(turn_angle) / 2)
+        view = TeacherView(half_fov, math.radians(VIEW_MARGIN_DEG), math.radians(config.turn_angle) / 2)
         self.task = self.task_class(self.model, self.robot, view, **task_options)
         self.actions = tuple(Action)[: 4 if backward else 3]
         self.action_names = tuple(action.name for action in self.actions)

@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from navsuite.sim.profiles import PROFILES
+
 
 @dataclass(frozen=True)
 class Bound:
@@ -52,6 +54,7 @@ HELLO_OPTIONS: dict[str, Bound] = {
     "width": Bound(16, 480, integer=True),
     "height": Bound(16, 480, integer=True),
     "backward": _FLAG,
+    "profile": Bound(choices=tuple(PROFILES)),
     "step_length": Bound(0.001, 1.0),
     "turn_angle": Bound(0.1, 180.0),
     "control_period": Bound(0.01, 1.0),
