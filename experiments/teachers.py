@@ -1,7 +1,10 @@
 """Teacher reference rows: success rate, score and episode length of every task's privileged
-teacher over 200 evaluation seeds (and MASH's straight-line teacher on reach_correct_object).
+teacher over 200 evaluation seeds (and MASH's straight-line teacher on reach_correct_object),
+under the default agent profile and under MASH's (the ``*_mash`` tasks: 0.033 m and 3° per action).
 
-    python experiments/teachers.py            # writes experiments/results/teachers.{json,md}
+    python experiments/teachers.py                 # writes experiments/results/teachers.{json,md}
+    python experiments/teachers.py --workers 1     # the same rows on one core
+    python experiments/teachers.py --rows follow_line_mash --out /tmp/teachers   # a try-out of one row
 """
 from __future__ import annotations
 
@@ -24,10 +27,20 @@ ROWS = [
     ("grid5", {}),
     ("grid15", {}),
     ("grid30", {}),
+    ("reach_flag_mash", {}),
+    ("follow_line_mash", {}),
+    ("reach_correct_object_mash", {"teacher": "avoid"}),
+    ("reach_correct_object_mash", {"teacher": "mash"}),
+    ("eat_all_disks_mash", {}),
 ]
 LABELS = [task + (f"/{kwargs['teacher']}" if kwargs else "") for task, kwargs in ROWS]
 """Each row's name: its task, and the teacher where a task has several."""
-PAPER = {"reach_correct_object/mash": "80.2 % (MASH teacher)", "eat_all_disks": "1073 disks over 1000 rounds"}
+PAPER = {
+    "reach_correct_object/mash": "80.2 % (MASH teacher)",
+    "reach_correct_object_mash/mash": "80.2 % (MASH teacher)",
+    "eat_all_disks": "1073 disks over 1000 rounds",
+    "eat_all_disks_mash": "1073 disks over 1000 rounds",
+}
 
 
 def results_table(path: Path) -> ResultTable:
@@ -42,12 +55,17 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
     parser.add_argument("--out", default="experiments/results/teachers")
+    parser.add_argument("--workers", type=int, default=2, help="evaluation processes (one per core)")
+    parser.add_argument("--rows", nargs="+", default=LABELS, choices=LABELS, help="rows to (re)measure")
     args = parser.parse_args()
 
     out = Path(args.out)
     table = results_table(out.with_suffix(".json"))
     for (task, kwargs), label in zip(ROWS, LABELS):
-        report = evaluate(task, "teacher", episodes=args.episodes, seed=args.seed, env_kwargs=kwargs)
+        if label not in args.rows:
+            continue
+        report = evaluate(task, "teacher", episodes=args.episodes, seed=args.seed, env_kwargs=kwargs,
+                          workers=args.workers)
         table.upsert({"row": label, "task": task, **kwargs, **report["results"]["1.0"]})
     record = table.save(seed=args.seed, episodes=args.episodes)
     write_markdown(record, out.with_suffix(".md"))
