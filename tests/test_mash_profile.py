@@ -1,15 +1,18 @@
 """The ``mash`` agent profile: MASH's motion per action (3° per turn, 0.033 m per move at cruising
 speed) on the same physics robot, its camera (1.75 m, level, FOVy 45°), the ``*-mash-v0`` ids with
-their own time limits, teachers that still finish, and a default profile that did not move."""
+their own time limits (in process and on a server), teachers that still finish, and a default
+profile that did not move."""
 from __future__ import annotations
 
 import math
+import threading
 
 import gymnasium
 import numpy as np
 import pytest
 
 from navsuite.envs.registration import MASH_LIMITS, MUJOCO_TASKS, PROFILE_TASKS, TASKS, make_env
+from navsuite.remote import RemoteError, RemoteServer, ServerConfig, make_remote_env
 from navsuite.remote.limits import env_kwargs_problem
 from navsuite.rollout import TeacherPolicy, run_episode
 from navsuite.seeds import EVAL_SEED_BASE
@@ -76,6 +79,28 @@ def test_an_unknown_profile_is_refused(profile):
 def test_the_server_allows_the_profiles_only():
     assert env_kwargs_problem({"profile": "mash"}) is None
     assert "profile must be one of ['default', 'mash']" in env_kwargs_problem({"profile": "fast"})
+
+
+def test_a_server_serves_the_mash_tasks_with_their_limit_and_keeps_their_profile():
+    server = RemoteServer(ServerConfig(host="127.0.0.1", port=0, idle_timeout=60.0))
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    address = "{}:{}".format(*server.address)
+    try:
+        env = make_remote_env(address, "follow_line_mash", width=40, height=30)
+        env.reset(seed=0)
+        assert env.unwrapped.welcome["max_episode_steps"] == MASH_LIMITS["follow_line"]
+        env.close()
+        with pytest.raises(RemoteError, match="follow_line_mash fixes profile"):
+            make_remote_env(address, "follow_line_mash", profile="default").reset(seed=0)
+        plain = make_remote_env(address, "reach_flag", profile="mash", width=40, height=30)
+        seen, _ = plain.reset(seed=0)
+        plain.close()
+        assert np.array_equal(seen, small_env("reach_flag", profile="mash").reset(seed=0)[0])
+        assert not np.array_equal(seen, small_env("reach_flag").reset(seed=0)[0])
+    finally:
+        server.close()
+        thread.join(10)
 
 
 def test_the_default_profile_is_unchanged():
