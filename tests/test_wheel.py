@@ -12,6 +12,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+from navsuite.envs.registration import TASKS
+
 REPO = Path(__file__).resolve().parents[1]
 
 USER_SCRIPT = """
@@ -51,7 +53,7 @@ def test_the_wheel_runs_every_env_and_teacher_without_torch_and_trains_with_the_
     result = subprocess.run([str(python), "-c", textwrap.dedent(USER_SCRIPT)], cwd=tmp_path, capture_output=True,
                             text=True, timeout=900)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.count(" ok ") == 7, result.stdout
+    assert result.stdout.count(" ok ") == len(TASKS), result.stdout
     teacher = subprocess.run([str(fresh_venv / "bin" / "navsuite"), "teacher", "--task", "follow_line", "--episodes", "1",
                               "--workers", "1"], cwd=tmp_path, capture_output=True, text=True, timeout=900)
     assert teacher.returncode == 0 and "follow_line: success 100.0%" in teacher.stdout, teacher.stderr
