@@ -5,8 +5,8 @@ held-out test, the usual disjoint seeds) -> behavioural cloning (the fast net) -
 ``--episodes`` rounds on evaluation seeds, the variant's teacher on the same seeds, and every
 episode's end broken down by the distractor it was paired with.
 
-    python experiments/correct_object.py --variants reveal
-    python experiments/correct_object.py --variants avoid reveal --episodes 1000
+    python experiments/correct_object.py --variants reveal --episodes 300
+    python experiments/correct_object.py --variants avoid reveal --net fine --episodes 300
 
 Results: ``experiments/results/correct_object.json`` (one row per variant and budget), summarised
 with the probe's rows (``correct_object_probe.py``) in ``correct_object.md``.
@@ -25,6 +25,7 @@ from navsuite.envs.registration import make_env
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import last_checkpoint
 from navsuite.learn.imitation import BCConfig, Split, train_bc
+from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
 from navsuite.results import ResultTable, Row, command_line, library_versions, read_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
@@ -36,8 +37,8 @@ VARIANTS: dict[str, dict] = {
 }
 """Variant name -> env options of its demonstrations, student and evaluation."""
 PAPER_SUCCESS = 53.1
-RESULTS = Path("experiments/results/correct_object.json")
-PROBE = Path("experiments/results/correct_object_probe.json")
+RESULTS = Path(__file__).resolve().parent / "results" / "correct_object.json"
+PROBE = RESULTS.with_name("correct_object_probe.json")
 
 
 def distractor_kinds(seeds: range, env_kwargs: dict) -> dict[int, str]:
@@ -63,11 +64,11 @@ def by_distractor(traces: list[dict], kinds: dict[int, str]) -> dict[str, dict[s
 def run_variant(name: str, args: argparse.Namespace) -> Row:
     start = time.perf_counter()
     env_kwargs = VARIANTS[name]
-    data = Path(args.data_root) / f"{TASK}-{name}"
+    data = Path(args.data_root) / (TASK if name == "avoid" else f"{TASK}-{name}")
     collect_demos(TASK, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
                   test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers)
     train, test = load_dataset(data, TASK, env_kwargs)
-    config = BCConfig(task=TASK, net="fast", epochs=args.epochs, seed=args.seed, threads=args.threads,
+    config = BCConfig(task=TASK, net=args.net, epochs=args.epochs, seed=args.seed, threads=args.threads,
                       run_root=args.runs, action_names=tuple(train.manifest["action_names"]), env_kwargs=env_kwargs)
     run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions))
     checkpoint = last_checkpoint(run_dir)
@@ -78,7 +79,7 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
                        workers=args.workers)
     return {
         "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "versions": library_versions(), "variant": name, "env_kwargs": env_kwargs, "net": "fast",
+        "versions": library_versions(), "variant": name, "env_kwargs": env_kwargs, "net": args.net,
         "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes, "seed": args.seed,
         "demo_seeds": {"train": TRAIN_SEED_BASE, "test": TEST_SEED_BASE}, "eval_seeds": [seeds.start, seeds.stop],
         "run_dir": str(run_dir), "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
@@ -89,7 +90,13 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
     }
 
 
-def write_markdown(rows: list[Row], probe_rows: list[Row], path: Path) -> None:
+def results_table(path: Path = RESULTS) -> ResultTable:
+    return ResultTable(path, key=("variant", "net", "samples", "epochs", "episodes", "seed"))
+
+
+def write_markdown(record: dict, path: Path) -> None:
+    """The report of ``record`` (this driver's rows) and of the probe's rows beside it."""
+    rows, probe_rows = record["rows"], read_results(PROBE)["rows"]
     lines = ["# Reach the correct object: what the frame holds, and students that use it (issue #20)", ""]
     if probe_rows:
         distances = sorted({float(d) for row in probe_rows for d in row["accuracy_by_distance"]})
@@ -98,45 +105,48 @@ def write_markdown(rows: list[Row], probe_rows: list[Row], path: Path) -> None:
             "`python experiments/correct_object_probe.py` (each row's command below): the robot posed facing one "
             "pedestal (±8°) at each distance; a classifier of \"trophy or distractor\" trained on frames of probe "
             "layouts from seed 500 000 and scored on held-out layouts from 1 500 000 (50 % is chance). Probe "
-            "`full`: the whole 120x90 frame, the student's fast net. Probe `crop`: the 24x24 window of the same "
-            "frame where the object projects, a small CNN.", "",
+            "`full/NET`: the whole 120x90 frame, a student network (`navsuite.learn.nets`). Probe `crop`: the 24x24 "
+            "window of the same frame where the object projects, a small CNN.", "",
             "| scene | probe | env options | " + " | ".join(f"{d:g} m" for d in distances) + " | frames (train/test) | epochs |",
             "|---|---|---|" + "---|" * len(distances) + "---|---|",
         ]
         for row in probe_rows:
             cells = [f"{row['accuracy_by_distance'][f'{d:g}']['accuracy']:.0%}"
                      if f"{d:g}" in row["accuracy_by_distance"] else "—" for d in distances]
-            lines.append(f"| {row['name']} | {row.get('probe', 'full')} | `{row['env_kwargs']}` | " + " | ".join(cells)
+            lines.append(f"| {row['name']} | {row['probe']} | `{row['env_kwargs']}` | " + " | ".join(cells)
                          + f" | {row['train_frames']}/{row['test_frames']} | {row['epochs']} |")
-        lines += [""] + [f"- {row['name']} / {row.get('probe', 'full')}: `{row['command']}` ({row['date']}, "
+        lines += [""] + [f"- {row['name']} / {row['probe']}: `{row['command']}` ({row['date']}, "
                          f"{row['wall_time_s']} s)" for row in probe_rows] + [""]
     if rows:
         lines += [
             "## Students", "",
-            "Fast net, behavioural cloning on the variant's teacher demonstrations (train seeds from "
+            "Behavioural cloning on the variant's teacher demonstrations (train seeds from "
             f"{TRAIN_SEED_BASE}, test from {TEST_SEED_BASE}); evaluation on seeds from {EVAL_SEED_BASE}. "
             f"Paper (direct imitation): {PAPER_SUCCESS} %.", "",
-            "| variant | env options | samples | epochs | test error | student success | student failure (at the distractor) | teacher success | rounds | wall time |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "| variant | env options | net | samples | epochs | test error | student success (95 % CI) | student failure (at the distractor) | teacher success | rounds | wall time |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for row in rows:
             student, teacher = row["student"], row["teacher"]
             lines.append(
-                f"| {row['variant']} | `{row['env_kwargs']}` | {row['samples']} | {row['epochs']} | "
-                f"{row['test_error']:.2%} | {student['success_rate']:.1%} | {student['failure_rate']:.1%} | "
+                f"| {row['variant']} | `{row['env_kwargs']}` | {row['net']} | {row['samples']} | {row['epochs']} | "
+                f"{row['test_error']:.2%} | {student['success_rate']:.1%} ({student['success_rate_ci95'][0]:.1%}–"
+                f"{student['success_rate_ci95'][1]:.1%}) | {student['failure_rate']:.1%} | "
                 f"{teacher['success_rate']:.1%} | {row['episodes']} | {row['wall_time_s'] / 60:.0f} min |")
         lines += ["", "Student episodes by distractor (success / failure / truncated):", ""]
         for row in rows:
             cells = ", ".join(f"{kind} {ends.get('success', 0)}/{ends.get('failure', 0)}/{ends.get('truncated', 0)}"
                               for kind, ends in row["student_by_distractor"].items())
-            lines.append(f"- {row['variant']}: {cells}")
-        lines += [""] + [f"- {row['variant']}: `{row['command']}` ({row['date']}; {row['versions']})" for row in rows]
+            lines.append(f"- {row['variant']} / {row['net']}: {cells}")
+        lines += [""] + [f"- {row['variant']} / {row['net']}: `{row['command']}` ({row['date']}; {row['versions']})"
+                         for row in rows]
     path.write_text("\n".join(lines) + "\n")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
+    parser.add_argument("--net", choices=NETS, default="fast")
     parser.add_argument("--samples", type=int, default=20000)
     parser.add_argument("--epochs", type=int, default=BCConfig.epochs)
     parser.add_argument("--episodes", type=int, default=1000)
@@ -147,12 +157,13 @@ def main() -> int:
     parser.add_argument("--runs", default="runs/experiments/correct_object")
     parser.add_argument("--markdown-only", action="store_true", help="rewrite correct_object.md from the stored rows")
     args = parser.parse_args()
-    table = ResultTable(RESULTS, key=("variant", "samples", "epochs", "episodes", "seed"))
+    table = results_table()
+    record = read_results(RESULTS)
     if not args.markdown_only:
         for name in args.variants:
             table.upsert(run_variant(name, args))
-            table.save()
-    write_markdown(table.rows, read_results(PROBE)["rows"], RESULTS.with_suffix(".md"))
+            record = table.save()
+    write_markdown(record, RESULTS.with_suffix(".md"))
     print(RESULTS.with_suffix(".md").read_text())
     return 0
 

@@ -11,7 +11,8 @@ a student could tell the objects apart, and a teacher could reveal identity by a
 far before it commits.
 
 Two probes, because a negative answer of the first is ambiguous: ``full`` classifies the whole
-frame with the student's own network (what a student could learn from this many frames), and
+frame with one of the students' networks (``--net``: what a student could learn from this many
+frames), and
 ``crop`` classifies a ``CROP``-pixel window of the same frame centred where the object projects
 (the pixels themselves: is the identity there at all, whatever a network must do to find it).
 
@@ -29,6 +30,7 @@ import json
 import math
 import time
 from datetime import datetime, timezone
+from pathlib import Path
 
 import numpy as np
 
@@ -36,7 +38,7 @@ import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is import
 import mujoco
 import torch
 from navsuite.envs.registration import make_env
-from navsuite.learn.nets import PolicyNet
+from navsuite.learn.nets import NETS, PolicyNet
 from navsuite.results import ResultTable, command_line, library_versions
 from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
 
@@ -52,7 +54,7 @@ OTHER_CLEARANCE = 0.9
 PROBE_SEED_OFFSET = 500_000
 """Probe layouts use seeds from the train and test bases plus this offset, away from the
 demonstrations' first seeds (they are posed frames, never episodes)."""
-RESULTS = "experiments/results/correct_object_probe.json"
+RESULTS = Path(__file__).resolve().parent / "results" / "correct_object_probe.json"
 
 
 def posed_frames(env_kwargs: dict, seeds: range, rng: np.random.Generator,
@@ -117,9 +119,12 @@ def _free_spot(rng, target, other, distance, half_width, half_depth) -> np.ndarr
     return None
 
 
-def train_probe(frames: np.ndarray, labels: np.ndarray, epochs: int, seed: int) -> torch.nn.Module:
+def train_probe(frames: np.ndarray, labels: np.ndarray, epochs: int, seed: int, net_name: str = "fast") -> torch.nn.Module:
     torch.manual_seed(seed)
-    net = PolicyNet("fast", tuple(frames.shape[1:]), 2) if frames.shape[1] > CROP else _window_net()
+    if frames.shape[1] <= CROP:
+        net = _window_net()
+    else:
+        net = PolicyNet(net_name, tuple(frames.shape[1:]), 2)
     optimizer = torch.optim.Adam(net.parameters(), lr=5e-4)
     x = torch.from_numpy(frames)
     y = torch.from_numpy(labels).long()
@@ -169,6 +174,7 @@ def main() -> None:
     parser.add_argument("--train-layouts", type=int, default=600)
     parser.add_argument("--test-layouts", type=int, default=300)
     parser.add_argument("--epochs", type=int, default=12)
+    parser.add_argument("--net", choices=NETS, default="fast", help="the full probe's network (navsuite.learn.nets)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
@@ -179,7 +185,7 @@ def main() -> None:
     test_seeds = range(TEST_SEED_BASE + PROBE_SEED_OFFSET, TEST_SEED_BASE + PROBE_SEED_OFFSET + args.test_layouts)
     train = posed_frames(args.env_kwargs, train_seeds, rng, crop=args.probe == "crop")
     test = posed_frames(args.env_kwargs, test_seeds, rng, crop=args.probe == "crop")
-    net = train_probe(train[0], train[1], args.epochs, args.seed)
+    net = train_probe(train[0], train[1], args.epochs, args.seed, args.net)
     overall = accuracy_by_distance(net, *test[:3])
     kinds = np.array(test[3])
     by_kind = {kind: accuracy_by_distance(net, test[0][kinds == kind], test[1][kinds == kind], test[2][kinds == kind])
@@ -193,7 +199,7 @@ def main() -> None:
         "accuracy_by_distance": overall, "accuracy_by_distractor": by_kind,
         "wall_time_s": round(time.perf_counter() - start, 1),
     }
-    table = ResultTable(RESULTS, key=("name", "probe"), defaults={"probe": "full"})
+    table = ResultTable(RESULTS, key=("name", "probe"), defaults={"probe": "full/fast"})
     table.upsert(row)
     table.save()
     print(args.name, args.probe, {d: f"{v['accuracy']:.1%}" for d, v in overall.items()})

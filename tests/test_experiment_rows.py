@@ -49,6 +49,7 @@ def greedy_table(path: Path) -> ResultTable:
 TABLES: dict[str, tuple[str, Callable[[Path], ResultTable]]] = {
     # results file: (driver, how the driver opens it)
     "active": ("active", lambda path: driver("active").results_table(path)),
+    "correct_object": ("correct_object", lambda path: driver("correct_object").results_table(path)),
     "demos_plus_rl": ("demos_plus_rl", lambda path: driver("demos_plus_rl").results_table(path)),
     "follow_line_failures": ("follow_line_failures", lambda path: driver("follow_line_failures").results_table(path)),
     "greedy_actions_reach_flag": ("greedy_actions", greedy_table),

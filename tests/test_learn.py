@@ -37,6 +37,19 @@ def test_fast_network_is_cheaper():
     assert sum(p.numel() for p in fast.parameters()) < sum(p.numel() for p in paper.parameters())
 
 
+def test_fine_network_reports_each_filter_maximum_wherever_the_pattern_stands():
+    """The ``fine`` net's last 64 features are per-filter maxima over the image: a patch moved by
+    whole pooling cells (8 px) leaves them unchanged, while the flattened map before them moves."""
+    net = PolicyNet("fine", (90, 120, 1), 3)
+    frames = torch.zeros(2, 90, 120, 1, dtype=torch.uint8)
+    frames[0, 16:32, 16:32], frames[1, 48:64, 72:88] = 255, 255
+    with torch.no_grad():
+        features = net.features(frames.permute(0, 3, 1, 2).float() / 255)
+    assert net(frames).shape == (2, 3)
+    torch.testing.assert_close(features[0, -64:], features[1, -64:])
+    assert not torch.equal(features[0, :-64], features[1, :-64])
+
+
 def test_entropy_in_bits():
     probabilities = torch.tensor([[1 / 3, 1 / 3, 1 / 3], [1.0, 0.0, 0.0], [0.5, 0.5, 0.0]])
     np.testing.assert_allclose(entropy_bits(probabilities).numpy(), [np.log2(3), 0.0, 1.0], atol=1e-6)

@@ -16,8 +16,9 @@ from navsuite.envs.registration import task_spec
 from navsuite.learn.algorithms import algorithm, slugs
 from navsuite.seeds import SEED_RANGE
 
-NETS = ("paper", "fast")
-"""The networks (:mod:`navsuite.learn.nets`): the paper's Table 2, and a cheaper strided one."""
+NETS = ("paper", "fast", "fine")
+"""The networks (:mod:`navsuite.learn.nets`): the paper's Table 2, a cheaper strided one, and one of
+small kernels that also reports where in the image each feature is strongest."""
 QUERIES = ("entropy", "random", "dagger")
 """Active learning's query rules (:mod:`navsuite.learn.active`)."""
 DQN_ALGOS = slugs("dqn")

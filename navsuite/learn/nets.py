@@ -12,6 +12,16 @@ linear Q-values for DQN).
 ``fast``: strided convolutions in the style of the DQN network (8×8/4, 4×4/2, 3×3/1) with a
 256-unit layer: much less compute per frame (``make bench`` measures both), for budgets where the
 paper's net is too slow.
+
+``fine``: three 3×3 convolutions (16, 32, 64 filters), each followed by ReLU and 2×2 max pooling;
+the fully connected layer (256) sees the flattened map *and* each filter's maximum over the whole
+image. Why: on reach the correct object the trophy and the distractor differ in a patch of about
+10×14 pixels that can stand anywhere in the frame. A fully connected layer over a map must learn
+such a detector at every position separately: ``fast`` does not learn it from a probe's 8 000
+posed frames (chance, 50 %), and students of ``paper`` and ``fast`` reach the distractor about
+half the time. The per-filter maximum fires wherever the object stands
+(``experiments/results/correct_object.md`` has this net's probe and students).
+About 3× ``fast``'s compute per frame.
 """
 from __future__ import annotations
 
@@ -48,6 +58,37 @@ def _fast_features(channels: int) -> nn.Sequential:
     )
 
 
+def _fine_features(channels: int) -> nn.Module:
+    return _MapAndMaxima(nn.Sequential(
+        nn.Conv2d(channels, 16, kernel_size=3, padding=1),
+        nn.ReLU(),
+        nn.MaxPool2d(2),
+        nn.Conv2d(16, 32, kernel_size=3, padding=1),
+        nn.ReLU(),
+        nn.MaxPool2d(2),
+        nn.Conv2d(32, 64, kernel_size=3, padding=1),
+        nn.ReLU(),
+        nn.MaxPool2d(2),
+    ))
+
+
+class _MapAndMaxima(nn.Module):
+    """A convolutional map, flattened, followed by each channel's maximum over the map: where
+    things are, and whether they are anywhere."""
+
+    def __init__(self, convolutions: nn.Module) -> None:
+        super().__init__()
+        self.convolutions = convolutions
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        maps = self.convolutions(x)
+        return torch.cat([maps.flatten(1), maps.amax(dim=(2, 3))], dim=1)
+
+
+_FEATURES = {"paper": _paper_features, "fast": _fast_features, "fine": _fine_features}
+_HIDDEN = {"paper": 500, "fast": 256, "fine": 256}
+
+
 class PolicyNet(nn.Module):
     """Convolutional features, one hidden fully connected layer, one output per action."""
 
@@ -59,10 +100,10 @@ class PolicyNet(nn.Module):
         self.name = name
         self.obs_shape = tuple(obs_shape)
         self.n_actions = n_actions
-        self.features = _paper_features(channels) if name == "paper" else _fast_features(channels)
+        self.features = _FEATURES[name](channels)
         with torch.no_grad():
             flat = self.features(torch.zeros(1, channels, height, width)).shape[1]
-        hidden = 500 if name == "paper" else 256
+        hidden = _HIDDEN[name]
         self.head = nn.Sequential(nn.Linear(flat, hidden), nn.ReLU(), nn.Linear(hidden, n_actions))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
