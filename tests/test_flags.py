@@ -102,7 +102,7 @@ def test_help_shows_each_fields_docstring_default_and_the_tasks(capsys):
         build_parser("dqn").parse_args(["train", "--algo", "dqn", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "--learning-starts" in text and "Env steps of ε-greedy acting before the first update. (default: 1000)" in text
-    assert "reach_flag, follow_line" in text and "{paper,fast}" in text
+    assert "reach_flag, follow_line" in text and "{paper,fast,fine}" in text
     assert field_docs(DQNConfig)["double_q"].startswith("Double DQN targets")
 
 
@@ -129,4 +129,4 @@ def test_a_flag_of_another_algorithm_is_refused_not_ignored():
 
 
 def test_choices_come_from_the_configs():
-    assert NETS == ("paper", "fast") and QUERIES == ("entropy", "random", "dagger")
+    assert NETS == ("paper", "fast", "fine") and QUERIES == ("entropy", "random", "dagger")
