@@ -124,8 +124,9 @@ def _checkpoint_env_kwargs(checkpoint: str, task: str) -> dict[str, Any]:
 def cmd_demos(args: argparse.Namespace) -> int:
     from navsuite.data import collect_demos
 
+    out = Path(args.out or f"data/{args.task}")
     manifests = collect_demos(
-        args.task, Path(args.out or f"data/{args.task}"), samples=args.samples, test_samples=args.test_samples,
+        args.task, out, samples=args.samples, test_samples=args.test_samples,
         seed=args.seed, test_seed=args.test_seed, workers=args.workers, env_kwargs=_env_kwargs(args),
         remote=args.remote,
     )
@@ -135,7 +136,7 @@ def cmd_demos(args: argparse.Namespace) -> int:
         from navsuite.data.minari_export import export_minari
 
         for split in manifests:
-            directory = Path(args.out or f"data/{args.task}") / split
+            directory = out / split
             dataset_id = f"{args.minari_namespace or 'navsuite/' + args.task}/{split}-v0"
             dataset = export_minari(directory, dataset_id, author=args.author)
             ours = sum(path.stat().st_size for path in directory.iterdir()) / 1e6

@@ -25,6 +25,7 @@ env the data came from, and ``recover_environment(eval_env=True)`` the same env 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -67,11 +68,10 @@ def export_minari(
         raise ValueError(f"a Minari dataset {dataset_id!r} exists already; delete it or choose another id")
     manifest, episodes = split_episodes(directory)
     env = make_env(manifest["task"], **manifest["env_kwargs"])
-    evaluation = make_env(manifest["task"], **{**manifest["env_kwargs"], "privileged": False})
-    evaluation.close()
     metadata = {
         "env": env,
-        "eval_env": evaluation.spec,  # no teacher: what a learned policy is evaluated on
+        # the same env without the teacher: what a learned policy is evaluated on
+        "eval_env": dataclasses.replace(env.spec, kwargs={**env.spec.kwargs, "privileged": False}),
         "algorithm_name": f"navsuite privileged teacher ({manifest['task']})",
         "author": author,
         "author_email": author_email,

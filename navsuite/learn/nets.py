@@ -20,8 +20,8 @@ image. Why: on reach the correct object the trophy and the distractor differ in 
 such a detector at every position separately: ``fast`` does not learn it from a probe's 8 000
 posed frames (chance, 50 %), and students of ``paper`` and ``fast`` reach the distractor about
 half the time. The per-filter maximum fires wherever the object stands
-(``experiments/results/correct_object.md`` has this net's probe and students).
-About 3× ``fast``'s compute per frame.
+(``experiments/results/correct_object.md`` has this net's probe and students). Its cost per
+frame beside the others' is in ``make bench`` (``bench_learn.json``).
 """
 from __future__ import annotations
 
