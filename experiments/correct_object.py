@@ -20,11 +20,11 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
-from navsuite.data import collect_demos, load_dataset
+from navsuite.data import collect_demos
 from navsuite.envs.registration import make_env
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import last_checkpoint
-from navsuite.learn.imitation import BCConfig, Split, train_bc
+from navsuite.learn.imitation import BCConfig, train_bc_on_dataset
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
 from navsuite.results import ResultTable, Row, command_line, library_versions, read_results
@@ -67,10 +67,9 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
     data = Path(args.data_root) / (TASK if name == "avoid" else f"{TASK}-{name}")
     collect_demos(TASK, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
                   test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers)
-    train, test = load_dataset(data, TASK, env_kwargs)
     config = BCConfig(task=TASK, net=args.net, epochs=args.epochs, seed=args.seed, threads=args.threads,
-                      run_root=args.runs, action_names=tuple(train.manifest["action_names"]), env_kwargs=env_kwargs)
-    run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions))
+                      run_root=args.runs)
+    run_dir = train_bc_on_dataset(config, data, env_kwargs)
     checkpoint = last_checkpoint(run_dir)
     seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + args.episodes)
     kinds = distractor_kinds(seeds, env_kwargs)

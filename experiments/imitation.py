@@ -19,7 +19,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
-from navsuite.data import collect_demos, dataset_dir, load_dataset
+from navsuite.data import collect_demos, dataset_dir
 from navsuite.envs.registration import MUJOCO_TASKS
 from navsuite.envs.wrappers import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
@@ -30,7 +30,7 @@ from navsuite.experiment import (
     outcome,
     pyplot,
 )
-from navsuite.learn.imitation import BCConfig, Split, train_bc
+from navsuite.learn.imitation import BCConfig, train_bc_on_dataset
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
 from navsuite.results import ResultTable, Row, command_line
@@ -66,11 +66,9 @@ def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -
     data = dataset_dir(args.data_root, task, args.frame_stack)
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
                   test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(args.frame_stack))
-    train, test = load_dataset(data, task, frame_stack_kwargs(args.frame_stack))
     config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, threads=args.threads, run_root=args.runs,
-                      balance_classes=args.balance_classes, action_names=tuple(train.manifest["action_names"]),
-                      env_kwargs=train.manifest["env_kwargs"])
-    run_dir = train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions))
+                      balance_classes=args.balance_classes)
+    run_dir = train_bc_on_dataset(config, data, frame_stack_kwargs(args.frame_stack))
     checkpoint = last_checkpoint(run_dir)
     scales = SWEEP if task == SWEEP_TASK else (1.0,)
     policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)

@@ -187,15 +187,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     config = train_config(args)
     _, train = algorithm(args.algo).trainer()
     if args.algo == "bc":
-        from navsuite.data import load_dataset
-        from navsuite.learn.imitation import Split
+        from navsuite.learn.imitation import train_bc_on_dataset
 
-        data = Path(args.data or f"data/{config.task}")
-        train_split, test_split = load_dataset(data, config.task)
-        config = dataclasses.replace(config, env_kwargs=train_split.manifest.get("env_kwargs", {}),
-                                     action_names=tuple(train_split.manifest["action_names"]))
-        run_dir = train(config, Split.from_arrays(train_split.frames, train_split.actions),
-                        Split.from_arrays(test_split.frames, test_split.actions), resume=args.resume)
+        run_dir = train_bc_on_dataset(config, Path(args.data or f"data/{config.task}"), resume=args.resume)
     else:
         run_dir = train(config, resume=args.resume)
     state = load_checkpoint(run_dir)

@@ -11,13 +11,13 @@ import json
 import logging
 from dataclasses import asdict
 
-from navsuite.data import collect_demos, dataset_dir, load_dataset
+from navsuite.data import collect_demos, dataset_dir
 from navsuite.envs.wrappers import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
 from navsuite.eval.video import record_video
 from navsuite.learn.active import train_active
 from navsuite.learn.configs import ActiveConfig, BCConfig, PipelineConfig
-from navsuite.learn.imitation import Split, train_bc
+from navsuite.learn.imitation import train_bc_on_dataset
 from navsuite.learn.policy import NetPolicy
 from navsuite.learn.runs import load_checkpoint
 from navsuite.rollout import EnvFactory
@@ -35,17 +35,13 @@ def run_pipeline(config: PipelineConfig) -> dict:
         seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(config.frame_stack),
         remote=config.remote,
     )
-    train, test = load_dataset(data, config.task, frame_stack_kwargs(config.frame_stack))
-    bc = BCConfig(
-        task=config.task, net=config.net, epochs=config.epochs, seed=config.seed, run_root=config.run_root,
-        env_kwargs=train.manifest.get("env_kwargs", {}), action_names=tuple(train.manifest["action_names"]),
-    )
-    run_dir = train_bc(bc, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions))
+    bc = BCConfig(task=config.task, net=config.net, epochs=config.epochs, seed=config.seed, run_root=config.run_root)
+    run_dir = train_bc_on_dataset(bc, data, frame_stack_kwargs(config.frame_stack))
     agents = {"imitation": run_dir / "checkpoints" / "last.pt"}
     if config.active_budget > 0:
         active_dir = train_active(ActiveConfig(
             task=config.task, init_checkpoint=str(agents["imitation"]), data_dir=str(data), budget=config.active_budget,
-            query=config.active_query, rounds=config.active_rounds, epochs=config.active_epochs, seed=config.seed, run_root=config.run_root, env_kwargs=bc.env_kwargs, remote=config.remote,
+            query=config.active_query, rounds=config.active_rounds, epochs=config.active_epochs, seed=config.seed, run_root=config.run_root, env_kwargs=frame_stack_kwargs(config.frame_stack), remote=config.remote,
         ))
         rounds = f" x{config.active_rounds}" if config.active_rounds > 1 else ""
         agents[f"{config.active_query} {config.active_budget:.0%}{rounds}"] = active_dir / "checkpoints" / "last.pt"
@@ -56,7 +52,7 @@ def run_pipeline(config: PipelineConfig) -> dict:
     final = list(agents.values())[-1]
     (final.parent.parent / "eval.json").write_text(json.dumps(reports) + "\n")
     video_path = final.parent.parent / "video.mp4"
-    video = record_video(EnvFactory(config.task, bc.env_kwargs, remote=config.remote), NetPolicy.from_checkpoint(final),
+    video = record_video(EnvFactory(config.task, frame_stack_kwargs(config.frame_stack), remote=config.remote), NetPolicy.from_checkpoint(final),
                          EVAL_SEED_BASE, video_path)
     summary = {
         "config": asdict(config),

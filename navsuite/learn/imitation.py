@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from navsuite.data import load_dataset
 from navsuite.learn.configs import BCConfig
 from navsuite.learn.nets import PolicyNet
 from navsuite.learn.runs import (MetricsLog, PolicyCard, checkpoint_to_resume, load_checkpoint, new_run_dir,
@@ -89,6 +90,18 @@ def _checkpoint_state(config: BCConfig, net: PolicyNet, optimizer, epoch: int, m
                       action_names=config.action_names, env_kwargs=config.env_kwargs)
     return {"card": card, "config": asdict(config), "epoch": epoch, "model": net.state_dict(),
             "optimizer": optimizer.state_dict(), "metrics": metrics}
+
+
+def train_bc_on_dataset(config: BCConfig, data: str | Path, env_kwargs: dict[str, Any] | None = None, *,
+                        resume: str | Path | None = None) -> Path:
+    """:func:`train_bc` on the demonstrations in ``data`` (its ``train/`` and held-out ``test/``
+    splits), checked to be of ``config.task`` and, when given, collected with ``env_kwargs``. The
+    run takes the dataset's env options and action names, so its checkpoint is evaluated in the
+    env the data came from."""
+    train, test = load_dataset(data, config.task, env_kwargs)
+    config = replace(config, env_kwargs=train.manifest["env_kwargs"], action_names=tuple(train.manifest["action_names"]))
+    return train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions),
+                    resume=resume)
 
 
 def train_bc(
