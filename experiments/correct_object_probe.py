@@ -192,7 +192,8 @@ def main() -> None:
                for kind in sorted(set(test[3]))}
     row = {
         "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "versions": library_versions(), "name": args.name, "probe": args.probe, "env_kwargs": args.env_kwargs, "seed": args.seed, "epochs": args.epochs,
+        "versions": library_versions(), "name": args.name,
+        "probe": "crop" if args.probe == "crop" else f"full/{args.net}", "env_kwargs": args.env_kwargs, "seed": args.seed, "epochs": args.epochs,
         "train_layouts": args.train_layouts, "test_layouts": args.test_layouts,
         "train_seeds": [train_seeds.start, train_seeds.stop], "test_seeds": [test_seeds.start, test_seeds.stop],
         "train_frames": len(train[1]), "test_frames": len(test[1]),
