@@ -15,9 +15,10 @@ FRAME_STACK ?= 1
 QUERY ?= entropy
 ROUNDS ?= 1
 SEED ?= 0
+BUDGET ?= smoke
 export MUJOCO_GL ?= egl
 
-.PHONY: help sysdeps venv test bench teacher video train demos eval clean
+.PHONY: help sysdeps venv test bench teacher video train demos eval paper clean
 
 help:
 	@echo "make test                 run the test suite (sets up .venv first)"
@@ -26,6 +27,7 @@ help:
 	@echo "make eval TASK=... CHECKPOINT=runs/...  evaluate a trained policy over EPISODES rounds"
 	@echo "make teacher TASK=...     evaluate the privileged teacher"
 	@echo "make video TASK=...       one teacher episode to runs/videos/TASK.mp4"
+	@echo "make paper BUDGET=smoke|standard|full  every experiment of the paper, in order -> paper.md (docs/paper.md)"
 	@echo "make bench                speed benchmarks (env, grid, imitation, TCP, DQN vs SB3, A3C) -> experiments/results/"
 
 # Headless OpenGL: EGL through Mesa is normally present; OSMesa is installed only when missing.
@@ -81,6 +83,11 @@ demos: $(STAMP)
 eval: $(STAMP)
 	@test -n "$(CHECKPOINT)" || { echo "make eval needs CHECKPOINT=path/to/last.pt or a run directory" >&2; exit 2; }
 	$(BIN)/python -m navsuite eval --task $(TASK) --checkpoint $(CHECKPOINT) --episodes $(EPISODES)
+
+# Every experiment behind the paper's tables and figures, in dependency order; resumes, and skips
+# the stages finished with the same code and settings (docs/paper.md).
+paper: $(STAMP)
+	$(BIN)/python experiments/paper.py --budget $(BUDGET)
 
 clean:
 	rm -rf $(VENV) *.egg-info

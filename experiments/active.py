@@ -20,11 +20,11 @@ from typing import Any
 
 from navsuite.data import dataset_dir
 from navsuite.envs.registration import MUJOCO_TASKS, task_spec
-from navsuite.experiment import (counts_disks, final_evaluation, imitation_row, imitation_table, last_checkpoint,
+from navsuite.experiment import (EXPERIMENT_TASKS, counts_disks, final_evaluation, imitation_row, imitation_table, last_checkpoint,
                                  outcome, pyplot, render_score, score)
 from navsuite.learn.active import ActiveConfig, train_active
 from navsuite.learn.runs import load_card, load_checkpoint, new_run_dir, write_config
-from navsuite.results import ResultTable, Row, command_line, read_results
+from navsuite.results import ResultTable, Row, command_line, read_results, timed
 from navsuite.seeds import EVAL_SEED_BASE
 
 VARIANTS = (("entropy", 0.05), ("entropy", 0.10), ("random", 0.10), ("dagger", 0.10))
@@ -43,7 +43,7 @@ def value(row: Row, field: str) -> Any:
 def results_table(path: Path) -> ResultTable:
     """The rows by task, frame stack, labels asked for, query rule, evaluation length and seed."""
     return ResultTable(path, KEY, defaults=DEFAULTS, order=lambda r: (
-        MUJOCO_TASKS.index(r["task"]), value(r, "frame_stack"), r["budget"] * value(r, "active_rounds"),
+        EXPERIMENT_TASKS.index(r["task"]), value(r, "frame_stack"), r["budget"] * value(r, "active_rounds"),
         QUERIES.index(r["query"]), r["episodes"], value(r, "seed")))
 
 
@@ -59,7 +59,7 @@ def stored(table: ResultTable, args: argparse.Namespace, task: str, query: str, 
            base: Row) -> bool:
     """A row counts only if it refined the current imitation run (a new one, e.g. after a teacher
     change, makes every row of its task stale)."""
-    row = table.find(task=task, net=args.net, frame_stack=args.frame_stack, query=query, budget=budget,
+    row = table.find_current(task=task, net=args.net, frame_stack=args.frame_stack, query=query, budget=budget,
                      active_rounds=rounds, episodes=args.episodes, seed=args.seed if query != "none" else 0)
     return row is not None and row["init_run_dir"] == base["run_dir"]
 
@@ -83,7 +83,7 @@ def imitation_baseline(task: str, base: Row, args: argparse.Namespace) -> Row:
     """Direct imitation's row: the same policy on the same seeds as imitation.py, whose evaluation
     is reused when it has as many rounds."""
     result = base["policy"]["1.0"] if base["episodes"] == args.episodes else final_evaluation(
-        task, last_checkpoint(base["run_dir"]), args.episodes)
+        task, last_checkpoint(base["run_dir"]), args.episodes, args.workers)
     return {"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": "none", "budget": 0.0,
             "episodes": args.episodes, "test_error": base["test_error"], "result": result,
             "run_dir": base["run_dir"], "init_run_dir": base["run_dir"], "command": command_line()}
@@ -95,7 +95,7 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
     init = last_checkpoint(base["run_dir"])
     config = ActiveConfig(task=task, init_checkpoint=str(init),
                           data_dir=str(dataset_dir(args.data_root, task, args.frame_stack)), budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
-                          threads=args.threads, run_root=args.runs, env_kwargs=load_card(init).env_kwargs)
+                          threads=args.threads, workers=args.workers, run_root=args.runs, env_kwargs=load_card(init).env_kwargs)
     shorter = shorter_run(table, task, args, query, budget, rounds, base["run_dir"])
     if shorter is None:
         run_dir = train_active(config)
@@ -108,7 +108,7 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
     return {"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": query, "budget": budget,
             "active_rounds": rounds, "episodes": args.episodes, "epochs": args.epochs, "seed": args.seed,
             "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
-            "result": final_evaluation(task, checkpoint, args.episodes), "run_dir": str(run_dir),
+            "result": final_evaluation(task, checkpoint, args.episodes, args.workers), "run_dir": str(run_dir),
             "init_run_dir": base["run_dir"], "command": command_line(),
             "active_metrics": (run_dir / "metrics.csv").read_text().splitlines()}
 
@@ -131,13 +131,14 @@ def report(record: dict, out: Path, tasks: list[str]) -> None:
 
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+", default=list(MUJOCO_TASKS), choices=MUJOCO_TASKS)
+    parser.add_argument("--tasks", nargs="+", default=list(MUJOCO_TASKS), choices=EXPERIMENT_TASKS)
     parser.add_argument("--net", default="fast")
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--epochs", type=int, default=ActiveConfig.epochs)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2, help="torch threads for training (1 when the other core is busy)")
     parser.add_argument("--imitation", default="experiments/results/imitation.json")
+    parser.add_argument("--workers", type=int, default=2, help="evaluation and collection processes (1: in this one)")
     parser.add_argument("--data-root", default="data")
     parser.add_argument("--frame-stack", type=int, default=1,
                         help="refine the imitation row of this frame stack (experiments/imitation.py --frame-stack)")
@@ -158,10 +159,10 @@ def main() -> int:
     for task in args.tasks:
         base = imitation_row(imitation, task, args.net, args.frame_stack)
         if not stored(table, args, task, "none", 0.0, 1, base):
-            save(table, imitation_baseline(task, base, args), out)
+            save(table, timed(imitation_baseline, task, base, args), out)
         for query, budget, rounds in variants:
             if not stored(table, args, task, query, budget, rounds, base):
-                save(table, active_row(table, task, base, args, query, budget, rounds), out)
+                save(table, timed(active_row, table, task, base, args, query, budget, rounds), out)
     # Redraw from the stored rows, so a run with nothing left to do still refreshes the files.
     report(read_results(table.path), out, args.tasks)
     print(out.with_suffix(".md").read_text())
@@ -170,7 +171,8 @@ def main() -> int:
 
 def write_markdown(record: dict, path: Path) -> None:
     lines = ["# Active learning (paper §4.1, Algorithm 1 with the entropy test corrected, Fig. 14)", "",
-             f"`{record['command']}` — {record['date']}. Evaluation seeds {EVAL_SEED_BASE}+; active rollouts use "
+             f"File last written by `{record['command']}` ({record['date']}); each row's own command is listed below. "
+             f"Evaluation seeds {EVAL_SEED_BASE}+; active rollouts use "
              "training-range seeds 500 000+; β = 90th percentile of the initial policy's entropy on held-out "
              "demonstrations; random querying uses the rate at which that β queries those frames.", "",
              "| task | net | method | labels (of training set) | seed | test error | success (95 % CI) or disks | evaluation rounds |",
@@ -182,10 +184,10 @@ def write_markdown(record: dict, path: Path) -> None:
                      f"{row['test_error']:.2%} | {outcome(row['result'], row['task'])} | {row['episodes']} |")
     lines += seed_summary(record["rows"])
     lines += ["", "Paper (follow the line): 40.7 % by direct imitation, rising with the active-set size (Fig. 14).", "",
-              "Each row's command (rows without one were made by the command above):", ""]
+              "Each row's command (older rows did not record theirs):", ""]
     lines += [f"- {row['task']} / {method_label(row)} {labels(row):.0%}, seed "
-              f"{value(row, 'seed')}, {row['episodes']} rounds: `{row['command']}`"
-              for row in record["rows"] if "command" in row]
+              f"{value(row, 'seed')}, {row['episodes']} rounds: "
+              + (f"`{row['command']}`" if "command" in row else "not recorded") for row in record["rows"]]
     path.write_text("\n".join(lines) + "\n")
 
 

@@ -38,7 +38,7 @@ from navsuite.envs.registration import task_spec
 from navsuite.learn.algorithms import algorithm
 from navsuite.experiment import (GRID_IMITATION_DEMOS, final_evaluation, grid_imitation, imitation_row,
                                  imitation_table, last_checkpoint, pyplot, run_summary, train)
-from navsuite.results import ResultTable, Row, command_line
+from navsuite.results import ResultTable, Row, code_fingerprint, command_line, timed
 
 METHODS = ("dqn", "dqn_init", "dqn_demos", "dqfd", "a3c", "a3c_init", "a3c_demos", "a3c_init_demos")
 ALGO = {"a3c_init_demos": "a3c_demos"}
@@ -57,7 +57,7 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
                   grid_demo_samples: int = 0) -> dict[str, Any]:
     """The options each method adds to the common ones (``grid_demo_samples``: the grid imitation's
     demonstration count, which DQfD's buffer matches)."""
-    epoch_steps = max(1, args.steps // 10)
+    epoch_steps = max(1, args.steps // args.test_phases)
     grid = task_spec(task).is_grid
     config: dict[str, Any] = {"epoch_steps": epoch_steps, "test_episodes": 1 if grid else args.test_episodes}
     if grid:
@@ -66,6 +66,8 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
             config["exploration_steps"] = args.steps // 3
         if method == "dqfd":
             config["demo_transitions"] = grid_demo_samples
+    if method == "dqfd" and args.pretrain_updates is not None:
+        config["pretrain_updates"] = args.pretrain_updates
     if method == "dqn_demos":
         config["alpha_steps"] = args.steps  # the default, written into the row
     if method in ("dqn_init", "a3c_init", "a3c_init_demos"):
@@ -79,10 +81,10 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
 
 
 def trained_row(table: ResultTable, task: str, method: str, seed: int, steps: int) -> Row | None:
-    """A stored row of the same training (any evaluation length) whose checkpoint is still on disk:
-    evaluating over more episodes then needs no new run."""
-    rows = table.select(lambda r: last_checkpoint(r["run_dir"]).exists(), task=task, method=method, seed=seed,
-                        steps=steps)
+    """A stored row of the same training (any evaluation length), by the code running now, whose
+    checkpoint is still on disk: evaluating over more episodes then needs no new run."""
+    rows = table.select(lambda r: r.get("code") == code_fingerprint() and last_checkpoint(r["run_dir"]).exists(),
+                        task=task, method=method, seed=seed, steps=steps)
     return rows[0] if rows else None
 
 
@@ -133,9 +135,11 @@ def _groups(rows: list[dict]) -> dict[tuple[str, int, str, int], list[dict]]:
 
 def plot(record: dict, task: str, path: Path) -> None:
     """One row of panels (test return, test success against env steps) per step budget."""
-    plt = pyplot()
     groups = {key: group for key, group in _groups(record["rows"]).items() if key[0] == task}
     budgets = sorted({steps for (_, steps, method, _) in groups if method != "imitation"})
+    if not budgets:  # direct imitation's row alone: nothing trained yet
+        return
+    plt = pyplot()
     imitation = next((group[0] for (_, _, method, _), group in groups.items() if method == "imitation"), None)
     fig, axes = plt.subplots(len(budgets), 2, figsize=(10, 3.6 * len(budgets)), squeeze=False)
     for panels, budget in zip(axes, budgets):
@@ -174,8 +178,11 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--episodes", type=int, help="evaluation episodes per final policy (default 100; 1 on a grid)")
     parser.add_argument("--test-episodes", type=int, default=5, help="greedy episodes per test phase")
+    parser.add_argument("--test-phases", type=int, default=10, help="test phases per run (epochs of steps / N)")
+    parser.add_argument("--pretrain-updates", type=int, help="DQfD's demonstration-only updates (default: DQNConfig's)")
     parser.add_argument("--a3c-workers", type=int, default=2)
     parser.add_argument("--imitation", default="experiments/results/imitation.json")
+    parser.add_argument("--workers", type=int, default=2, help="evaluation processes (1: in this one)")
     parser.add_argument("--data-root", default="data")
     parser.add_argument("--runs", default="runs/experiments/demos_plus_rl")
     parser.add_argument("--out", default="experiments/results/demos_plus_rl")
@@ -189,7 +196,7 @@ def imitation_start(args: argparse.Namespace, table: ResultTable) -> tuple[Path,
     """The imitation checkpoint the initialised methods start from, the grid imitation's sample
     count (0 off the grid), and direct imitation's row when it is not stored yet. On a grid the
     imitation run is made here, unless a stored row's checkpoint is still on disk."""
-    stored = table.find(task=args.task, method="imitation", seed=0, steps=0, episodes=args.episodes)
+    stored = table.find_current(task=args.task, method="imitation", seed=0, steps=0, episodes=args.episodes)
     if task_spec(args.task).is_grid:
         if stored and last_checkpoint(stored["run_dir"]).exists():
             return last_checkpoint(stored["run_dir"]), stored["samples"], None
@@ -200,9 +207,9 @@ def imitation_start(args: argparse.Namespace, table: ResultTable) -> tuple[Path,
         samples, extra = 0, {}
         if stored:
             return last_checkpoint(run_dir), samples, None
-    row = {"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes, **extra,
-           "command": command_line(), "run_dir": str(run_dir),
-           "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes)}
+    row = timed(lambda: {"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes,
+                         **extra, "command": command_line(), "run_dir": str(run_dir),
+                         "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes, args.workers)})
     return last_checkpoint(run_dir), samples, row
 
 
@@ -219,7 +226,7 @@ def method_row(args: argparse.Namespace, table: ResultTable, method: str, seed: 
                         **extra)
         fields = {**{k: v for k, v in extra.items() if k != "init_checkpoint"}, **run_summary(run_dir)}
     return {**fields, "task": args.task, "method": method, "seed": seed, "steps": args.steps, "episodes": args.episodes,
-            "command": command_line(), "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes)}
+            "command": command_line(), "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes, args.workers)}
 
 
 def report(table: ResultTable, out: Path) -> None:
@@ -239,9 +246,9 @@ def main() -> int:
         report(table, out)
     for method in args.methods:
         for seed in args.seeds:
-            if args.force or not table.find(task=args.task, method=method, seed=seed, steps=args.steps,
+            if args.force or not table.find_current(task=args.task, method=method, seed=seed, steps=args.steps,
                                             episodes=args.episodes):
-                table.upsert(method_row(args, table, method, seed, init, grid_demo_samples))
+                table.upsert(timed(method_row, args, table, method, seed, init, grid_demo_samples))
                 report(table, out)
     report(table, out)  # also when every row was stored: the report then names this command
     return 0

@@ -21,7 +21,7 @@ from typing import Any
 from navsuite.envs.registration import GRID_TASKS, task_spec
 from navsuite.experiment import GRID_IMITATION_DEMOS, grid_imitation, pyplot, run_summary, train
 from navsuite.learn.policy import NetPolicy
-from navsuite.results import ResultTable, Row
+from navsuite.results import ResultTable, Row, timed
 from navsuite.rollout import EnvFactory, run_episode
 from navsuite.seeds import EVAL_SEED_BASE
 
@@ -101,6 +101,7 @@ def main() -> int:
     parser.add_argument("--algos", nargs="+", default=["dqn", "a3c"], choices=["dqn", "a3c"])
     parser.add_argument("--steps", type=int, help="env steps per run (default: per grid, see DEFAULT_STEPS)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--epoch-steps", type=int, help="env steps between test episodes (default: the paper's 2500)")
     parser.add_argument("--a3c-workers", type=int, default=2, help="A3C processes (the paper's 8; 2 cores here)")
     parser.add_argument("--demonstrations", type=int, default=GRID_IMITATION_DEMOS)
     parser.add_argument("--data-root", default="data", help="the grid demonstrations go to DATA_ROOT/<grid>")
@@ -116,13 +117,13 @@ def main() -> int:
     table = results_table(out.with_suffix(".json"))
     for task in args.tasks:
         for seed in args.seeds:
-            if args.force or table.find(task=task, algo="imitation", seed=seed, steps=0, gamma=None) is None:
-                table.upsert(imitation_row(task, args.demonstrations, seed, args.runs, args.data_root))
+            if args.force or table.find_current(task=task, algo="imitation", seed=seed, steps=0, gamma=None) is None:
+                table.upsert(timed(imitation_row, task, args.demonstrations, seed, args.runs, args.data_root))
                 report(table, out)
             for algo in args.algos:
                 steps = args.steps or DEFAULT_STEPS[task]
-                if args.force or not table.find(task=task, algo=algo, seed=seed, steps=steps, gamma=args.gamma):
-                    table.upsert(rl_row(task, algo, seed, steps, args))
+                if args.force or not table.find_current(task=task, algo=algo, seed=seed, steps=steps, gamma=args.gamma):
+                    table.upsert(timed(rl_row, task, algo, seed, steps, args))
                     report(table, out)
     report(table, out)  # also when every row was stored: the report then names this command
     return 0
@@ -132,6 +133,8 @@ def rl_row(task: str, algo: str, seed: int, steps: int, args: argparse.Namespace
     # DQN's ε decays over a third of the budget: the default tenth (3000 steps on 5x5) left too
     # little exploration at these short budgets
     extra: dict[str, Any] = {"workers": args.a3c_workers} if algo == "a3c" else {"exploration_steps": steps // 3}
+    if args.epoch_steps:
+        extra["epoch_steps"] = args.epoch_steps
     run_dir = train(algo, task=task, steps=steps, seed=seed, run_root=args.runs, gamma=args.gamma, **extra)
     return {"task": task, "algo": algo, "seed": seed, "steps": steps, "gamma": args.gamma, **extra, **run_summary(run_dir)}
 

@@ -24,16 +24,18 @@ from navsuite.envs.registration import MUJOCO_TASKS
 from navsuite.envs.wrappers import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import (
+    EXPERIMENT_TASKS,
     counts_disks,
     imitation_table,
     last_checkpoint,
     outcome,
+    paper_task,
     pyplot,
 )
 from navsuite.learn.imitation import BCConfig, train_bc_on_dataset
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
-from navsuite.results import ResultTable, Row, command_line
+from navsuite.results import ResultTable, Row, code_fingerprint, command_line, timed
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
 # Hussein et al. (2017), Tables 3 and 4: direct imitation (success %, test error %).
@@ -41,7 +43,7 @@ PAPER = {
     "reach_flag": {"success": 96.2, "test_error": 2.48},
     "follow_line": {"success": 40.7, "test_error": 0.86},
     "reach_correct_object": {"success": 53.1, "test_error": 4.06},
-    "eat_all_disks": {"disks": 1051, "teacher_disks": 1073},
+    "eat_all_disks": {"disks": 1051, "teacher_disks": 1073, "test_error": 1.70},
 }
 SWEEP = (0.5, 1.0, 1.5, 2.0)
 SWEEP_TASK = "reach_flag"
@@ -65,21 +67,23 @@ def stored_teacher(task: str, args: argparse.Namespace, scales: tuple[float, ...
 def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -> Row:
     data = dataset_dir(args.data_root, task, args.frame_stack)
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
-                  test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(args.frame_stack))
+                  test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(args.frame_stack), workers=args.workers)
     config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, threads=args.threads, run_root=args.runs,
                       balance_classes=args.balance_classes)
     run_dir = train_bc_on_dataset(config, data, frame_stack_kwargs(args.frame_stack))
     checkpoint = last_checkpoint(run_dir)
     scales = SWEEP if task == SWEEP_TASK else (1.0,)
-    policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)
+    policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales,
+                      workers=args.workers)
     teacher = stored_teacher(task, args, scales, table) or evaluate(
-        task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales)["results"]
+        task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales,
+        workers=args.workers)["results"]
     return {
         "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
         "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack, "run_dir": str(run_dir),
         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
-        "policy": policy["results"], "teacher": teacher, "paper": PAPER[task],
+        "policy": policy["results"], "teacher": teacher, "paper": PAPER[paper_task(task)],
     }
 
 
@@ -93,17 +97,17 @@ def write_markdown(record: dict, path: Path) -> None:
         "|---|---|---|---|---|---|---|---|",
     ]
     for row in record["rows"]:
-        policy, teacher, paper = row["policy"]["1.0"], row["teacher"]["1.0"], row["paper"]
+        policy, teacher = row["policy"]["1.0"], row["teacher"]["1.0"]
+        paper = PAPER[paper_task(row["task"])]  # as the paper prints it (older rows stored it without Table 4's error)
         if counts_disks(row["task"]):
             ratio = policy["disks_eaten_total"] / max(1, teacher["disks_eaten_total"])
             result = (f"{policy['disks_eaten_total']} disks = {ratio:.1%} of the teacher's "
                       f"(paper: {paper['disks']}/{paper['teacher_disks']} = {paper['disks'] / paper['teacher_disks']:.1%})")
             teacher_cell = f"{teacher['disks_eaten_total']} disks"
-            paper_error = "—"
         else:
             result = f"{outcome(policy, row['task'])} ({paper['success']} %)"
             teacher_cell = f"{teacher['success_rate']:.1%}"
-            paper_error = f"{paper['test_error']} %"
+        paper_error = f"{paper['test_error']:.2f} %"
         lines.append(f"| {row['task']} | {_net(row)} | {row['samples']} | {row['epochs']} | "
                      f"{row['test_error']:.2%} ({paper_error}) | {result} | {teacher_cell} | {row['episodes']} |")
     lines += ["", f"Time-limit sweep on {SWEEP_TASK} (Fig. 11): `imitation_time_limits.png`.", "", "Rows:", ""]
@@ -142,13 +146,14 @@ def plot_sweep(record: dict, path: Path) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+", default=list(MUJOCO_TASKS), choices=MUJOCO_TASKS)
+    parser.add_argument("--tasks", nargs="+", default=list(MUJOCO_TASKS), choices=EXPERIMENT_TASKS)
     parser.add_argument("--nets", nargs="+", default=list(NETS), choices=NETS)
     parser.add_argument("--samples", type=int, default=20000)
     parser.add_argument("--epochs", type=int, default=BCConfig.epochs)
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2, help="torch threads for training (1 when the other core is busy)")
+    parser.add_argument("--workers", type=int, default=2, help="evaluation and collection processes (1: in this one)")
     parser.add_argument("--data-root", default="data")
     parser.add_argument("--runs", default="runs/experiments/imitation")
     parser.add_argument("--out", default="experiments/results/imitation")
@@ -163,11 +168,12 @@ def main() -> int:
     for task in args.tasks:
         for net in args.nets:
             # the table holds one row per variant (task, net, loss, frame stack): one of another budget is replaced
-            if not args.force and table.select(task=task, net=net, samples=args.samples, epochs=args.epochs,
+            if not args.force and table.select(lambda r: r.get("code") == code_fingerprint(), task=task, net=net,
+                                               samples=args.samples, epochs=args.epochs,
                                                episodes=args.episodes, seed=args.seed, balanced=args.balance_classes,
                                                frame_stack=args.frame_stack):
                 continue
-            table.upsert(run_row(task, net, args, table))
+            table.upsert(timed(run_row, task, net, args, table))
             record = table.save()
             write_markdown(record, out.with_suffix(".md"))
             plot_sweep(record, out.parent / "imitation_time_limits.png")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import counts_disks, outcome
-from navsuite.results import ResultTable
+from navsuite.results import ResultTable, timed
 from navsuite.seeds import EVAL_SEED_BASE
 
 ROWS = [
@@ -50,6 +50,12 @@ def results_table(path: Path) -> ResultTable:
     return table
 
 
+def teacher_row(label: str, task: str, env_kwargs: dict, args: argparse.Namespace) -> dict:
+    report = evaluate(task, "teacher", episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
+                      workers=args.workers)
+    return {"row": label, "task": task, **env_kwargs, **report["results"]["1.0"]}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=200)
@@ -64,9 +70,7 @@ def main() -> int:
     for (task, kwargs), label in zip(ROWS, LABELS):
         if label not in args.rows:
             continue
-        report = evaluate(task, "teacher", episodes=args.episodes, seed=args.seed, env_kwargs=kwargs,
-                          workers=args.workers)
-        table.upsert({"row": label, "task": task, **kwargs, **report["results"]["1.0"]})
+        table.upsert(timed(teacher_row, label, task, kwargs, args))
     record = table.save(seed=args.seed, episodes=args.episodes)
     write_markdown(record, out.with_suffix(".md"))
     print(out.with_suffix(".md").read_text())

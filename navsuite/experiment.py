@@ -12,11 +12,22 @@ import csv
 from pathlib import Path
 from typing import Any
 
-from navsuite.envs.registration import DISKS_EATEN, MUJOCO_TASKS, task_spec
+from navsuite.envs.registration import DISKS_EATEN, MUJOCO_TASKS, PROFILE_TASKS, task_spec
 from navsuite.learn.algorithms import algorithm
 from navsuite.learn.runs import load_checkpoint
 from navsuite.results import ResultTable, Row
 from navsuite.seeds import EVAL_SEED_BASE
+
+EXPERIMENT_TASKS: tuple[str, ...] = MUJOCO_TASKS + tuple(PROFILE_TASKS)
+"""The 3D tasks the drivers take: the four under the default profile, then under MASH's."""
+
+
+def paper_task(task: str) -> str:
+    """The paper's task that a (possibly profiled) task stands for: ``reach_flag_mash`` -> ``reach_flag``."""
+    spec = task_spec(task)
+    profile = spec.kwargs.get("profile")
+    return spec.slug.removesuffix(f"_{profile}") if profile else spec.slug
+
 
 GRID_IMITATION_DEMOS = 5
 """Teacher episodes behind imitation on the grid (the paper's Fig. 10 setting)."""
@@ -46,15 +57,17 @@ def read_test_curve(run_dir: Path) -> list[dict[str, float]]:
 
 
 def run_summary(run_dir: Path) -> dict[str, Any]:
-    """Env steps, the test curve and its last success, and, for DQN-family runs, the episode count
-    and how many episodes and actions came from the teacher (Algorithm 2's guide)."""
+    """Env steps, the test curve and its last success, the updates (for A3C also those that changed
+    the policy, after value pre-training), and, for DQN-family runs, the episode count and how many
+    episodes and actions came from the teacher (Algorithm 2's guide)."""
     state = load_checkpoint(run_dir)
     curve = read_test_curve(run_dir)
     teacher = {key: int(state[key]) for key in ("teacher_episodes", "teacher_actions") if key in state}
+    updates = {key: int(state[key]) for key in ("updates", "policy_updates") if key in state}
     if teacher:
         teacher["train_episodes"] = int(state["episodes"])  # finished ones; "episodes" in a row is the evaluation's
     return {"run_dir": str(run_dir), "env_steps": int(state["env_steps"]), "curve": curve,
-            "final_test_success": curve[-1]["test_success"] if curve else None, **teacher}
+            "final_test_success": curve[-1]["test_success"] if curve else None, **updates, **teacher}
 
 
 # -- imitation ------------------------------------------------------------------------------------
@@ -93,7 +106,7 @@ def imitation_table(path: str | Path) -> ResultTable:
     from navsuite.learn.nets import NETS
 
     return ResultTable(path, ("task", "net", "balanced", "frame_stack"), defaults={"balanced": False, "frame_stack": 1},
-                       order=lambda r: (MUJOCO_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
+                       order=lambda r: (EXPERIMENT_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
                                         r.get("frame_stack", 1)))
 
 
@@ -110,11 +123,12 @@ def imitation_row(table: ResultTable, task: str, net: str, frame_stack: int = 1)
 # -- evaluation -----------------------------------------------------------------------------------
 
 
-def final_evaluation(task: str, checkpoint: str | Path, episodes: int) -> dict[str, Any]:
-    """The summary of a final policy over ``episodes`` evaluation seeds at the registered time limit."""
+def final_evaluation(task: str, checkpoint: str | Path, episodes: int, workers: int = 2) -> dict[str, Any]:
+    """The summary of a final policy over ``episodes`` evaluation seeds at the registered time
+    limit, on ``workers`` processes (1: in this process)."""
     from navsuite.eval.evaluate import evaluate
 
-    return evaluate(task, str(checkpoint), episodes=episodes, seed=EVAL_SEED_BASE)["results"]["1.0"]
+    return evaluate(task, str(checkpoint), episodes=episodes, seed=EVAL_SEED_BASE, workers=workers)["results"]["1.0"]
 
 
 def counts_disks(task: str) -> bool:

@@ -33,7 +33,7 @@ def run_pipeline(config: PipelineConfig) -> dict:
     collect_demos(
         config.task, data, samples=config.samples, test_samples=config.test_samples,
         seed=TRAIN_SEED_BASE, test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(config.frame_stack),
-        remote=config.remote,
+        workers=config.workers, remote=config.remote,
     )
     bc = BCConfig(task=config.task, net=config.net, epochs=config.epochs, seed=config.seed, run_root=config.run_root)
     run_dir = train_bc_on_dataset(bc, data, frame_stack_kwargs(config.frame_stack))
@@ -41,14 +41,15 @@ def run_pipeline(config: PipelineConfig) -> dict:
     if config.active_budget > 0:
         active_dir = train_active(ActiveConfig(
             task=config.task, init_checkpoint=str(agents["imitation"]), data_dir=str(data), budget=config.active_budget,
-            query=config.active_query, rounds=config.active_rounds, epochs=config.active_epochs, seed=config.seed, run_root=config.run_root, env_kwargs=frame_stack_kwargs(config.frame_stack), remote=config.remote,
+            query=config.active_query, rounds=config.active_rounds, epochs=config.active_epochs, seed=config.seed, workers=config.workers, run_root=config.run_root, env_kwargs=frame_stack_kwargs(config.frame_stack), remote=config.remote,
         ))
         rounds = f" x{config.active_rounds}" if config.active_rounds > 1 else ""
         agents[f"{config.active_query} {config.active_budget:.0%}{rounds}"] = active_dir / "checkpoints" / "last.pt"
-    reports = {name: evaluate(config.task, str(path), episodes=config.episodes, seed=EVAL_SEED_BASE, remote=config.remote)
+    reports = {name: evaluate(config.task, str(path), episodes=config.episodes, seed=EVAL_SEED_BASE,
+                              workers=config.workers, remote=config.remote)
                for name, path in agents.items()}
     reports["teacher"] = evaluate(config.task, "teacher", episodes=config.episodes, seed=EVAL_SEED_BASE,
-                                  remote=config.remote)
+                                  workers=config.workers, remote=config.remote)
     final = list(agents.values())[-1]
     (final.parent.parent / "eval.json").write_text(json.dumps(reports) + "\n")
     video_path = final.parent.parent / "video.mp4"

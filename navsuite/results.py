@@ -15,14 +15,16 @@ this process's changes and replaces the file in one step, and no process loses a
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import json
 import os
 import shlex
 import sys
+import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from datetime import datetime, timezone
-from functools import partial
+from functools import cache, partial
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -31,8 +33,12 @@ Row = dict[str, Any]
 
 
 def command_line() -> str:
-    """The command that is running, as a user would type it."""
-    program = "python -m navsuite" if sys.argv[0].endswith(("navsuite/__main__.py", "navsuite")) else f"python {sys.argv[0]}"
+    """The command that is running, as a user would type it (a script inside the working directory
+    by its relative path: ``make paper`` starts its drivers by their full paths)."""
+    script = Path(sys.argv[0]).resolve() if sys.argv[0] else None
+    if script is not None and script.is_relative_to(Path.cwd()):
+        script = script.relative_to(Path.cwd())
+    program = "python -m navsuite" if sys.argv[0].endswith(("navsuite/__main__.py", "navsuite")) else f"python {script}"
     return " ".join([program, shlex.join(sys.argv[1:])]) if sys.argv[1:] else program
 
 
@@ -50,13 +56,55 @@ def library_versions() -> dict[str, str]:
     return versions
 
 
+PACKAGE = Path(__file__).resolve().parent
+
+
+def _script() -> Path | None:
+    """The experiment driver running, when it is one (``python experiments/X.py``)."""
+    script = Path(sys.argv[0]).resolve() if sys.argv and sys.argv[0] else None
+    return script if script is not None and script.suffix == ".py" and script.parent.name == "experiments" else None
+
+
+@cache
+def code_fingerprint(script: Path | None = None) -> str:
+    """A digest of the code that decides a measurement: every file of the package (sources and
+    MJCF assets) and the experiment driver ``script`` (default: the one running, if any). Two rows
+    with the same key and fingerprint are the same measurement; a row of another fingerprint came
+    from other code and is measured again by a driver that skips what is done
+    (:meth:`ResultTable.find_current`). Any change to the package counts, a docstring's too:
+    telling which edits cannot move a number is not something a digest can do, and a false
+    "same" would keep a stale row."""
+    script = script if script is not None else _script()
+    digest = hashlib.sha256()
+    files = sorted(path for path in PACKAGE.rglob("*") if path.is_file() and "__pycache__" not in path.parts)
+    for path in files + ([Path(script)] if script is not None else []):
+        name = path.relative_to(PACKAGE.parent) if path.is_relative_to(PACKAGE.parent) else path.name
+        digest.update(f"{name}\0".encode())
+        digest.update(path.read_bytes())
+        digest.update(b"\0")
+    return digest.hexdigest()[:16]
+
+
+def provenance() -> dict[str, Any]:
+    """What regenerates a measurement: the command running now, the date, the library versions
+    and the fingerprint of the code."""
+    return {"command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "versions": library_versions(), "code": code_fingerprint()}
+
+
+def timed(measure: Callable[..., Row], *args: Any, **kwargs: Any) -> Row:
+    """``measure(*args, **kwargs)``'s row with the seconds it took as ``wall_s``: every row says
+    how long it costs to regenerate."""
+    start = time.perf_counter()
+    row = measure(*args, **kwargs)
+    return {**row, "wall_s": round(time.perf_counter() - start, 1)}
+
+
 def _stamped_text(record: Mapping[str, Any], indent: int) -> str:
-    stamped = {"command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-               "versions": library_versions(), **record}
-    return json.dumps(stamped, indent=indent) + "\n"
+    return json.dumps({**provenance(), **record}, indent=indent) + "\n"
 
 
-def _replace_text(target: Path, text: str) -> None:
+def replace_text(target: Path, text: str) -> None:
     """Write ``text`` to a temporary file beside ``target``, then rename it over ``target``: a
     reader (or a process killed mid-write) sees the old file or the new one, never half of one."""
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -68,7 +116,7 @@ def _replace_text(target: Path, text: str) -> None:
 def write_results(path: str | Path, record: Mapping[str, Any], indent: int = 1) -> Path:
     """Write ``record`` as JSON, preceded by the command, the date and the library versions."""
     target = Path(path)
-    _replace_text(target, _stamped_text(record, indent))
+    replace_text(target, _stamped_text(record, indent))
     return target
 
 
@@ -135,14 +183,23 @@ class ResultTable:
         wanted = self.identity(key)
         return next((row for row in self.rows if self.identity(row) == wanted), None)
 
+    def find_current(self, **key: Any) -> Row | None:
+        """The row with this key if the code running now measured it (same :func:`code_fingerprint`),
+        else None: what a driver that skips finished rows asks, so that rows of older code, or
+        rows that predate the fingerprint, are measured again."""
+        row = self.find(**key)
+        return row if row is not None and row.get("code") == code_fingerprint() else None
+
     def select(self, where: Callable[[Row], bool] | None = None, **fields: Any) -> list[Row]:
         """The rows whose ``fields`` have these values (defaults filled in) and that ``where`` accepts."""
         return [row for row in self.rows if all(self.value(row, name) == value for name, value in fields.items())
                 and (where is None or where(row))]
 
     def upsert(self, row: Row) -> None:
-        """Add ``row``, replacing the row with the same key."""
-        self._change(partial(self._upsert, row))
+        """Add ``row``, replacing the row with the same key. The row is stamped with its own
+        :func:`provenance` (fields it already has win): a file gathers rows of many commands, and
+        its header names only the last."""
+        self._change(partial(self._upsert, {**provenance(), **row}))
 
     def remove(self, unwanted: Callable[[Row], bool]) -> None:
         """Drop the rows ``unwanted`` accepts, also those another process saves before :meth:`save`."""
@@ -158,7 +215,7 @@ class ResultTable:
             if self.order is not None:
                 rows.sort(key=self.order)
             text = _stamped_text({**fields, "rows": rows}, indent=1)
-            _replace_text(self.path, text)
+            replace_text(self.path, text)
         self._pending.clear()
         record = json.loads(text)
         self.rows = record["rows"]

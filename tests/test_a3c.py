@@ -260,10 +260,10 @@ def test_resume_continues_the_step_count_epochs_and_optimizer(tiny_run, tmp_path
 def test_initialised_run_pretrains_the_value_with_the_policy_frozen(tmp_path, grid5_demos):
     _, bc_run = grid5_demos
     config = A3CConfig(**{**TINY, "workers": 1}, steps=200, algo="a3c_init", init_checkpoint=str(bc_run), value_pretrain_steps=10_000,
-                       run_root=str(tmp_path))
+                       value_pretrain_share=1.0, run_root=str(tmp_path))
     run = train_a3c(config, progress=False)
     bc, after = load_checkpoint(bc_run)["model"], load_checkpoint(run)
-    assert after["updates"] > 0
+    assert after["updates"] > 0 and after["policy_updates"] == 0
     assert all(torch.equal(bc[key], after["model"][key]) for key in bc)  # every update so far was value-only
     rows = [row for row in rows_of(run) if row["value_loss"]]
     assert rows and all(row["policy_loss"] for row in rows)
@@ -271,6 +271,19 @@ def test_initialised_run_pretrains_the_value_with_the_policy_frozen(tmp_path, gr
     with pytest.raises(ValueError, match="this run needs"):
         train_a3c(refused, progress=False)
     assert not (tmp_path / "no").exists()  # refused before a run directory was made
+
+
+def test_value_pretraining_leaves_the_actor_most_of_the_budget(tmp_path, grid5_demos):
+    """Pre-training on whole episodes once took the whole budget, and the policy never changed."""
+    _, bc_run = grid5_demos
+    config = A3CConfig(**{**TINY, "workers": 1}, steps=400, algo="a3c_init", init_checkpoint=str(bc_run),
+                       value_pretrain_steps=10_000, run_root=str(tmp_path))
+    run = train_a3c(config, progress=False)
+    bc, after = load_checkpoint(bc_run)["model"], load_checkpoint(run)
+    assert after["updates"] > after["policy_updates"] > 0  # value-only updates first, then actor-critic ones
+    assert not all(torch.equal(bc[key], after["model"][key]) for key in bc)
+    with pytest.raises(ValueError, match="value_pretrain_share"):
+        A3CConfig(task="grid5", value_pretrain_share=1.5)
 
 
 def test_demonstration_run_logs_its_loss_and_resumes(tmp_path, grid5_demos):

@@ -87,7 +87,7 @@ def test_eval_rejects_a_checkpoint_of_another_task(tmp_path):
 
 def test_pipeline_runs_every_stage(tmp_path, capsys):
     args = ["pipeline", "--task", "reach_flag", "--samples", "150", "--test-samples", "60", "--net", "fast",
-            "--epochs", "1", "--episodes", "2", "--active-budget", "0.1", "--active-epochs", "1",
+            "--epochs", "1", "--episodes", "2", "--active-budget", "0.1", "--active-epochs", "1", "--workers", "1",
             "--data-root", str(tmp_path / "data"), "--runs", str(tmp_path / "runs")]
     assert main(args) == 0
     out = capsys.readouterr().out

@@ -21,7 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("navsuite.data",),
     ("navsuite.learn",),
     ("navsuite.eval",),
-    ("navsuite.pipeline", "navsuite.experiment"),
+    ("navsuite.pipeline", "navsuite.experiment", "navsuite.stages"),
     ("navsuite.cli", "navsuite.flags", "navsuite.__main__"),
 )
 """Bottom to top; ``navsuite`` itself (its ``__init__``) only registers the envs."""

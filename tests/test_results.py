@@ -106,7 +106,7 @@ def test_two_processes_writing_one_file_keep_each_others_rows(tmp_path: Path) ->
     assert [p.name for p in tmp_path.iterdir() if p.suffix == ".tmp"] == []  # every write was renamed into place
 
 
-def test_a_saved_file_names_its_command_date_and_library_versions(tmp_path: Path) -> None:
+def test_a_saved_file_and_its_rows_name_their_command_date_library_versions_and_code(tmp_path: Path) -> None:
     table = ResultTable(tmp_path / "results.json", KEY)
     table.upsert({"task": "grid5", "seed": 0})
     record = table.save(paper="Fig. 10")
@@ -114,7 +114,8 @@ def test_a_saved_file_names_its_command_date_and_library_versions(tmp_path: Path
     assert stored == record
     assert stored["command"].startswith("python ") and datetime.fromisoformat(stored["date"]).tzinfo is not None
     assert {"numpy", "gymnasium"} <= set(stored["versions"])
-    assert stored["paper"] == "Fig. 10" and stored["rows"] == [{"task": "grid5", "seed": 0}]
+    assert stored["paper"] == "Fig. 10" and stored["code"] == stored["rows"][0]["code"]
+    assert stored["rows"] == [{"task": "grid5", "seed": 0, **{k: stored[k] for k in ("command", "date", "versions", "code")}}]
     assert table.header["paper"] == "Fig. 10"
 
 
@@ -133,7 +134,7 @@ def test_committed_results_load_and_keep_their_rows_through_a_save(path: Path, t
     assert table.rows == stored["rows"] and table.header["command"] == stored["command"]
     copy = tmp_path / path.name
     copy.write_text(path.read_text())
-    extras = {name: value for name, value in table.header.items() if name not in ("command", "date", "versions")}
+    stamp = {"command": None, "date": None, "versions": None, "code": None}  # the header of the save
+    extras = {name: value for name, value in table.header.items() if name not in stamp}
     ResultTable(copy, ()).save(**extras)
-    assert read_results(copy) | {"command": None, "date": None, "versions": None} == \
-        stored | {"command": None, "date": None, "versions": None}
+    assert read_results(copy) | stamp == stored | stamp

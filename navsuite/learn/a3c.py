@@ -165,6 +165,8 @@ class Shared:
     optimizer_lock: Any
     steps: Any
     updates: Any
+    policy_updates: Any
+    """Updates past value pre-training: those that change the policy."""
     limit: Any
     busy: Any
     stop: Any
@@ -194,6 +196,7 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
     # A resumed run draws new actions rather than replaying the first run's.
     generator = torch.Generator().manual_seed(int(np.random.SeedSequence([config.seed, rank, start_steps]).generate_state(1)[0]))
     pretrain_updates = config.value_pretrain_steps if config.init_checkpoint else 0
+    pretrain_frames = config.value_pretrain_share * config.steps
     observations = [env.reset(seed=config.seed * 1000 + worker)[0] for env, worker in zip(envs, ranks)]
     episode_return, episode_frames = np.zeros(len(envs)), np.zeros(len(envs), dtype=np.int64)
     while True:
@@ -204,7 +207,8 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
             paused = shared.steps.value >= shared.limit.value
             if not paused:
                 shared.busy.value += 1
-                step, pretraining = shared.steps.value, shared.updates.value < pretrain_updates
+                step = shared.steps.value
+                pretraining = shared.updates.value < pretrain_updates and step < pretrain_frames
         if paused:
             time.sleep(0.005)
             continue
@@ -261,6 +265,7 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
         with shared.lock:
             shared.steps.value += segment.used
             shared.updates.value += 1
+            shared.policy_updates.value += not pretraining
             shared.busy.value -= 1
         messages.put(("update", policy_loss.item(), value_loss.item(), entropy.item(), demo_loss.item(), weight))
 
@@ -400,7 +405,7 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
     torch.manual_seed(config.seed)
     model = ActorCritic(PolicyNet(config.net, obs_shape, n_actions))
     optimizer = SharedAdam(model.parameters(), lr=config.lr)
-    state = {"env_steps": 0, "updates": 0, "epoch": 0, "test_score": 0}
+    state = {"env_steps": 0, "updates": 0, "policy_updates": 0, "epoch": 0, "test_score": 0}
     demos = _load_demos(config, obs_shape, n_actions) if config.demo_dir else None
     checkpoint = None
     if resume is not None:
@@ -416,7 +421,7 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
         optimizer.share_memory()
         for group in optimizer.param_groups:
             group["lr"] = config.lr
-        state = {key: checkpoint[key] for key in state}
+        state = {key: checkpoint.get(key, 0) for key in state}  # policy_updates: not in older checkpoints
         log.info("resuming %s at %d env steps (epoch %d)", run_dir, state["env_steps"], state["epoch"])
     else:  # a new run, or one stopped before its first checkpoint
         if config.init_checkpoint:
@@ -433,6 +438,7 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
         optimizer_lock=ctx.Lock(),
         steps=ctx.RawValue("q", state["env_steps"]),
         updates=ctx.RawValue("q", state["updates"]),
+        policy_updates=ctx.RawValue("q", state["policy_updates"]),
         limit=ctx.RawValue("q", (state["env_steps"] // config.epoch_steps + 1) * config.epoch_steps),
         busy=ctx.RawValue("q", 0),
         stop=ctx.Event(),
@@ -461,7 +467,8 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
         epoch = shared.limit.value // config.epoch_steps
         results = test_phase(model.policy, test_env, epoch, config.test_episodes)
         successes = sum(result.success for result in results)
-        state.update(env_steps=steps, updates=shared.updates.value, epoch=epoch, test_score=state["test_score"] + successes)
+        state.update(env_steps=steps, updates=shared.updates.value, policy_updates=shared.policy_updates.value,
+                     epoch=epoch, test_score=state["test_score"] + successes)
         test = {"test_return": float(np.mean([r.score for r in results])), "test_success": successes / len(results),
                 "test_score": state["test_score"]}
         metrics.log(steps, epoch=epoch, **test)
@@ -499,7 +506,7 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
         steps = shared.steps.value
         if steps > row_steps:
             log_training_row(steps)
-        state.update(env_steps=steps, updates=shared.updates.value)
+        state.update(env_steps=steps, updates=shared.updates.value, policy_updates=shared.policy_updates.value)
         save_checkpoint(run_dir / "checkpoints" / "last.pt", **_checkpoint_state(config, model, optimizer, action_names, state))
     finally:
         shared.stop.set()

@@ -277,6 +277,10 @@ class A3CConfig:
     value_pretrain_steps: int = 200
     """With ``init_checkpoint``: the first updates train only the value head (trunk frozen) on
     Monte-Carlo returns of the initial policy's own episodes."""
+    value_pretrain_share: float = 0.1
+    """...but pre-training ends once this share of ``steps`` is spent, so the actor always learns.
+    Each pre-training update plays whole episodes: 200 of them took more than a 20 000-frame budget
+    on reach the flag, and the initialised A3C runs there never updated their policy (issue #19)."""
 
     def __post_init__(self) -> None:
         spec = task_spec(self.task)
@@ -293,6 +297,8 @@ class A3CConfig:
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
         if self.value_pretrain_steps < 0:
             raise ValueError(f"value_pretrain_steps must be >= 0, got {self.value_pretrain_steps}")
+        if not 0 <= self.value_pretrain_share <= 1:
+            raise ValueError(f"value_pretrain_share must be in [0, 1], got {self.value_pretrain_share}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if not 0 <= self.gamma <= 1:
@@ -348,6 +354,9 @@ class PipelineConfig:
     """Observations of the last k frames (``navsuite.envs.wrappers``); its data lives in
     ``DATA_ROOT/TASK-stackK``, beside the single-frame dataset."""
     seed: int = 0
+    workers: int = 2
+    """Processes that play episodes (demonstrations, active-learning rollouts, evaluation); 1 plays
+    them in this process. The results do not depend on it."""
     data_root: str = "data"
     run_root: str = "runs"
     remote: str | None = None
