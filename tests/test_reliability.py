@@ -236,6 +236,18 @@ def test_bc_killed_in_its_first_epoch_resumes_to_the_uninterrupted_run(tmp_path)
     assert [[row[c] for c in columns] for row in _rows(run_dir)] == [[row[c] for c in columns] for row in _rows(clean_dir)]
 
 
+def test_a_metrics_file_left_empty_by_a_kill_gets_its_header_on_resume(tmp_path):
+    """A run killed as it created metrics.csv left an empty file, and its resumed run wrote rows
+    without a header (seen once in CI: the killed-BC test above read no ``epoch`` column)."""
+    from navsuite.learn.runs import MetricsLog
+
+    (tmp_path / "metrics.csv").write_text("")
+    metrics = MetricsLog(tmp_path, ["step", "epoch", "loss"], keep_through=-1)
+    metrics.log(5, epoch=1, loss=0.5)
+    metrics.close()
+    assert _rows(tmp_path) == [{"step": "5", "epoch": "1", "loss": "0.5"}]
+
+
 # -- the command line -------------------------------------------------------------------------------
 
 

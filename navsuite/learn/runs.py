@@ -83,11 +83,21 @@ class MetricsLog:
         self.tags = {**CLEANRL_TAGS, **(tags or {})}
         if keep_through is not None and self.path.exists():
             self._drop_rows_after(keep_through)
-        if not self.path.exists():
-            with self.path.open("w", newline="") as f:
+        if not self._has_header():
+            # written whole, then renamed into place: a run killed here leaves no file, not an
+            # empty one that a resumed run would append header-less rows to
+            temporary = self.path.with_suffix(".tmp")
+            with temporary.open("w", newline="") as f:
                 csv.writer(f).writerow(fields)
+            os.replace(temporary, self.path)
         purge = None if keep_through is None else keep_through + 1
         self.tensorboard = SummaryWriter(str(run_dir), purge_step=purge)
+
+    def _has_header(self) -> bool:
+        if not self.path.exists():
+            return False
+        with self.path.open(newline="") as f:
+            return "step" in next(csv.reader(f), [])
 
     def _drop_rows_after(self, step: int) -> None:
         with self.path.open(newline="") as f:
