@@ -24,7 +24,7 @@ from navsuite.experiment import (EXPERIMENT_TASKS, counts_disks, final_evaluatio
                                  outcome, pyplot, render_score, score)
 from navsuite.learn.active import ActiveConfig, train_active
 from navsuite.learn.runs import load_card, load_checkpoint, new_run_dir, write_config
-from navsuite.results import ResultTable, Row, command_line, read_results, timed
+from navsuite.results import ResultTable, Row, read_results, timed
 from navsuite.seeds import EVAL_SEED_BASE
 
 VARIANTS = (("entropy", 0.05), ("entropy", 0.10), ("random", 0.10), ("dagger", 0.10))
@@ -86,7 +86,7 @@ def imitation_baseline(task: str, base: Row, args: argparse.Namespace) -> Row:
         task, last_checkpoint(base["run_dir"]), args.episodes, args.workers)
     return {"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": "none", "budget": 0.0,
             "episodes": args.episodes, "test_error": base["test_error"], "result": result,
-            "run_dir": base["run_dir"], "init_run_dir": base["run_dir"], "command": command_line()}
+            "run_dir": base["run_dir"], "init_run_dir": base["run_dir"]}
 
 
 def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespace, query: str, budget: float,
@@ -109,7 +109,7 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
             "active_rounds": rounds, "episodes": args.episodes, "epochs": args.epochs, "seed": args.seed,
             "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
             "result": final_evaluation(task, checkpoint, args.episodes, args.workers), "run_dir": str(run_dir),
-            "init_run_dir": base["run_dir"], "command": command_line(),
+            "init_run_dir": base["run_dir"],
             "active_metrics": (run_dir / "metrics.csv").read_text().splitlines()}
 
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import time
 from collections import Counter
-from datetime import datetime, timezone
 from pathlib import Path
 
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
@@ -27,7 +26,7 @@ from navsuite.experiment import last_checkpoint
 from navsuite.learn.imitation import BCConfig, train_bc_on_dataset
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
-from navsuite.results import ResultTable, Row, command_line, library_versions, read_results
+from navsuite.results import ResultTable, Row, read_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
 TASK = "reach_correct_object"
@@ -77,8 +76,7 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
     teacher = evaluate(TASK, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, env_kwargs=env_kwargs,
                        workers=args.workers)
     return {
-        "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "versions": library_versions(), "variant": name, "env_kwargs": env_kwargs, "net": args.net,
+        "variant": name, "env_kwargs": env_kwargs, "net": args.net,
         "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes, "seed": args.seed,
         "demo_seeds": {"train": TRAIN_SEED_BASE, "test": TEST_SEED_BASE}, "eval_seeds": [seeds.start, seeds.stop],
         "run_dir": str(run_dir), "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],

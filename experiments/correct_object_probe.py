@@ -29,7 +29,6 @@ import argparse
 import json
 import math
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +38,7 @@ import mujoco
 import torch
 from navsuite.envs.registration import make_env
 from navsuite.learn.nets import NETS, PolicyNet
-from navsuite.results import ResultTable, command_line, library_versions
+from navsuite.results import ResultTable
 from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
 
 DISTANCES = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
@@ -191,8 +190,7 @@ def main() -> None:
     by_kind = {kind: accuracy_by_distance(net, test[0][kinds == kind], test[1][kinds == kind], test[2][kinds == kind])
                for kind in sorted(set(test[3]))}
     row = {
-        "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "versions": library_versions(), "name": args.name,
+        "name": args.name,
         "probe": "crop" if args.probe == "crop" else f"full/{args.net}", "env_kwargs": args.env_kwargs, "seed": args.seed, "epochs": args.epochs,
         "train_layouts": args.train_layouts, "test_layouts": args.test_layouts,
         "train_seeds": [train_seeds.start, train_seeds.stop], "test_seeds": [test_seeds.start, test_seeds.stop],

@@ -38,7 +38,7 @@ from navsuite.envs.registration import task_spec
 from navsuite.learn.algorithms import algorithm
 from navsuite.experiment import (GRID_IMITATION_DEMOS, final_evaluation, grid_imitation, imitation_row,
                                  imitation_table, last_checkpoint, pyplot, run_summary, train)
-from navsuite.results import ResultTable, Row, code_fingerprint, command_line, timed
+from navsuite.results import PROVENANCE, ResultTable, Row, code_fingerprint, timed
 
 METHODS = ("dqn", "dqn_init", "dqn_demos", "dqfd", "a3c", "a3c_init", "a3c_demos", "a3c_init_demos")
 ALGO = {"a3c_init_demos": "a3c_demos"}
@@ -208,7 +208,7 @@ def imitation_start(args: argparse.Namespace, table: ResultTable) -> tuple[Path,
         if stored:
             return last_checkpoint(run_dir), samples, None
     row = timed(lambda: {"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes,
-                         **extra, "command": command_line(), "run_dir": str(run_dir),
+                         **extra, "run_dir": str(run_dir),
                          "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes, args.workers)})
     return last_checkpoint(run_dir), samples, row
 
@@ -219,14 +219,16 @@ def method_row(args: argparse.Namespace, table: ResultTable, method: str, seed: 
     else a new one) with its final policy evaluated."""
     trained = None if args.force else trained_row(table, args.task, method, seed, args.steps)
     if trained:
-        run_dir, fields = Path(trained["run_dir"]), {k: v for k, v in trained.items() if k not in ("eval", "command")}
+        # the training's fields; the evaluation, its provenance and its wall time are this row's own
+        run_dir = Path(trained["run_dir"])
+        fields = {k: v for k, v in trained.items() if k not in ("eval", "wall_s", *PROVENANCE)}
     else:
         extra = method_config(method, args.task, str(init), args.data_root, args, grid_demo_samples)
         run_dir = train(ALGO.get(method, method), task=args.task, steps=args.steps, seed=seed, run_root=args.runs,
                         **extra)
         fields = {**{k: v for k, v in extra.items() if k != "init_checkpoint"}, **run_summary(run_dir)}
     return {**fields, "task": args.task, "method": method, "seed": seed, "steps": args.steps, "episodes": args.episodes,
-            "command": command_line(), "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes, args.workers)}
+            "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes, args.workers)}
 
 
 def report(table: ResultTable, out: Path) -> None:

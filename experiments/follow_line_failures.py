@@ -15,14 +15,13 @@ import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is import
 
 import argparse
 from collections import Counter
-from datetime import datetime, timezone
 from pathlib import Path
 
 import gymnasium
 import numpy as np
 
 from navsuite.learn.policy import NetPolicy
-from navsuite.results import ResultTable, Row, command_line
+from navsuite.results import ResultTable, Row
 from navsuite.rollout import EnvFactory, run_episode
 from navsuite.seeds import EVAL_SEED_BASE
 from navsuite.sim.robot import Action
@@ -125,7 +124,6 @@ def main() -> int:
         env = EnvFactory("follow_line", policy.card.env_kwargs).make(privileged=False)
         row = summarise(name, checkpoint, [episode(env, policy, args.seed + i) for i in range(args.episodes)])
         env.close()
-        row.update(command=command_line(), date=datetime.now(timezone.utc).isoformat(timespec="seconds"))
         table.upsert(row)
         write_markdown(table.save(), out.with_suffix(".md"))
         print(f"{name}: {row['success_rate']:.0%} success; failures {row['failures']}; "

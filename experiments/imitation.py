@@ -15,7 +15,6 @@ runs everything again).
 from __future__ import annotations
 
 import argparse
-from datetime import datetime, timezone
 from pathlib import Path
 
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
@@ -29,22 +28,15 @@ from navsuite.experiment import (
     imitation_table,
     last_checkpoint,
     outcome,
-    paper_task,
+    paper_figures,
     pyplot,
 )
 from navsuite.learn.imitation import BCConfig, train_bc_on_dataset
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
-from navsuite.results import ResultTable, Row, code_fingerprint, command_line, timed
+from navsuite.results import ResultTable, Row, code_fingerprint, timed
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
-# Hussein et al. (2017), Tables 3 and 4: direct imitation (success %, test error %).
-PAPER = {
-    "reach_flag": {"success": 96.2, "test_error": 2.48},
-    "follow_line": {"success": 40.7, "test_error": 0.86},
-    "reach_correct_object": {"success": 53.1, "test_error": 4.06},
-    "eat_all_disks": {"disks": 1051, "teacher_disks": 1073, "test_error": 1.70},
-}
 SWEEP = (0.5, 1.0, 1.5, 2.0)
 SWEEP_TASK = "reach_flag"
 """The task of the time-limit sweep (Fig. 11); the other tasks are evaluated at their registered limit."""
@@ -79,11 +71,10 @@ def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -
         task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales,
         workers=args.workers)["results"]
     return {
-        "command": command_line(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
         "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack, "run_dir": str(run_dir),
         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
-        "policy": policy["results"], "teacher": teacher, "paper": PAPER[paper_task(task)],
+        "policy": policy["results"], "teacher": teacher,
     }
 
 
@@ -98,14 +89,14 @@ def write_markdown(record: dict, path: Path) -> None:
     ]
     for row in record["rows"]:
         policy, teacher = row["policy"]["1.0"], row["teacher"]["1.0"]
-        paper = PAPER[paper_task(row["task"])]  # as the paper prints it (older rows stored it without Table 4's error)
+        paper = paper_figures(row["task"])
         if counts_disks(row["task"]):
             ratio = policy["disks_eaten_total"] / max(1, teacher["disks_eaten_total"])
             result = (f"{policy['disks_eaten_total']} disks = {ratio:.1%} of the teacher's "
-                      f"(paper: {paper['disks']}/{paper['teacher_disks']} = {paper['disks'] / paper['teacher_disks']:.1%})")
+                      f"(paper: {paper['imitation']}/{paper['teacher']} = {paper['imitation'] / paper['teacher']:.1%})")
             teacher_cell = f"{teacher['disks_eaten_total']} disks"
         else:
-            result = f"{outcome(policy, row['task'])} ({paper['success']} %)"
+            result = f"{outcome(policy, row['task'])} ({paper['imitation']} %)"
             teacher_cell = f"{teacher['success_rate']:.1%}"
         paper_error = f"{paper['test_error']:.2f} %"
         lines.append(f"| {row['task']} | {_net(row)} | {row['samples']} | {row['epochs']} | "

@@ -25,11 +25,12 @@ from navsuite.envs.registration import MUJOCO_TASKS
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import (
     EXPERIMENT_TASKS,
+    PAPER,
     counts_disks,
     final_evaluation,
     last_checkpoint,
     outcome,
-    paper_task,
+    paper_figures,
     pyplot,
     run_summary,
     train,
@@ -37,26 +38,19 @@ from navsuite.experiment import (
 from navsuite.results import ResultTable, timed
 from navsuite.seeds import EVAL_SEED_BASE
 
-PAPER = {  # success rate in % (Table 3), disks eaten over 1000 rounds (Table 4)
-    "reach_flag": {"dqn": 6.4, "a3c": 7.6, "imitation": 96.2},
-    "reach_correct_object": {"dqn": 6.0, "a3c": 8.9, "imitation": 53.1},
-    "follow_line": {"dqn": 0.0, "a3c": 0.0, "imitation": 40.7},
-    "eat_all_disks": {"dqn": 51, "a3c": 45, "imitation": 1051},
-}
-TASKS = EXPERIMENT_TASKS
 ALGOS = ("dqn", "a3c", "random")
 PAPER_EPOCH = 250_000
 """Env steps per epoch in the paper: each test phase follows one."""
 
 
 def paper_value(task: str, algo: str) -> float | None:
-    return PAPER[paper_task(task)].get(algo)
+    return paper_figures(task).get(algo)
 
 
 def results_table(path: Path) -> ResultTable:
     """One row per task, algorithm, seed, step budget and evaluation length (random: 0 steps)."""
     return ResultTable(path, ("task", "algo", "seed", "steps", "episodes"),
-                       order=lambda r: (TASKS.index(r["task"]), ALGOS.index(r["algo"]), r["steps"], r["seed"]))
+                       order=lambda r: (EXPERIMENT_TASKS.index(r["task"]), ALGOS.index(r["algo"]), r["steps"], r["seed"]))
 
 
 def epoch_steps(steps: int, requested: int | None) -> int:
@@ -97,7 +91,7 @@ def plot(record: dict, path: Path) -> None:
     """Test return after each epoch, per task (Figs. 12 and 13), one line per algorithm and budget."""
     plt = pyplot()
     trained = [r for r in record["rows"] if r.get("curve")]
-    tasks = [t for t in TASKS if any(r["task"] == t for r in trained)]
+    tasks = [t for t in EXPERIMENT_TASKS if any(r["task"] == t for r in trained)]
     if not tasks:
         return
     fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.3), squeeze=False)
@@ -129,7 +123,7 @@ def measure(task: str, algo: str, args: argparse.Namespace) -> dict:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+", default=list(MUJOCO_TASKS), choices=TASKS)
+    parser.add_argument("--tasks", nargs="+", default=list(MUJOCO_TASKS), choices=EXPERIMENT_TASKS)
     parser.add_argument("--algos", nargs="+", default=["dqn", "a3c"], choices=ALGOS)
     parser.add_argument("--steps", type=int, default=5_000, help="env frames per training run")
     parser.add_argument("--epoch-steps", type=int, help="frames between test phases (default: see epoch_steps)")

@@ -30,20 +30,13 @@ from pathlib import Path
 from typing import Any
 
 from navsuite.envs.registration import GRID_TASKS, MUJOCO_TASKS
-from navsuite.experiment import counts_disks, outcome, paper_task
+from navsuite.experiment import EXPERIMENT_TASKS, counts_disks, outcome, paper_figures
 from navsuite.results import code_fingerprint, command_line, library_versions, read_results, replace_text
 from navsuite.stages import Stage, read_state, run_stages
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
-# Hussein et al. (2017): Table 3 (success %, test error %), Table 4 (disks over 1000 rounds).
-PAPER_TABLE_3 = {
-    "reach_flag": {"imitation": 96.2, "dqn": 6.4, "a3c": 7.6, "test_error": 2.48},
-    "reach_correct_object": {"imitation": 53.1, "dqn": 6.0, "a3c": 8.9, "test_error": 4.06},
-    "follow_line": {"imitation": 40.7, "dqn": 0.0, "a3c": 0.0, "test_error": 0.86},
-}
-PAPER_TABLE_4 = {"imitation": 1051, "teacher": 1073, "dqn": 51, "a3c": 45, "test_error": 1.70}
 COMBO_METHODS = ("dqn", "dqn_init", "dqn_demos", "dqfd", "a3c", "a3c_init", "a3c_demos", "a3c_init_demos")
 """Fig. 15's methods (the paper's first three) and ours (``experiments/demos_plus_rl.py``)."""
 PAPER_MASH_TEACHER = 80.2
@@ -92,7 +85,6 @@ class Budget:
         return tuple(task for task in tasks if task in runs)
 
 
-BOTH_PROFILES = MUJOCO_TASKS + tuple(f"{task}_mash" for task in MUJOCO_TASKS)
 RL_TASKS = MUJOCO_TASKS + ("reach_flag_mash", "follow_line_mash")
 MASH_TEACHER_ROWS = ("reach_correct_object/mash", "reach_correct_object_mash/mash")
 
@@ -106,7 +98,7 @@ BUDGETS: dict[str, Budget] = {
         grid_demonstrations=1, combo_frames=100,
         combo_seeds=(0,), combo_test_phases=1, dqfd_pretrain_updates=10, workers=1, grid_tasks=("grid5",)),
     "standard": Budget(
-        imitation_tasks=BOTH_PROFILES, nets=("paper", "fast"), samples=20_000, bc_epochs=8, episodes=1000,
+        imitation_tasks=EXPERIMENT_TASKS, nets=("paper", "fast"), samples=20_000, bc_epochs=8, episodes=1000,
         teacher_rows=(), teacher_episodes=200,
         active_tasks=MUJOCO_TASKS + ("follow_line_mash",),
         active_variants="entropy:0.05,entropy:0.1,random:0.1,dagger:0.1", active_epochs=4, active_seeds=(0, 1, 2),
@@ -114,7 +106,7 @@ BUDGETS: dict[str, Budget] = {
         grid_steps=250_000, grid_epoch_steps=2_500, grid_seeds=(0, 1, 2), grid_demonstrations=5, combo_frames=250_000,
         combo_seeds=(0, 1, 2), combo_test_phases=10, dqfd_pretrain_updates=None, workers=2),
     "full": Budget(
-        imitation_tasks=BOTH_PROFILES, nets=("paper", "fast"), samples=20_000, bc_epochs=8, episodes=1000,
+        imitation_tasks=EXPERIMENT_TASKS, nets=("paper", "fast"), samples=20_000, bc_epochs=8, episodes=1000,
         teacher_rows=(), teacher_episodes=1000,
         active_tasks=MUJOCO_TASKS + ("follow_line_mash",),
         active_variants="entropy:0.05,entropy:0.1,random:0.1,dagger:0.1", active_epochs=4, active_seeds=(0, 1, 2),
@@ -222,13 +214,16 @@ class Report:
         self.name, self.budget, self.paths = budget_name, budget, paths
         self.lines: list[str] = []
         self.missing: list[str] = []
+        self._rows: dict[str, list[dict[str, Any]]] = {}
 
     def rows(self, name: str) -> list[dict[str, Any]]:
-        """The rows of results file ``name``, each marked ``current`` when it was measured by the
-        code now: the package and the driver of the same name."""
-        code = code_fingerprint(HERE / f"{name}.py")
-        return [{**row, "current": row.get("code") == code}
-                for row in read_results(self.paths.results / f"{name}.json")["rows"]]
+        """The rows of results file ``name`` (read once per report), each marked ``current`` when
+        it was measured by the code now: the package and the driver of the same name."""
+        if name not in self._rows:
+            code = code_fingerprint(HERE / f"{name}.py")
+            self._rows[name] = [{**row, "current": row.get("code") == code}
+                                for row in read_results(self.paths.results / f"{name}.json")["rows"]]
+        return self._rows[name]
 
     def table(self, title: str, lines: list[Line]) -> None:
         if not lines:  # this budget measures none of it
@@ -248,13 +243,11 @@ class Report:
                               f"{line.budget} | {line.seeds} | {wall} | {command} | {versions} |")
         self.lines.append("")
 
-    def figure(self, title: str, png: str, note: str = "") -> None:
+    def figure(self, title: str, png: str) -> None:
         path = self.paths.results / png
         if not path.exists():
             self.missing.append(f"{title}: {png}")
         self.lines += [f"### {title}", "", f"![{title}]({png})" if path.exists() else f"`{png}`: not drawn yet", ""]
-        if note:
-            self.lines += [note, ""]
 
 
 def pick(rows: list[dict[str, Any]], at_budget: Callable[[dict], bool], size: Callable[[dict], float],
@@ -272,6 +265,15 @@ def cell(result: dict[str, Any] | None, task: str) -> str:
     return outcome(result, task) if result else "—"
 
 
+def evaluated(what: str, row: dict[str, Any] | None, exact: bool, result: str, task: str, paper: str,
+              budget: Callable[[dict], str], seeds: Callable[[dict], str]) -> Line:
+    """The line of a final policy's evaluation: ``row[result]`` is its summary; ``budget`` and
+    ``seeds`` describe the row."""
+    if row is None:
+        return Line(what, "—", paper, None, exact)
+    return Line(what, cell(row[result], task), paper, row, exact, budget(row), seeds(row), str(row["episodes"]))
+
+
 def imitation_lines(report: Report, tasks: tuple[str, ...]) -> list[Line]:
     b = report.budget
     rows = [r for r in report.rows("imitation") if not r.get("balanced") and r.get("frame_stack", 1) == 1]
@@ -280,7 +282,7 @@ def imitation_lines(report: Report, tasks: tuple[str, ...]) -> list[Line]:
         for net in b.nets:
             row, exact = pick(rows, lambda r: (r["samples"], r["epochs"], r["episodes"]) == (b.samples, b.bc_epochs,
                               b.episodes), lambda r: (r["episodes"], r["samples"]), task=task, net=net)
-            paper = PAPER_TABLE_4 if counts_disks(task) else PAPER_TABLE_3[paper_task(task)]
+            paper = paper_figures(task)
             policy = row["policy"]["1.0"] if row else None
             teacher = row["teacher"]["1.0"] if row else None
             lines.append(Line(f"{task}: direct imitation ({net} net)", cell(policy, task),
@@ -292,7 +294,7 @@ def imitation_lines(report: Report, tasks: tuple[str, ...]) -> list[Line]:
                               "held-out split"))
         if row:  # the teacher on the same seeds, once per task
             lines.append(Line(f"{task}: teacher", cell(teacher, task),
-                              f"{PAPER_TABLE_4['teacher']} disks" if counts_disks(task) else "—", row, exact,
+                              f"{paper['teacher']} disks" if counts_disks(task) else "—", row, exact,
                               "", "eval 2000000+", str(row["episodes"])))
     return lines
 
@@ -306,13 +308,11 @@ def rl_lines(report: Report, tasks: tuple[str, ...]) -> list[Line]:
             frames = 0 if algo == "random" else b.rl_frames
             row, exact = pick(rows, lambda r: (r["steps"], r["episodes"]) == (frames, b.episodes),  # noqa: B023
                               lambda r: (r["steps"], r["episodes"]), task=task, algo=algo)
-            paper_values = PAPER_TABLE_4 if counts_disks(task) else PAPER_TABLE_3[paper_task(task)]
-            paper = paper_values.get(algo)
+            paper = paper_figures(task).get(algo)
             unit = " disks" if counts_disks(task) else " %"
-            lines.append(Line(f"{task}: {algo}", cell(row["eval"] if row else None, task),
-                              f"{paper}{unit}" if paper is not None else "—", row, exact,
-                              f"{row['env_steps']:,} frames" if row else "", f"train {row['seed']}, eval 2000000+"
-                              if row else "", str(row["episodes"]) if row else ""))
+            lines.append(evaluated(f"{task}: {algo}", row, exact, "eval", task,
+                                   f"{paper}{unit}" if paper is not None else "—",
+                                   lambda r: f"{r['env_steps']:,} frames", lambda r: f"train {r['seed']}, eval 2000000+"))
     return lines
 
 
@@ -337,10 +337,10 @@ def active_lines(report: Report) -> list[Line]:
             for seed in b.active_seeds:
                 row, exact = pick(rows, lambda r: r["episodes"] == b.episodes, lambda r: r["episodes"], task=task,
                                   query=query, budget=float(budget), seed=seed, net="fast")
-                lines.append(Line(f"{task}: {query}, {float(budget):.0%} labels, seed {seed}",
-                                  cell(row["result"] if row else None, task), "Fig. 14 (follow the line)", row, exact,
-                                  f"{float(budget):.0%} of the training set", f"active {seed}, eval 2000000+",
-                                  str(row["episodes"]) if row else ""))
+                lines.append(evaluated(f"{task}: {query}, {float(budget):.0%} labels, seed {seed}", row, exact,
+                                       "result", task, "Fig. 14 (follow the line)",
+                                       lambda r: f"{r['budget']:.0%} of the training set",
+                                       lambda r: f"active {r['seed']}, eval 2000000+"))
     return lines
 
 
@@ -368,10 +368,9 @@ def combo_lines(report: Report) -> list[Line]:
         for seed in b.combo_seeds:
             row, exact = pick(rows, lambda r: (r["steps"], r["episodes"]) == (b.combo_frames, b.episodes),
                               lambda r: (r["steps"], r["episodes"]), task="reach_flag", method=method, seed=seed)
-            lines.append(Line(f"reach_flag: {method}, seed {seed}", cell(row["eval"] if row else None, "reach_flag"),
-                              "Fig. 15: DQN-level (6.4 %)" if method.startswith("dqn") else "—", row, exact,
-                              f"{row['steps']:,} frames" if row else "", f"train {seed}, eval 2000000+",
-                              str(row["episodes"]) if row else ""))
+            paper = f"Fig. 15: DQN-level ({paper_figures('reach_flag')['dqn']} %)" if method.startswith("dqn") else "—"
+            lines.append(evaluated(f"reach_flag: {method}, seed {seed}", row, exact, "eval", "reach_flag", paper,
+                                   lambda r: f"{r['steps']:,} frames", lambda r: f"train {r['seed']}, eval 2000000+"))
     return lines
 
 
@@ -397,7 +396,7 @@ def write_report(budget_name: str, paths: Paths) -> Report:
                             if done else f"| {stage.name} | `{stage.shown()}` | — | not run |")
     report.lines.append("")
     for profile, suffix in (("default", ""), ("mash", "_mash")):
-        three = tuple(t + suffix for t in PAPER_TABLE_3)
+        three = tuple(t + suffix for t in ("reach_flag", "reach_correct_object", "follow_line"))
         report.lines += [f"## Profile `{profile}`", ""]
         disks = ("eat_all_disks" + suffix,)
         report.table(f"Table 3 ({profile}): direct imitation, DQN, A3C and random",

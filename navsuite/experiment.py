@@ -29,6 +29,21 @@ def paper_task(task: str) -> str:
     return spec.slug.removesuffix(f"_{profile}") if profile else spec.slug
 
 
+PAPER = {
+    "reach_flag": {"imitation": 96.2, "dqn": 6.4, "a3c": 7.6, "test_error": 2.48},
+    "reach_correct_object": {"imitation": 53.1, "dqn": 6.0, "a3c": 8.9, "test_error": 4.06},
+    "follow_line": {"imitation": 40.7, "dqn": 0.0, "a3c": 0.0, "test_error": 0.86},
+    "eat_all_disks": {"imitation": 1051, "teacher": 1073, "dqn": 51, "a3c": 45, "test_error": 1.70},
+}
+"""Hussein et al. (2017): success rates in % and direct imitation's test error in % (Table 3);
+on eat all disks, disks eaten over 1000 rounds and the test error (Table 4)."""
+
+
+def paper_figures(task: str) -> dict[str, float]:
+    """The paper's Table 3 or 4 entries for ``task`` (a profiled task: those of its paper task)."""
+    return PAPER[paper_task(task)]
+
+
 GRID_IMITATION_DEMOS = 5
 """Teacher episodes behind imitation on the grid (the paper's Fig. 10 setting)."""
 

@@ -85,6 +85,10 @@ def code_fingerprint(script: Path | None = None) -> str:
     return digest.hexdigest()[:16]
 
 
+PROVENANCE = ("command", "date", "versions", "code")
+"""The fields of :func:`provenance`."""
+
+
 def provenance() -> dict[str, Any]:
     """What regenerates a measurement: the command running now, the date, the library versions
     and the fingerprint of the code."""

@@ -126,8 +126,7 @@ def train_bc(
     weights = class_weights(train.actions, n_actions) if config.balance_classes else None
     torch.manual_seed(config.seed)
     net = PolicyNet(config.net, obs_shape, n_actions)
-    # fused: one kernel for all parameters; the per-tensor loop of plain Adam was a third of the
-    # time of a grid imitation run (py-spy, 2026-12-17)
+    # fused: one kernel for all parameters instead of a Python loop over tensors (as DQN's)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True)
     first_epoch, state = 1, None
     if resume is not None:
