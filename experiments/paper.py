@@ -10,7 +10,9 @@ Each stage is one run of a driver in this folder (``navsuite.stages``): teachers
 (both agent profiles), active learning (follow the line, several seeds), DQN / A3C / random on the
 3D tasks, DQN / A3C on the grids, demonstrations plus RL on reach the flag. A stage finished with
 the same code and arguments is skipped; a killed one resumes (its driver keeps the rows it has
-for this code). ``standard`` writes into ``experiments/results`` (the committed files), the
+for this code). With ``--ray`` (or ``NAVSUITE_RAY``) each (task, method, seed) of a stage is a job of
+its own on a Ray cluster, started once the stages it needs are done (docs/cluster.md).
+``standard`` writes into ``experiments/results`` (the committed files), the
 others into ``runs/paper/<budget>/results``.
 
 The report (``paper.md`` beside the results) takes, for each row of the paper's tables, the row
@@ -29,6 +31,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from navsuite.cluster import RAY_VARIABLE, address_flag, use_ray
 from navsuite.envs.registration import GRID_TASKS, MUJOCO_TASKS
 from navsuite.experiment import EXPERIMENT_TASKS, counts_disks, outcome, paper_figures
 from navsuite.results import code_fingerprint, command_line, library_versions, read_results, replace_text
@@ -141,8 +144,9 @@ def stages(budget: Budget, paths: Paths) -> list[Stage]:
     workers = str(budget.workers)
     threads = "1"  # a driver trains beside its own evaluation processes
 
-    def stage(name: str, script: str, *args: Any, needs: tuple[str, ...] = ()) -> Stage:
-        return Stage(name, HERE / f"{script}.py", tuple(shown(a) for a in args), needs)
+    def stage(name: str, script: str, *args: Any, needs: tuple[str, ...] = (), axes: tuple[str, ...] = (),
+              cpus: int = budget.workers) -> Stage:
+        return Stage(name, HERE / f"{script}.py", tuple(shown(a) for a in args), needs, axes, cpus)
 
     teacher_rows = ("--rows", *budget.teacher_rows) if budget.teacher_rows else ()
     chain = [
@@ -151,32 +155,33 @@ def stages(budget: Budget, paths: Paths) -> list[Stage]:
         stage("imitation", "imitation", "--tasks", *budget.imitation_tasks, "--nets", *budget.nets,
               "--samples", budget.samples, "--epochs", budget.bc_epochs, "--episodes", budget.episodes,
               "--threads", threads, "--workers", workers, "--data-root", data, "--runs", runs / "imitation",
-              "--out", out / "imitation"),
+              "--out", out / "imitation", axes=("--tasks", "--nets")),
     ]
     chain += [stage(f"active-seed{seed}", "active", "--tasks", *budget.active_tasks, "--variants",
                     budget.active_variants, "--epochs", budget.active_epochs, "--episodes", budget.episodes,
                     "--seed", seed, "--threads", threads, "--workers", workers, "--imitation", out / "imitation.json",
                     "--data-root", data,
-                    "--runs", runs / "active", "--out", out / "active", needs=("imitation",))
+                    "--runs", runs / "active", "--out", out / "active", needs=("imitation",), axes=("--tasks",))
               for seed in budget.active_seeds]
     chain += [
         stage("rl", "mash_rl", "--tasks", *budget.rl_tasks, "--algos", "dqn", "a3c", "random",
               "--steps", budget.rl_frames, "--epoch-steps", budget.rl_epoch_frames,
               "--test-episodes", budget.rl_test_episodes, "--episodes", budget.episodes,
               "--a3c-workers", budget.a3c_workers, "--eval-workers", workers, "--runs", runs / "mash_rl",
-              "--out", out / "mash_rl"),
+              "--out", out / "mash_rl", axes=("--tasks", "--algos"), cpus=max(budget.workers, budget.a3c_workers)),
         stage("grid", "grid_rl", "--tasks", *budget.grid_tasks, "--steps", budget.grid_steps,
               "--epoch-steps", budget.grid_epoch_steps, "--seeds", *budget.grid_seeds,
               "--demonstrations", budget.grid_demonstrations,
               "--a3c-workers", budget.a3c_workers, "--data-root", data, "--runs", runs / "grid_rl",
-              "--out", out / "grid_rl"),
+              "--out", out / "grid_rl", axes=("--tasks", "--seeds"), cpus=max(budget.workers, budget.a3c_workers)),
         stage("demos_plus_rl", "demos_plus_rl", "--task", "reach_flag", "--methods", *COMBO_METHODS,
               "--steps", budget.combo_frames,
               "--seeds", *budget.combo_seeds, "--episodes", budget.episodes,
               "--test-episodes", budget.rl_test_episodes, "--test-phases", budget.combo_test_phases,
               *(("--pretrain-updates", budget.dqfd_pretrain_updates) if budget.dqfd_pretrain_updates else ()),
               "--a3c-workers", budget.a3c_workers, "--workers", workers, "--imitation", out / "imitation.json", "--data-root", data, "--runs", runs / "demos_plus_rl",
-              "--out", out / "demos_plus_rl", needs=("imitation",)),
+              "--out", out / "demos_plus_rl", needs=("imitation",), axes=("--methods", "--seeds"),
+              cpus=max(budget.workers, budget.a3c_workers)),
     ]
     return chain
 
@@ -427,7 +432,11 @@ def main() -> int:
     parser.add_argument("--results", help="results folder (default: see Paths.of); runs and data go beside it")
     parser.add_argument("--report-only", action="store_true", help="write paper.md from the stored rows, run nothing")
     parser.add_argument("--list", action="store_true", help="print the stages' commands and exit")
+    parser.add_argument("--ray", type=address_flag, metavar="auto|local|HOST:PORT",
+                        help="run every (task, method, seed) as a job on a Ray cluster (docs/cluster.md); "
+                             f"default: ${RAY_VARIABLE}")
     args = parser.parse_args()
+    use_ray(args.ray)
 
     paths = Paths.of(args.budget, args.results)
     chain = stages(BUDGETS[args.budget], paths)

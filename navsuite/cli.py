@@ -16,6 +16,7 @@ from pathlib import Path
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from navsuite.cluster import RAY_VARIABLE, address_flag, use_ray
 from navsuite.envs.registration import TASKS, task_spec
 from navsuite.flags import add_config_flags, config_values, make_config, parse_finite, parse_integer
 from navsuite.learn.algorithms import ALGORITHMS, algorithm
@@ -289,7 +290,11 @@ def build_parser(algo: str = "bc") -> argparse.ArgumentParser:
     on_task.add_argument("--teacher", choices=("avoid", "mash", "reveal"), help="reach_correct_object's teacher")
     on_task.add_argument("--remote", type=_address, help="run the envs on `navsuite serve` at HOST:PORT")
 
-    teacher = commands.add_parser("teacher", parents=[on_task], help="evaluate a task's privileged teacher")
+    on_cluster = argparse.ArgumentParser(add_help=False)
+    on_cluster.add_argument("--ray", type=address_flag, metavar="auto|local|HOST:PORT",
+                            help=f"spread the work over a Ray cluster (sets ${RAY_VARIABLE}; extra [ray]; docs/cluster.md)")
+
+    teacher = commands.add_parser("teacher", parents=[on_task, on_cluster], help="evaluate a task's privileged teacher")
     teacher.add_argument("--episodes", type=_positive_int, default=200)
     teacher.add_argument(
         "--seed", type=_seed, default=EVAL_SEED_BASE, help="episode i uses reset(seed=SEED+i); default: the eval range"
@@ -306,7 +311,7 @@ def build_parser(algo: str = "bc") -> argparse.ArgumentParser:
     video.add_argument("--out", required=True)
     video.set_defaults(func=cmd_video)
 
-    demos = commands.add_parser("demos", parents=[on_task], help="collect teacher demonstrations (train and held-out test sets)")
+    demos = commands.add_parser("demos", parents=[on_task, on_cluster], help="collect teacher demonstrations (train and held-out test sets)")
     demos.add_argument("--samples", type=_positive_int, default=20000)
     demos.add_argument("--test-samples", type=_positive_int, default=20000)
     demos.add_argument("--seed", type=_seed, default=TRAIN_SEED_BASE, help="first training episode seed")
@@ -322,7 +327,7 @@ def build_parser(algo: str = "bc") -> argparse.ArgumentParser:
     demos.set_defaults(func=cmd_demos)
 
     train = commands.add_parser(
-        "train", help="train a policy",
+        "train", parents=[on_cluster], help="train a policy",
         description=f"Train with --algo {algo}: every field of its config is a flag below "
                     f"(`navsuite train --algo ALGO --help` shows another algorithm's).")
     train.add_argument("--algo", choices=tuple(ALGORITHMS), default="bc",
@@ -335,7 +340,7 @@ def build_parser(algo: str = "bc") -> argparse.ArgumentParser:
                      choices=_CHOICES, converters=_CONVERTERS, task_help=_TASK_HELP)
     train.set_defaults(func=cmd_train)
 
-    evaluation = commands.add_parser("eval", parents=[on_task], help="evaluate a policy in the simulator")
+    evaluation = commands.add_parser("eval", parents=[on_task, on_cluster], help="evaluate a policy in the simulator")
     evaluation.add_argument("--checkpoint", help="a trained policy (.pt or run directory)")
     evaluation.add_argument("--policy", choices=("teacher", "random"), default="teacher",
                             help="reference policy when no --checkpoint is given")
@@ -347,7 +352,7 @@ def build_parser(algo: str = "bc") -> argparse.ArgumentParser:
     evaluation.add_argument("--json", help="write the report (summaries and per-episode traces) here")
     evaluation.set_defaults(func=cmd_eval)
 
-    pipeline = commands.add_parser("pipeline", help="the main job: demos -> imitation -> evaluation -> video")
+    pipeline = commands.add_parser("pipeline", parents=[on_cluster], help="the main job: demos -> imitation -> evaluation -> video")
     pipeline.add_argument("--config", help="a JSON file of field values; flags override it")
     add_config_flags(pipeline, PipelineConfig, choices=_CHOICES, converters=_CONVERTERS, task_help=_TASK_HELP)
     pipeline.set_defaults(func=cmd_pipeline)
@@ -405,6 +410,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(_algo_of(argv)).parse_args(argv)
     try:
+        use_ray(getattr(args, "ray", None))
         return args.func(args)
     except (UsageError, OSError, ValueError, ImportError, RemoteError) as error:
         if os.environ.get("NAVSUITE_DEBUG"):

@@ -9,12 +9,14 @@ of finding a sibling through the script's folder on ``sys.path``."""
 from __future__ import annotations
 
 import csv
+import json
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from navsuite.envs.registration import DISKS_EATEN, MUJOCO_TASKS, PROFILE_TASKS, task_spec
 from navsuite.learn.algorithms import algorithm
-from navsuite.learn.runs import load_checkpoint
+from navsuite.learn.runs import load_checkpoint, read_config
 from navsuite.results import ResultTable, Row
 from navsuite.seeds import EVAL_SEED_BASE
 
@@ -58,9 +60,34 @@ def last_checkpoint(run_dir: str | Path) -> Path:
 
 def train(algo: str, **config: Any) -> Path:
     """Train a run of the registered algorithm ``algo`` (:data:`navsuite.learn.algorithms.ALGORITHMS`);
-    returns its directory."""
+    returns its directory. A run of the same configuration already under ``run_root`` is taken
+    up instead of started anew (:func:`earlier_run`): a finished one is returned as it is, one that
+    was killed resumes from its last checkpoint — so a driver, or a sweep job Ray runs again
+    after losing its node, loses at most an epoch of training."""
     config_class, trainer = algorithm(algo).trainer()
-    return trainer(config_class(algo=algo, **config))
+    built = config_class(algo=algo, **config)
+    earlier, finished = earlier_run(built)
+    if earlier is not None and finished:
+        return earlier
+    return trainer(built, resume=earlier) if earlier is not None else trainer(built)
+
+
+def earlier_run(config: Any) -> tuple[Path | None, bool]:
+    """The newest run under ``config.run_root`` whose stored configuration is ``config``'s, and
+    whether its last checkpoint reached ``config.steps``; ``(None, False)`` when there is none."""
+    resolved = config.resolved() if hasattr(config, "resolved") else config  # what the trainer stores
+    stored = json.loads(json.dumps(asdict(resolved), default=str))
+    folder = Path(config.run_root) / config.task / config.algo
+    for run in sorted(folder.glob(f"{config.seed}-*"), key=lambda path: path.stat().st_mtime, reverse=True):
+        try:
+            if read_config(run) != stored:
+                continue
+        except (FileNotFoundError, json.JSONDecodeError):
+            continue
+        checkpoint = last_checkpoint(run)
+        steps = load_checkpoint(checkpoint).get("env_steps", 0) if checkpoint.exists() else 0
+        return run, steps >= config.steps
+    return None, False
 
 
 def read_test_curve(run_dir: Path) -> list[dict[str, float]]:

@@ -10,8 +10,9 @@ analyses all run episodes the same way, through three pieces:
   so a network chooses all their actions in one forward pass. A policy that reads the teacher's
   action says so (``privileged``), and only then do its envs compute it.
 - :func:`run_batch` / :func:`run_episode` / :func:`episode_stream` — *how*: episodes side by
-  side in one process, or spread over worker processes, returned in seed order whatever the
-  number of workers, so a result depends only on the seeds (and a stopped stream resumes by
+  side in one process, spread over worker processes, or over Ray actors on a cluster
+  (``NAVSUITE_RAY``, :mod:`navsuite.cluster`), returned in seed order whatever the number of
+  workers or the backend, so a result depends only on the seeds (and a stopped stream resumes by
   starting at the next seed).
 
 No torch here: policies that hold a network live in ``navsuite.learn``; this module only calls
@@ -29,6 +30,7 @@ from typing import Any, Protocol
 import gymnasium
 import numpy as np
 
+from navsuite import cluster
 from navsuite.envs.registration import make_env, task_spec
 from navsuite.envs.wrappers import stack_frames
 
@@ -321,11 +323,17 @@ def episode_stream(
     endless stream is never queued at once). Closing the iterator early terminates the pool,
     dropping the few episodes in flight; because an episode depends only on its seed, a consumer
     that stopped resumes by passing the seeds it has not consumed. A worker's exception is raised
-    here."""
+    here.
+
+    With ``NAVSUITE_RAY`` set the chunks go to ``workers`` Ray actors instead, chunked and ordered
+    the same way, so the episodes are the same ones (:func:`_ray_stream`)."""
     for name, value in (("workers", workers), ("envs_per_worker", envs_per_worker)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     chunks = _chunks(seeds, envs_per_worker)
+    if cluster.ray_address() is not None:
+        yield from _ray_stream(factory, policy_factory, chunks, workers, envs_per_worker, record)
+        return
     if workers == 1:
         runner = _Runner(factory, policy_factory, envs_per_worker, record)
         try:
@@ -342,3 +350,54 @@ def episode_stream(
             for chunk in itertools.islice(chunks, 1):
                 window.append(pool.apply_async(_run_chunk, (chunk,)))
             yield from episodes
+
+
+# -- how: over Ray actors -----------------------------------------------------------------------
+
+
+class _ActorRunner:
+    """A :class:`_Runner` in a Ray actor, built on the actor's first chunk (its GL context is the
+    actor process's own). Ray restarts a killed actor and runs its interrupted chunks again
+    (:func:`navsuite.cluster.actor_options`): the rebuilt envs play those seeds as the first ones
+    would have, so no episode is lost and, as each chunk's result is taken once, none doubled."""
+
+    def __init__(self, factory: EnvFactory, policy_factory: PolicyFactory, envs: int, record: bool) -> None:
+        cluster.enter_driver_directory()
+        self.arguments = (factory, policy_factory, envs, record)
+        self.runner: _Runner | None = None
+
+    def run(self, seeds: list[int]) -> list[Episode]:
+        if self.runner is None:
+            self.runner = _Runner(*self.arguments)
+        return self.runner.run(seeds)
+
+
+def _ray_stream(factory: EnvFactory, policy_factory: PolicyFactory, chunks: Iterator[list[int]], workers: int,
+                envs_per_worker: int, record: bool) -> Iterator[Episode]:
+    """:func:`episode_stream` on ``workers`` actors of the ``NAVSUITE_RAY`` cluster: the same
+    bounded window of chunks, each sent to the actor with the fewest chunks outstanding, results
+    taken in chunk order. Closing the stream kills the actors."""
+    ray = cluster.connect()
+    runner = ray.remote(**cluster.actor_options(ray, workers))(_ActorRunner)
+    actors = [runner.remote(factory, policy_factory, envs_per_worker, record) for _ in range(workers)]
+    outstanding = [0] * workers
+    window: deque[tuple[Any, int]] = deque()
+
+    def submit(chunk: list[int]) -> None:
+        actor = min(range(workers), key=outstanding.__getitem__)
+        outstanding[actor] += 1
+        window.append((actors[actor].run.remote(chunk), actor))
+
+    try:
+        for chunk in itertools.islice(chunks, _LOOKAHEAD_PER_WORKER * workers):
+            submit(chunk)
+        while window:
+            reference, actor = window.popleft()
+            episodes = ray.get(reference)
+            outstanding[actor] -= 1
+            for chunk in itertools.islice(chunks, 1):
+                submit(chunk)
+            yield from episodes
+    finally:
+        for actor in actors:
+            ray.kill(actor, no_restart=True)

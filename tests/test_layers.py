@@ -17,7 +17,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("navsuite.sim",),
     ("navsuite.tasks",),
     ("navsuite.envs", "navsuite.remote", "navsuite.dm"),
-    ("navsuite.rollout",),
+    ("navsuite.rollout", "navsuite.cluster"),
     ("navsuite.data",),
     ("navsuite.learn",),
     ("navsuite.eval",),
@@ -25,7 +25,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("navsuite.cli", "navsuite.flags", "navsuite.__main__"),
 )
 """Bottom to top; ``navsuite`` itself (its ``__init__``) only registers the envs."""
-ENV_SIDE = ("navsuite.sim", "navsuite.tasks", "navsuite.envs", "navsuite.remote", "navsuite.rollout")
+ENV_SIDE = ("navsuite.sim", "navsuite.tasks", "navsuite.envs", "navsuite.remote", "navsuite.rollout", "navsuite.cluster")
 
 
 def layer_of(module: str) -> int:

@@ -99,3 +99,47 @@ def test_the_code_fingerprint_covers_the_driver_script(tmp_path: Path) -> None:
     one.write_text("x = 1\n")
     two.write_text("x = 2\n")
     assert code_fingerprint(one) != code_fingerprint(two) != code_fingerprint()
+
+
+# -- a sweep's jobs (run on a cluster by tests/test_cluster.py) -------------------------------------
+
+
+def test_a_stage_splits_into_one_job_per_combination_of_its_axes():
+    stage = Stage("rl", SCRIPT, ("--tasks", "a", "b", "--algos", "dqn", "a3c", "--steps", "5"), needs=("imitation",),
+                  axes=("--tasks", "--algos"), cpus=2)
+    jobs = stage.jobs()
+    assert [job.name for job in jobs] == ["rl[a,dqn]", "rl[a,a3c]", "rl[b,dqn]", "rl[b,a3c]"]
+    assert jobs[1].args == ("--tasks", "a", "--algos", "a3c", "--steps", "5")
+    assert all(job.group == "rl" and job.needs == ("imitation",) and job.cpus == 2 and not job.axes for job in jobs)
+    assert len({job.fingerprint() for job in jobs}) == 4, "each job is its own entry in the state file"
+    assert Stage("teachers", SCRIPT, ("--episodes", "9")).jobs() == [Stage("teachers", SCRIPT, ("--episodes", "9"), group="teachers")]
+
+
+def test_an_axis_that_is_not_among_the_arguments_is_an_error():
+    with pytest.raises(ValueError, match="axis --seeds is not among"):
+        Stage("rl", SCRIPT, ("--tasks", "a"), axes=("--seeds",)).jobs()
+
+
+def test_the_paper_chain_splits_every_multi_run_stage_by_task_method_and_seed():
+    paper = _paper()
+    jobs = [job for stage in paper.stages(paper.BUDGETS["smoke"], paper.Paths.of("smoke")) for job in stage.jobs()]
+    names = [job.name for job in jobs]
+    assert "rl[reach_flag,dqn]" in names and "imitation[reach_flag_mash,fast]" in names
+    assert not any(arg.count(" ") for job in jobs for arg in job.args)
+    for job in jobs:  # one task, one algorithm or method and one seed per job
+        for flag in ("--tasks", "--algos", "--methods", "--seeds", "--nets"):
+            if flag in job.args:
+                position = job.args.index(flag)
+                following = job.args[position + 2] if position + 2 < len(job.args) else "--"
+                assert following.startswith("--"), f"{job.name} keeps several {flag}"
+
+
+def _paper():
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("paper_driver", Path(__file__).resolve().parents[1] / "experiments" / "paper.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module

@@ -25,7 +25,7 @@ import time
 import traceback
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -34,6 +34,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
+from navsuite import cluster
 from navsuite.data import check_dataset, load_split
 from navsuite.learn.configs import A3CConfig
 from navsuite.learn.nets import PolicyNet
@@ -172,69 +173,69 @@ class Shared:
     stop: Any
 
 
-def _worker(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, demos: tuple | None,
-            shared: Shared, messages: Any, start_steps: int) -> None:
-    """Run :func:`_learn`; any exception goes to the main process as text and the worker exits 1."""
-    try:
-        _learn(rank, config, model, optimizer, demos, shared, messages, start_steps)
-    except BaseException:  # noqa: BLE001 — KeyboardInterrupt too: the main process must not wait
-        messages.put(("error", rank, traceback.format_exc()))
-        raise SystemExit(1)
+@dataclass
+class Gradient:
+    """What one actor-learner update sends to the weights: the gradient of the A3C loss over its
+    envs' segments (None for a frozen parameter), the env frames the segments used, the episodes
+    that ended in them ``(return, success, frames)`` and the update's losses ``(policy, value,
+    entropy, demonstration, demonstration weight)``."""
+
+    grads: list[torch.Tensor | None]
+    frames: int
+    pretraining: bool
+    episodes: list[tuple[float, bool, int]]
+    losses: tuple[float, float, float, float, float]
 
 
-def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, demos: tuple | None,
-           shared: Shared, messages: Any, start_steps: int) -> None:
-    """One actor-learner process: copy the shared weights, act ``n_steps`` decisions in each of its
-    envs (one batched forward pass per step), apply the gradient of
-    the A3C loss over all of its envs' segments to the shared weights, until the budget is spent."""
-    torch.set_num_threads(1)
-    parent = os.getppid()
-    factory = training_factory(config)
-    ranks = worker_ranks(config, rank)
-    envs = [factory.make(privileged=False) for _ in ranks]
-    local = ActorCritic(PolicyNet(config.net, model.policy.obs_shape, model.policy.n_actions))
-    # A resumed run draws new actions rather than replaying the first run's.
-    generator = torch.Generator().manual_seed(int(np.random.SeedSequence([config.seed, rank, start_steps]).generate_state(1)[0]))
-    pretrain_updates = config.value_pretrain_steps if config.init_checkpoint else 0
-    pretrain_frames = config.value_pretrain_share * config.steps
-    observations = [env.reset(seed=config.seed * 1000 + worker)[0] for env, worker in zip(envs, ranks)]
-    episode_return, episode_frames = np.zeros(len(envs)), np.zeros(len(envs), dtype=np.int64)
-    while True:
-        with shared.lock:
-            # A killed main process cannot set ``stop``; an orphan notices its new parent.
-            if shared.stop.is_set() or shared.steps.value >= config.steps or os.getppid() != parent:
-                return
-            paused = shared.steps.value >= shared.limit.value
-            if not paused:
-                shared.busy.value += 1
-                step = shared.steps.value
-                pretraining = shared.updates.value < pretrain_updates and step < pretrain_frames
-        if paused:
-            time.sleep(0.005)
-            continue
-        local.load_state_dict(model.state_dict())
+class ActorLearner:
+    """One actor-learner's envs, its copy of the network and its random state: the part of A3C
+    the Hogwild processes (:func:`_learn`) and the Ray actors (:mod:`navsuite.learn.a3c_ray`)
+    share. :meth:`gradient` copies given weights, acts ``n_steps`` decisions in each env (one
+    batched forward pass per step) and returns the clipped gradient; applying it is the caller's."""
+
+    def __init__(self, config: A3CConfig, process: int, obs_shape: tuple[int, ...], n_actions: int,
+                 demos: tuple | None, start_steps: int) -> None:
+        torch.set_num_threads(1)
+        self.config, self.demos = config, demos
+        ranks = worker_ranks(config, process)
+        factory = training_factory(config)
+        self.envs = [factory.make(privileged=False) for _ in ranks]
+        self.local = ActorCritic(PolicyNet(config.net, obs_shape, n_actions))
+        # A resumed run draws new actions rather than replaying the first run's.
+        seed = np.random.SeedSequence([config.seed, process, start_steps]).generate_state(1)[0]
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self.observations = [env.reset(seed=config.seed * 1000 + worker)[0] for env, worker in zip(self.envs, ranks)]
+        self.episode_return = np.zeros(len(self.envs))
+        self.episode_frames = np.zeros(len(self.envs), dtype=np.int64)
+
+    def gradient(self, weights: dict[str, torch.Tensor], step: int, pretraining: bool) -> Gradient:
+        """The update of a rollout from ``weights`` after ``step`` env steps of the run;
+        ``pretraining`` trains the value head alone (:attr:`A3CConfig.value_pretrain_steps`)."""
+        config, local = self.config, self.local
+        local.load_state_dict(weights)
         segment = Segment()
+        episodes: list[tuple[float, bool, int]] = []
         # Value pre-training uses whole episodes, so its targets are Monte-Carlo returns of the
         # initial policy: the segment runs on until every env of the process has ended one.
-        ended = np.zeros(len(envs), dtype=bool)
+        ended = np.zeros(len(self.envs), dtype=bool)
         while len(segment.actions) < config.n_steps or (pretraining and not ended.all()):
-            batch = np.stack(observations)
+            batch = np.stack(self.observations)
             with torch.no_grad():
                 logits, _ = local(torch.from_numpy(batch))
-            actions = torch.multinomial(F.softmax(logits, dim=1), 1, generator=generator).squeeze(1)
+            actions = torch.multinomial(F.softmax(logits, dim=1), 1, generator=self.generator).squeeze(1)
             segment.add(batch, actions)
-            for i, (env, action) in enumerate(zip(envs, actions.tolist())):
+            for i, (env, action) in enumerate(zip(self.envs, actions.tolist())):
                 observation, reward, terminated, truncated, info = env.step(action)
                 segment.record(reward, terminated, observation if truncated and not terminated else None, info["frames"])
-                episode_return[i] += reward
-                episode_frames[i] += info["frames"]
+                self.episode_return[i] += reward
+                self.episode_frames[i] += info["frames"]
                 if terminated or truncated:
                     ended[i] = True
-                    messages.put(("episode", float(episode_return[i]), bool(info["is_success"]), int(episode_frames[i])))
+                    episodes.append((float(self.episode_return[i]), bool(info["is_success"]), int(self.episode_frames[i])))
                     observation, _ = env.reset()
-                    episode_return[i], episode_frames[i] = 0.0, 0
-                observations[i] = observation
-        returns = segment.returns(local, observations, config.gamma)
+                    self.episode_return[i], self.episode_frames[i] = 0.0, 0
+                self.observations[i] = observation
+        returns = segment.returns(local, self.observations, config.gamma)
         frames, actions = segment.stacked()
         # One forward pass over the whole segment: cheaper than keeping the per-step graphs, whose
         # backward would accumulate n_steps small weight gradients instead of one large one.
@@ -251,23 +252,76 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
         else:
             loss = policy_loss + config.value_coef * value_loss - config.entropy_coef * entropy
             if weight > 0:
-                demo_frames, demo_actions = demos
-                index = torch.randint(len(demo_actions), (config.demo_batch_size,), generator=generator)
+                demo_frames, demo_actions = self.demos
+                index = torch.randint(len(demo_actions), (config.demo_batch_size,), generator=self.generator)
                 demo_loss = F.cross_entropy(local.policy(demo_frames[index]), demo_actions[index])
                 loss = loss + weight * demo_loss
         local.zero_grad(set_to_none=True)
         loss.backward()
         nn.utils.clip_grad_norm_(local.parameters(), config.max_grad_norm)
-        for shared_param, local_param in zip(model.parameters(), local.parameters()):
-            shared_param.grad = local_param.grad  # None (frozen) parameters are skipped by Adam
-        with shared.optimizer_lock:
-            optimizer.step()
+        return Gradient([param.grad for param in local.parameters()], segment.used, pretraining, episodes,
+                        (policy_loss.item(), value_loss.item(), entropy.item(), demo_loss.item(), weight))
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def pretraining_at(config: A3CConfig, updates: int, step: int) -> bool:
+    """Whether a rollout started after ``updates`` updates and ``step`` env steps trains the value
+    head alone: only when starting from a checkpoint, for at most ``value_pretrain_steps`` updates
+    and ``value_pretrain_share`` of the budget."""
+    pretrain_updates = config.value_pretrain_steps if config.init_checkpoint else 0
+    return updates < pretrain_updates and step < config.value_pretrain_share * config.steps
+
+
+def apply_gradient(model: ActorCritic, optimizer: SharedAdam, gradient: Gradient) -> None:
+    """Step ``optimizer`` along ``gradient`` (its parameters in ``model``'s order)."""
+    for param, grad in zip(model.parameters(), gradient.grads):
+        param.grad = grad  # None (frozen) parameters are skipped by Adam
+    optimizer.step()
+
+
+def _worker(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, demos: tuple | None,
+            shared: Shared, messages: Any, start_steps: int) -> None:
+    """Run :func:`_learn`; any exception goes to the main process as text and the worker exits 1."""
+    try:
+        _learn(rank, config, model, optimizer, demos, shared, messages, start_steps)
+    except BaseException:  # noqa: BLE001 — KeyboardInterrupt too: the main process must not wait
+        messages.put(("error", rank, traceback.format_exc()))
+        raise SystemExit(1)
+
+
+def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, demos: tuple | None,
+           shared: Shared, messages: Any, start_steps: int) -> None:
+    """One Hogwild actor-learner process: from the shared weights, an :class:`ActorLearner`
+    update applied to them, again and again until the budget is spent."""
+    parent = os.getppid()
+    learner = ActorLearner(config, rank, model.policy.obs_shape, model.policy.n_actions, demos, start_steps)
+    while True:
         with shared.lock:
-            shared.steps.value += segment.used
+            # A killed main process cannot set ``stop``; an orphan notices its new parent.
+            if shared.stop.is_set() or shared.steps.value >= config.steps or os.getppid() != parent:
+                return
+            paused = shared.steps.value >= shared.limit.value
+            if not paused:
+                shared.busy.value += 1
+                step = shared.steps.value
+                pretraining = pretraining_at(config, shared.updates.value, step)
+        if paused:
+            time.sleep(0.005)
+            continue
+        gradient = learner.gradient(model.state_dict(), step, pretraining)
+        with shared.optimizer_lock:
+            apply_gradient(model, optimizer, gradient)
+        with shared.lock:
+            shared.steps.value += gradient.frames
             shared.updates.value += 1
             shared.policy_updates.value += not pretraining
             shared.busy.value -= 1
-        messages.put(("update", policy_loss.item(), value_loss.item(), entropy.item(), demo_loss.item(), weight))
+        for episode in gradient.episodes:
+            messages.put(("episode", *episode))
+        messages.put(("update", *gradient.losses))
 
 
 def worker_ranks(config: A3CConfig, process: int) -> list[int]:
@@ -429,21 +483,8 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
         if resume is None:
             run_dir = new_run_dir(config.run_root, config.task, config.algo, config.seed)
     write_config(run_dir, config)
-    model.share_memory()
 
-    ctx = mp.get_context("spawn")
-    lock = ctx.Lock()
-    shared = Shared(
-        lock=lock,
-        optimizer_lock=ctx.Lock(),
-        steps=ctx.RawValue("q", state["env_steps"]),
-        updates=ctx.RawValue("q", state["updates"]),
-        policy_updates=ctx.RawValue("q", state["policy_updates"]),
-        limit=ctx.RawValue("q", (state["env_steps"] // config.epoch_steps + 1) * config.epoch_steps),
-        busy=ctx.RawValue("q", 0),
-        stop=ctx.Event(),
-    )
-    messages = ctx.Queue()
+    engine = _engine(config, model, optimizer, demos, state)
     metrics = MetricsLog(run_dir, FIELDS, tags=TAGS, keep_through=None if resume is None else state["env_steps"] if checkpoint else -1)
     bar = tqdm(total=config.steps, initial=min(state["env_steps"], config.steps), unit="step",
                desc=f"{config.algo} {config.task} ({config.net}, {config.workers} workers)", disable=not progress)
@@ -459,63 +500,145 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
         updates.clear()
         row_steps, row_time = steps, now
 
-    def test_and_checkpoint(steps: int) -> None:
+    def test_and_checkpoint(steps: int, limit: int) -> None:
         """Test at the epoch boundary just crossed, then checkpoint; workers are paused, and the
         time this takes is left out of the SPS column (it measures training throughput)."""
         nonlocal row_time
         started = time.perf_counter()
-        epoch = shared.limit.value // config.epoch_steps
+        epoch = limit // config.epoch_steps
         results = test_phase(model.policy, test_env, epoch, config.test_episodes)
         successes = sum(result.success for result in results)
-        state.update(env_steps=steps, updates=shared.updates.value, policy_updates=shared.policy_updates.value,
-                     epoch=epoch, test_score=state["test_score"] + successes)
+        state.update(env_steps=steps, **engine.counters(), epoch=epoch, test_score=state["test_score"] + successes)
         test = {"test_return": float(np.mean([r.score for r in results])), "test_success": successes / len(results),
                 "test_score": state["test_score"]}
         metrics.log(steps, epoch=epoch, **test)
         bar.set_postfix(epoch=epoch, test_success=f"{test['test_success']:.2f}", score=state["test_score"])
         progress = {**state, "metrics": test}
         save_checkpoint(run_dir / "checkpoints" / "last.pt", **_checkpoint_state(config, model, optimizer, action_names, progress))
-        with lock:
-            shared.limit.value = (steps // config.epoch_steps + 1) * config.epoch_steps
+        engine.set_limit(next_limit(config, steps))
         row_time += time.perf_counter() - started
 
-    workers = [
-        ctx.Process(target=_worker, args=(rank, config, model, optimizer, demos, shared, messages, state["env_steps"]),
-                    daemon=True, name=f"a3c-worker-{rank}")
-        for rank in range(config.processes)
-    ]
     try:
-        for process in workers:
-            process.start()
+        engine.start()
         while True:
-            _receive(messages, episodes, updates, timeout=0.05)
-            failed = [p for p in workers if p.exitcode not in (None, 0)]
-            if failed:
-                _receive(messages, episodes, updates, timeout=2.0)  # prefer the worker's own traceback
-                raise RuntimeError(f"A3C worker {failed[0].name} exited with code {failed[0].exitcode}")
-            with lock:
-                steps, idle, limit = shared.steps.value, shared.busy.value == 0, shared.limit.value
+            engine.poll(episodes, updates, timeout=0.05)
+            steps, idle, limit = engine.progress()
             bar.update(min(steps, config.steps) - bar.n)
             if steps - row_steps >= config.log_every:
                 log_training_row(steps)
             if steps >= limit and idle:
-                test_and_checkpoint(steps)
-            elif all(p.exitcode == 0 for p in workers):
+                test_and_checkpoint(steps, limit)
+            elif engine.finished():
                 break
-        _receive(messages, episodes, updates, timeout=0.0)
-        steps = shared.steps.value
+        engine.poll(episodes, updates, timeout=0.0)
+        steps = engine.progress()[0]
         if steps > row_steps:
             log_training_row(steps)
-        state.update(env_steps=steps, updates=shared.updates.value, policy_updates=shared.policy_updates.value)
+        state.update(env_steps=steps, **engine.counters())
         save_checkpoint(run_dir / "checkpoints" / "last.pt", **_checkpoint_state(config, model, optimizer, action_names, state))
     finally:
-        shared.stop.set()
-        for process in (p for p in workers if p.pid is not None):  # a failed start leaves some unstarted
-            process.join(timeout=10)
-            if process.is_alive():
-                process.terminate()
-                process.join()
+        engine.close()
         bar.close()
         metrics.close()
         test_env.close()
     return run_dir
+
+
+class Engine(Protocol):
+    """Where the actor-learners run and how their updates reach the weights: :class:`Hogwild`
+    processes on this machine, or Ray actors on a cluster (:class:`navsuite.learn.a3c_ray.RayEngine`).
+    :func:`train_a3c` drives either the same way: it polls, and at every epoch boundary, once no
+    rollout is in flight, tests the weights and raises the limit."""
+
+    def start(self) -> None: ...
+
+    def poll(self, episodes: list, updates: list, timeout: float) -> None:
+        """Wait up to ``timeout`` s for the actor-learners; move what they report into the lists."""
+
+    def progress(self) -> tuple[int, bool, int]:
+        """Env steps so far, whether no rollout is in flight, and the step limit now in force."""
+
+    def counters(self) -> dict[str, int]:
+        """``updates`` and ``policy_updates`` so far."""
+
+    def set_limit(self, limit: int) -> None:
+        """Let rollouts start again until ``limit`` env steps."""
+
+    def finished(self) -> bool:
+        """Every actor-learner has stopped at the end of the budget."""
+
+    def close(self) -> None: ...
+
+
+def _engine(config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, demos: tuple | None,
+            state: dict[str, Any]) -> Engine:
+    """A Ray engine when ``NAVSUITE_RAY`` names a cluster, the Hogwild processes otherwise."""
+    if cluster.ray_address() is not None:
+        from navsuite.learn.a3c_ray import RayEngine
+
+        return RayEngine(config, model, optimizer, demos, state)
+    return Hogwild(config, model, optimizer, demos, state)
+
+
+def next_limit(config: A3CConfig, steps: int) -> int:
+    """The epoch boundary after ``steps`` env steps: where the next test phase pauses the run."""
+    return (steps // config.epoch_steps + 1) * config.epoch_steps
+
+
+class Hogwild:
+    """``config.processes`` spawned processes updating the shared ``model`` (module docstring)."""
+
+    def __init__(self, config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, demos: tuple | None,
+                 state: dict[str, Any]) -> None:
+        model.share_memory()
+        ctx = mp.get_context("spawn")
+        self.shared = Shared(
+            lock=ctx.Lock(),
+            optimizer_lock=ctx.Lock(),
+            steps=ctx.RawValue("q", state["env_steps"]),
+            updates=ctx.RawValue("q", state["updates"]),
+            policy_updates=ctx.RawValue("q", state["policy_updates"]),
+            limit=ctx.RawValue("q", next_limit(config, state["env_steps"])),
+            busy=ctx.RawValue("q", 0),
+            stop=ctx.Event(),
+        )
+        self.messages = ctx.Queue()
+        self.processes = [
+            ctx.Process(target=_worker, args=(rank, config, model, optimizer, demos, self.shared, self.messages,
+                                              state["env_steps"]), daemon=True, name=f"a3c-worker-{rank}")
+            for rank in range(config.processes)
+        ]
+
+    def start(self) -> None:
+        for process in self.processes:
+            process.start()
+
+    def poll(self, episodes: list, updates: list, timeout: float) -> None:
+        _receive(self.messages, episodes, updates, timeout)
+        failed = [p for p in self.processes if p.exitcode not in (None, 0)]
+        if failed:
+            _receive(self.messages, episodes, updates, timeout=2.0)  # prefer the worker's own traceback
+            raise RuntimeError(f"A3C worker {failed[0].name} exited with code {failed[0].exitcode}")
+
+    def progress(self) -> tuple[int, bool, int]:
+        with self.shared.lock:
+            return self.shared.steps.value, self.shared.busy.value == 0, self.shared.limit.value
+
+    def counters(self) -> dict[str, int]:
+        with self.shared.lock:
+            return {"updates": self.shared.updates.value, "policy_updates": self.shared.policy_updates.value}
+
+    def set_limit(self, limit: int) -> None:
+        with self.shared.lock:
+            self.shared.limit.value = limit
+
+    def finished(self) -> bool:
+        return all(p.exitcode == 0 for p in self.processes)
+
+    def close(self) -> None:
+        self.shared.stop.set()
+        for process in (p for p in self.processes if p.pid is not None):  # a failed start leaves some unstarted
+            process.join(timeout=10)
+            if process.is_alive():
+                process.terminate()
+                process.join()

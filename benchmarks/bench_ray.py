@@ -1,0 +1,143 @@
+"""What the Ray backend costs on one machine (issue #23): a two-node Ray cluster on this machine, one
+CPU per node, against the local path with the same two workers, measured in one run.
+
+    python benchmarks/bench_ray.py --out experiments/results/bench_ray.json
+
+1. Evaluation throughput, episodes/s: the evaluation stream of a barely trained policy (the fast
+   network, reach the flag at 120x90, each episode cut at ``--limit-scale`` of the time limit so
+   that every one is the same length) over ``--episodes`` rounds, on 2 local processes and on 2
+   Ray actors; the ratio is of the steady state (first episode back to last), and the ratio with
+   start-up (spawning processes or starting actors, building envs) is recorded beside it.
+2. A3C env frames/s on reach the flag: the same ``train_a3c`` config (action repeat 5, fast
+   network; 2 workers in 2 processes, and the default 8 workers in 2) with the local Hogwild
+   processes and with Ray actors on the two nodes, read from the run's own metrics after a
+   warm-up, as ``bench_a3c.py`` does.
+
+Goals (the issue): Ray ≥ 0.9x the local pool for evaluation, ≥ 0.8x Hogwild for A3C.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from navsuite import cluster
+
+os.environ.update(cluster.KEEP_LOOPBACK)  # before ray is imported: the cluster stays on loopback
+
+from benchlib import interval_rate, machine, metrics_rows  # noqa: E402
+from navsuite.learn.a3c import A3CConfig, train_a3c  # noqa: E402
+from navsuite.learn.imitation import BCConfig, Split, train_bc  # noqa: E402
+from navsuite.results import library_versions, write_results  # noqa: E402
+from navsuite.seeds import EVAL_SEED_BASE  # noqa: E402
+
+TASK = "reach_flag"
+
+
+def fresh_checkpoint(root: Path) -> Path:
+    """A fast network on reach the flag, trained for one step on blank frames: what it does does
+    not matter, only that every round runs to the time limit at the cost of a real policy."""
+    import numpy as np
+
+    from navsuite.envs.registration import make_env
+
+    env = make_env(TASK)
+    shape, actions = env.observation_space.shape, int(env.action_space.n)
+    names = tuple(getattr(env.unwrapped, "action_names", ()))
+    env.close()
+    split = Split.from_arrays(np.zeros((8, *shape), np.uint8), np.arange(8) % actions)
+    config = BCConfig(task=TASK, net="fast", epochs=1, threads=1, run_root=str(root), action_names=names)
+    return train_bc(config, split, split, progress=False)
+
+
+def evaluation_rate(checkpoint: Path, episodes: int, scale: float) -> dict:
+    """Episodes/s of the checkpoint's evaluation on 2 workers: over the whole stream (start-up
+    included: spawning processes or starting actors, building envs, loading the network), and in
+    the steady state, from the first episode returned to the last."""
+    from navsuite.envs.registration import frame_limit, task_spec
+    from navsuite.eval.policies import policy_factory
+    from navsuite.rollout import EnvFactory, episode_stream
+
+    factory = EnvFactory(TASK, {"max_episode_steps": frame_limit(task_spec(TASK), scale)})
+    stream = episode_stream(factory, policy_factory(str(checkpoint), 0), range(EVAL_SEED_BASE, EVAL_SEED_BASE + episodes),
+                            workers=2, envs_per_worker=1)
+    started = time.perf_counter()
+    arrivals, traces = [], []
+    for episode in stream:
+        arrivals.append(time.perf_counter())
+        traces.append(episode.trace())
+    wall = arrivals[-1] - started
+    steady = (episodes - 1) / (arrivals[-1] - arrivals[0])
+    return {"episodes": episodes, "steps": sum(t["steps"] for t in traces), "wall_s": round(wall, 2),
+            "episodes_per_s": round(episodes / wall, 3), "steady_episodes_per_s": round(steady, 3),
+            "startup_s": round(arrivals[0] - started, 2), "traces": traces}
+
+
+A3C_CASES = ((2, 2), (8, 2))
+"""(workers, processes): one env per actor-learner, and the MuJoCo default (the paper's 8 workers
+batched in one process per core), whose updates are 4x larger and so 4x fewer per frame."""
+
+
+def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frames: int) -> dict:
+    config = A3CConfig(task=TASK, steps=frames, workers=workers, processes=processes, log_every=max(100, frames // 50),
+                       epoch_steps=10 * frames, run_root=str(root))
+    started = time.perf_counter()
+    run = train_a3c(config, progress=False)
+    wall = time.perf_counter() - started
+    rate, steps, measured = interval_rate(metrics_rows(run), warmup_frames)
+    return {"workers": workers, "processes": processes, "env_frames_per_s": round(rate, 1), "measured_frames": steps, "measured_s": round(measured, 1),
+            "budget_frames": frames, "wall_s": round(wall, 1)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="experiments/results/bench_ray.json")
+    parser.add_argument("--episodes", type=int, default=40, help="evaluation rounds per backend")
+    parser.add_argument("--limit-scale", type=float, default=0.25, help="each round cut at this share of the time limit")
+    parser.add_argument("--a3c-frames", type=int, default=30_000, help="A3C budget per backend (env frames)")
+    parser.add_argument("--warmup-frames", type=int, default=8_000, help="A3C frames left out at the start")
+    args = parser.parse_args()
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        checkpoint = fresh_checkpoint(root / "bc")
+        local_eval = evaluation_rate(checkpoint, args.episodes, args.limit_scale)
+        print(f"evaluation, local pool x2: {local_eval['steady_episodes_per_s']} episodes/s "
+              f"({local_eval['episodes_per_s']} with start-up)", flush=True)
+        local_a3c = [a3c_rate(root / "hogwild", *case, args.a3c_frames, args.warmup_frames) for case in A3C_CASES]
+        for rate in local_a3c:
+            print(f"A3C, Hogwild, {rate['workers']} workers in {rate['processes']} processes: "
+                  f"{rate['env_frames_per_s']} env frames/s", flush=True)
+        with cluster.local_cluster(nodes=2, cpus_per_node=1) as address:
+            os.environ[cluster.RAY_VARIABLE] = address
+            try:
+                ray_eval = evaluation_rate(checkpoint, args.episodes, args.limit_scale)
+                print(f"evaluation, Ray 2 nodes x1 CPU: {ray_eval['steady_episodes_per_s']} episodes/s "
+                      f"({ray_eval['episodes_per_s']} with start-up)", flush=True)
+                ray_a3c = [a3c_rate(root / "ray", *case, args.a3c_frames, args.warmup_frames) for case in A3C_CASES]
+                for rate in ray_a3c:
+                    print(f"A3C, Ray 2 nodes x1 CPU, {rate['workers']} workers in {rate['processes']} actors: "
+                          f"{rate['env_frames_per_s']} env frames/s", flush=True)
+            finally:
+                del os.environ[cluster.RAY_VARIABLE]
+    same = ray_eval.pop("traces") == local_eval.pop("traces")
+    record = {
+        "machine": machine(), "task": TASK, "versions": library_versions(), "wall_s": round(time.perf_counter() - started, 1),
+        "cluster": "ray.cluster_utils: 2 nodes on this machine, 1 CPU each, loopback",
+        "evaluation": {"local_pool_2_workers": local_eval, "ray_2_nodes": ray_eval,
+                       "ratio": round(ray_eval["steady_episodes_per_s"] / local_eval["steady_episodes_per_s"], 3),
+                       "ratio_with_startup": round(ray_eval["episodes_per_s"] / local_eval["episodes_per_s"], 3), "goal": 0.9,
+                       "same_episodes": same},
+        "a3c": [{"workers": local["workers"], "processes": local["processes"], "hogwild": local, "ray_2_nodes": remote,
+                 "ratio": round(remote["env_frames_per_s"] / local["env_frames_per_s"], 3), "goal": 0.8}
+                for local, remote in zip(local_a3c, ray_a3c)],
+    }
+    print(f"evaluation ratio {record['evaluation']['ratio']} (goal 0.9); A3C ratios "
+          + ", ".join(f"{case['workers']} workers {case['ratio']}" for case in record["a3c"]) + " (goal 0.8)")
+    print(f"wrote {write_results(args.out, record)}")
+
+
+if __name__ == "__main__":
+    main()
