@@ -11,7 +11,8 @@ CPU per node, against the local path with the same two workers, measured in one 
 2. A3C env frames/s on reach the flag: the same ``train_a3c`` config (action repeat 5, fast
    network; 2 workers in 2 processes, and the default 8 workers in 2) with the local Hogwild
    processes and with Ray actors on the two nodes, read from the run's own metrics after a
-   warm-up, as ``bench_a3c.py`` does.
+   warm-up, as ``bench_a3c.py`` does; beside it the CPU seconds of the learner and of every
+   other process (:class:`CpuShares`), which say where the cores went.
 
 Goals (the issue): Ray ≥ 0.9x the local pool for evaluation, ≥ 0.8x Hogwild for A3C.
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -75,6 +77,52 @@ def evaluation_rate(checkpoint: Path, episodes: int, scale: float) -> dict:
             "startup_s": round(arrivals[0] - started, 2), "traces": traces}
 
 
+class CpuShares:
+    """CPU seconds spent while a case runs by this process (the learner that applies the gradients
+    under Ray; under Hogwild only the test phases, as its workers apply their own) and by every
+    other process on this machine (actor-learners, local workers, Ray's raylets and agents),
+    sampled every half second from /proc: processes that exit with the case count up to their
+    last sample."""
+
+    def __init__(self) -> None:
+        self.first: dict[int, float] = {}
+        self.last: dict[int, float] = {}
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._sample, daemon=True)
+
+    def __enter__(self) -> CpuShares:
+        self._take()
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join()
+        self._take()
+
+    def _sample(self) -> None:
+        while not self.stop.wait(0.5):
+            self._take()
+
+    def _take(self) -> None:
+        tick = os.sysconf("SC_CLK_TCK")
+        for entry in Path("/proc").iterdir():
+            if not entry.name.isdigit():
+                continue
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            seconds = (int(fields[11]) + int(fields[12])) / tick
+            self.first.setdefault(int(entry.name), seconds)
+            self.last[int(entry.name)] = seconds
+
+    def seconds(self) -> dict[str, float]:
+        spent = {pid: self.last[pid] - self.first[pid] for pid in self.last}
+        here = spent.pop(os.getpid(), 0.0)
+        return {"this process": round(here, 1), "other processes": round(sum(spent.values()), 1)}
+
+
 A3C_CASES = ((2, 2), (8, 2))
 """(workers, processes): one env per actor-learner, and the MuJoCo default (the paper's 8 workers
 batched in one process per core), whose updates are 4x larger and so 4x fewer per frame."""
@@ -84,10 +132,11 @@ def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frame
     config = A3CConfig(task=TASK, steps=frames, workers=workers, processes=processes, log_every=max(100, frames // 50),
                        epoch_steps=10 * frames, run_root=str(root))
     started = time.perf_counter()
-    run = train_a3c(config, progress=False)
+    with CpuShares() as shares:
+        run = train_a3c(config, progress=False)
     wall = time.perf_counter() - started
     rate, steps, measured = interval_rate(metrics_rows(run), warmup_frames)
-    return {"workers": workers, "processes": processes, "env_frames_per_s": round(rate, 1), "measured_frames": steps, "measured_s": round(measured, 1),
+    return {"cpu_seconds": shares.seconds(), "workers": workers, "processes": processes, "env_frames_per_s": round(rate, 1), "measured_frames": steps, "measured_s": round(measured, 1),
             "budget_frames": frames, "wall_s": round(wall, 1)}
 
 

@@ -160,3 +160,23 @@ def test_grid_imitation_trains_on_its_demonstrations_and_plays_a_greedy_episode(
     assert (tmp_path / "grid5-2demos" / "train").is_dir() and Path(row["run_dir"], "checkpoints", "last.pt").is_file()
     assert row["samples"] % 2 == 0 and row["samples"] > 0  # two shortest paths from the same start
     assert row["episode_steps"] >= 1 and isinstance(row["success"], bool) and row["gamma"] is None
+
+
+def test_a_driver_takes_up_a_killed_run_from_its_checkpoint_and_reuses_a_finished_one(tmp_path):
+    """``experiment.train`` (every RL driver's entry, and a sweep job's after Ray reran it): the
+    same configuration under the run root is resumed, not started over."""
+    from navsuite.experiment import earlier_run, train
+    from navsuite.learn.configs import A3CConfig, DQNConfig
+    from navsuite.learn.runs import load_checkpoint
+
+    common = {"task": "grid5", "seed": 0, "epoch_steps": 150, "run_root": str(tmp_path)}
+    a3c = {**common, "workers": 1, "n_steps": 10, "log_every": 75}
+    run = train("a3c", steps=150, **a3c)
+    assert train("a3c", steps=150, **a3c) == run, "a finished run of the same config is reused"
+    stored = json.loads((run / "config.json").read_text())  # as if started with 300 steps and killed at 150
+    (run / "config.json").write_text(json.dumps({**stored, "steps": 300}))
+    assert train("a3c", steps=300, **a3c) == run
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["env_steps"] >= 300
+    assert earlier_run(A3CConfig(**{**a3c, "seed": 1}, steps=300)) == (None, False), "another config is another run"
+    dqn = train("dqn", steps=100, learning_starts=50, **common)  # DQN stores its resolved config
+    assert earlier_run(DQNConfig(**common, steps=100, learning_starts=50)) == (dqn, True)

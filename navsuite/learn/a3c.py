@@ -12,8 +12,12 @@ shared too. Processes do not wait for each other. The main process counts env st
 paper's greedy test episodes (§5.1: epochs of 2500 steps on the grid, then a test; Fig. 10 plots the
 cumulative number of successful tests), writes metrics and checkpoints, and resumes a run.
 
+On a Ray cluster (``NAVSUITE_RAY``) the same actor-learners run in Ray actors and this process
+applies their gradients (:mod:`navsuite.learn.a3c_ray`); :func:`train_a3c` drives either engine.
+
 Read top to bottom: config, network, shared optimizer, the training env, the two pure pieces (returns and
-the demonstration weight), one worker, the test phase, the main process.
+the demonstration weight), one actor-learner and the Hogwild process around it, the main process
+and its two engines.
 """
 from __future__ import annotations
 
@@ -376,9 +380,6 @@ class Segment:
     def stacked(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Observations (decisions x envs, H, W, C) and actions, decision-major."""
         return torch.from_numpy(np.concatenate(self.observations)), torch.cat(self.actions)
-
-
-# -- test phase ---------------------------------------------------------------------------------
 
 
 # -- the main process ---------------------------------------------------------------------------

@@ -72,6 +72,14 @@ def unflatten(flat: np.ndarray, like: Iterable[torch.Tensor]) -> list[torch.Tens
     return tensors
 
 
+QUEUED = 2
+"""Rollouts queued on each actor: while this process applies an actor's gradient and sends it
+weights, the actor is already computing its next one instead of waiting idle for that round trip
+(a third of its time with one queued, on two nodes of one machine). The queued rollout starts from
+the weights as they were when it was queued, one update of that actor older: A3C's gradients are
+stale by design, by about one update per actor under Hogwild, here by about two."""
+
+
 class RayEngine:
     """``config.processes`` Ray actors computing gradients, applied here in arrival order."""
 
@@ -92,8 +100,14 @@ class RayEngine:
     def start(self) -> None:
         nodes = self.ray.get([actor.node.remote() for actor in self.actors])
         log.info("A3C on Ray: %d actor-learners on %d nodes", len(nodes), len(set(nodes)))
+        self._fill()
+
+    def _fill(self) -> None:
+        """Queue rollouts until every actor has :data:`QUEUED` (as the budget and limit allow)."""
+        queued = [rank for rank, _ in self.in_flight.values()]
         for rank in range(len(self.actors)):
-            self._submit(rank)
+            for _ in range(QUEUED - queued.count(rank)):
+                self._submit(rank)
 
     def _submit(self, rank: int) -> None:
         """Start actor ``rank``'s next rollout, if the budget and the epoch limit allow one."""
@@ -135,10 +149,7 @@ class RayEngine:
 
     def set_limit(self, limit: int) -> None:
         self.limit = limit
-        busy = {rank for rank, _ in self.in_flight.values()}
-        for rank in range(len(self.actors)):
-            if rank not in busy:
-                self._submit(rank)
+        self._fill()
 
     def finished(self) -> bool:
         return not self.in_flight and self.steps >= self.config.steps
