@@ -21,6 +21,7 @@ import argparse
 import contextlib
 import os
 import socket
+import sys
 from collections.abc import Iterator
 from types import ModuleType
 from typing import Any
@@ -80,9 +81,11 @@ def connect() -> ModuleType:
     address = ray_address()
     if address is None:
         raise RuntimeError(f"{RAY_VARIABLE} is not set: no cluster to connect to")
+    loaded = sys.modules.get("ray")
+    if loaded is None or not loaded.is_initialized():
+        _check_reachable(address)  # a wrong address first, whether or not Ray is installed
     ray = import_ray()
     if not ray.is_initialized():
-        _check_reachable(address)
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
         ray.init(address=check_address(address), log_to_driver=bool(os.environ.get("NAVSUITE_DEBUG")),
                  runtime_env={"env_vars": worker_environment()})
