@@ -136,8 +136,21 @@ def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frame
         run = train_a3c(config, progress=False)
     wall = time.perf_counter() - started
     rate, steps, measured = interval_rate(metrics_rows(run), warmup_frames)
-    return {"cpu_seconds": shares.seconds(), "workers": workers, "processes": processes, "env_frames_per_s": round(rate, 1), "measured_frames": steps, "measured_s": round(measured, 1),
+    return {"cpu_seconds": shares.seconds(), "workers": workers, "processes": processes,
+            "env_frames_per_s": round(rate, 1), "measured_frames": steps, "measured_s": round(measured, 1),
             "budget_frames": frames, "wall_s": round(wall, 1)}
+
+
+def measure_backend(label: str, checkpoint: Path, root: Path, args: argparse.Namespace) -> tuple[dict, list[dict]]:
+    """The evaluation and the A3C cases on the backend ``NAVSUITE_RAY`` selects now."""
+    evaluation = evaluation_rate(checkpoint, args.episodes, args.limit_scale)
+    print(f"evaluation, {label}: {evaluation['steady_episodes_per_s']} episodes/s "
+          f"({evaluation['episodes_per_s']} with start-up)", flush=True)
+    a3c = [a3c_rate(root, *case, args.a3c_frames, args.warmup_frames) for case in A3C_CASES]
+    for rate in a3c:
+        print(f"A3C, {label}, {rate['workers']} workers in {rate['processes']}: {rate['env_frames_per_s']} env frames/s",
+              flush=True)
+    return evaluation, a3c
 
 
 def main() -> None:
@@ -152,23 +165,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         checkpoint = fresh_checkpoint(root / "bc")
-        local_eval = evaluation_rate(checkpoint, args.episodes, args.limit_scale)
-        print(f"evaluation, local pool x2: {local_eval['steady_episodes_per_s']} episodes/s "
-              f"({local_eval['episodes_per_s']} with start-up)", flush=True)
-        local_a3c = [a3c_rate(root / "hogwild", *case, args.a3c_frames, args.warmup_frames) for case in A3C_CASES]
-        for rate in local_a3c:
-            print(f"A3C, Hogwild, {rate['workers']} workers in {rate['processes']} processes: "
-                  f"{rate['env_frames_per_s']} env frames/s", flush=True)
+        local_eval, local_a3c = measure_backend("local pool / Hogwild", checkpoint, root / "local", args)
         with cluster.local_cluster(nodes=2, cpus_per_node=1) as address:
             os.environ[cluster.RAY_VARIABLE] = address
             try:
-                ray_eval = evaluation_rate(checkpoint, args.episodes, args.limit_scale)
-                print(f"evaluation, Ray 2 nodes x1 CPU: {ray_eval['steady_episodes_per_s']} episodes/s "
-                      f"({ray_eval['episodes_per_s']} with start-up)", flush=True)
-                ray_a3c = [a3c_rate(root / "ray", *case, args.a3c_frames, args.warmup_frames) for case in A3C_CASES]
-                for rate in ray_a3c:
-                    print(f"A3C, Ray 2 nodes x1 CPU, {rate['workers']} workers in {rate['processes']} actors: "
-                          f"{rate['env_frames_per_s']} env frames/s", flush=True)
+                ray_eval, ray_a3c = measure_backend("Ray, 2 nodes x 1 CPU", checkpoint, root / "ray", args)
             finally:
                 del os.environ[cluster.RAY_VARIABLE]
     same = ray_eval.pop("traces") == local_eval.pop("traces")

@@ -355,21 +355,16 @@ def episode_stream(
 # -- how: over Ray actors -----------------------------------------------------------------------
 
 
-class _ActorRunner:
-    """A :class:`_Runner` in a Ray actor, built on the actor's first chunk (its GL context is the
-    actor process's own). Ray restarts a killed actor and runs its interrupted chunks again
-    (:func:`navsuite.cluster.actor_options`): the rebuilt envs play those seeds as the first ones
-    would have, so no episode is lost and, as each chunk's result is taken once, none doubled."""
+class _ActorRunner(_Runner):
+    """A :class:`_Runner` in a Ray actor: its envs, GL contexts included, are built in the actor's
+    process, in the driver's working directory where the node has it. Ray restarts a killed actor
+    and runs its interrupted chunks again (:func:`navsuite.cluster.actor_options`): the rebuilt
+    envs play those seeds as the first ones would have, so no episode is lost and, as each chunk's
+    result is taken once, none doubled."""
 
     def __init__(self, factory: EnvFactory, policy_factory: PolicyFactory, envs: int, record: bool) -> None:
         cluster.enter_driver_directory()
-        self.arguments = (factory, policy_factory, envs, record)
-        self.runner: _Runner | None = None
-
-    def run(self, seeds: list[int]) -> list[Episode]:
-        if self.runner is None:
-            self.runner = _Runner(*self.arguments)
-        return self.runner.run(seeds)
+        super().__init__(factory, policy_factory, envs, record)
 
 
 def _ray_stream(factory: EnvFactory, policy_factory: PolicyFactory, chunks: Iterator[list[int]], workers: int,

@@ -182,9 +182,10 @@ def _run_job(command: list[str], cwd: str | None) -> tuple[int, float]:
     """A sweep job on a cluster node: the stage's driver as a process of its own, with local
     process pools (the job's CPUs are reserved for it, so it does not reach for the cluster's
     again); returns its exit status and wall time."""
+    cluster.enter_driver_directory()
     environment = {name: value for name, value in os.environ.items() if name != cluster.RAY_VARIABLE}
     start = time.perf_counter()
-    status = subprocess.run(command, cwd=cwd or os.environ.get("NAVSUITE_DRIVER_CWD"), env=environment, check=False).returncode
+    status = subprocess.run(command, cwd=cwd, env=environment, check=False).returncode
     return status, time.perf_counter() - start
 
 

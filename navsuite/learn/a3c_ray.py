@@ -29,15 +29,15 @@ from navsuite.learn.configs import A3CConfig
 log = logging.getLogger(__name__)
 
 
-class _RemoteLearner:
-    """An :class:`ActorLearner` in a Ray actor, built on its first call (its GL contexts are the
-    actor process's own), in the driver's working directory where the node has it."""
+class _RemoteLearner(ActorLearner):
+    """An :class:`ActorLearner` in a Ray actor (its envs and GL contexts the actor process's own),
+    in the driver's working directory where the node has it, trading flat weights for a flat
+    gradient."""
 
     def __init__(self, config: A3CConfig, process: int, obs_shape: tuple[int, ...], n_actions: int,
                  demos: tuple | None, start_steps: int) -> None:
         cluster.enter_driver_directory()
-        self.arguments = (config, process, obs_shape, n_actions, demos, start_steps)
-        self.learner: ActorLearner | None = None
+        super().__init__(config, process, obs_shape, n_actions, demos, start_steps)
 
     def node(self) -> str:
         """The id of the cluster node this actor runs on."""
@@ -45,13 +45,11 @@ class _RemoteLearner:
 
         return ray.get_runtime_context().get_node_id()
 
-    def gradient(self, weights: np.ndarray, step: int, pretraining: bool) -> tuple[Gradient, list[bool], np.ndarray]:
+    def flat_gradient(self, weights: np.ndarray, step: int, pretraining: bool) -> tuple[Gradient, list[bool], np.ndarray]:
         """:meth:`ActorLearner.gradient` from flat ``weights`` (:func:`flatten`); the gradient comes
         back flat too, with which parameters have one."""
-        if self.learner is None:
-            self.learner = ActorLearner(*self.arguments)
-        local = self.learner.local.state_dict()
-        gradient = self.learner.gradient(dict(zip(local, unflatten(weights, local.values()))), step, pretraining)
+        local = self.local.state_dict()
+        gradient = self.gradient(dict(zip(local, unflatten(weights, local.values()))), step, pretraining)
         present = [grad is not None for grad in gradient.grads]
         return replace(gradient, grads=[]), present, flatten(grad for grad in gradient.grads if grad is not None)
 
@@ -74,8 +72,8 @@ def unflatten(flat: np.ndarray, like: Iterable[torch.Tensor]) -> list[torch.Tens
 
 QUEUED = 2
 """Rollouts queued on each actor: while this process applies an actor's gradient and sends it
-weights, the actor is already computing its next one instead of waiting idle for that round trip
-(a third of its time with one queued, on two nodes of one machine). The queued rollout starts from
+weights, the actor is already computing its next one instead of waiting idle for that round trip.
+The queued rollout starts from
 the weights as they were when it was queued, one update of that actor older: A3C's gradients are
 stale by design, by about one update per actor under Hogwild, here by about two."""
 
@@ -116,7 +114,7 @@ class RayEngine:
         if self._weights is None or self._weights[0] != self.updates:  # one put per update, shared by the actors
             self._weights = (self.updates, self.ray.put(flatten(self.model.state_dict().values())))
         pretraining = pretraining_at(self.config, self.updates, self.steps)
-        reference = self.actors[rank].gradient.remote(self._weights[1], self.steps, pretraining)
+        reference = self.actors[rank].flat_gradient.remote(self._weights[1], self.steps, pretraining)
         self.in_flight[reference] = (rank, pretraining)
 
     def poll(self, episodes: list, updates: list, timeout: float) -> None:
