@@ -12,7 +12,9 @@ CPU per node, against the local path with the same two workers, measured in one 
    network; 2 workers in 2 processes, and the default 8 workers in 2) with the local Hogwild
    processes and with Ray actors on the two nodes, read from the run's own metrics after a
    warm-up, as ``bench_a3c.py`` does; beside it the CPU seconds of the learner and of every
-   other process (:class:`CpuShares`), which say where the cores went.
+   other process (:class:`CpuShares`), which say where the cores went. Ray runs each case twice:
+   with the weights published to the actors after every update, and after every 4th
+   (``publish_every``), which saves three in four of their transfers.
 
 Goals (the issue): Ray ≥ 0.9x the local pool for evaluation, ≥ 0.8x Hogwild for A3C.
 """
@@ -123,14 +125,17 @@ class CpuShares:
         return {"this process": round(here, 1), "other processes": round(sum(spent.values()), 1)}
 
 
+PUBLISH = (1, 4)
+"""Ray's :attr:`A3CConfig.publish_every`: weights sent for every update (A3C as published), and
+for one in four."""
 A3C_CASES = ((2, 2), (8, 2))
 """(workers, processes): one env per actor-learner, and the MuJoCo default (the paper's 8 workers
 batched in one process per core), whose updates are 4x larger and so 4x fewer per frame."""
 
 
-def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frames: int) -> dict:
+def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frames: int, publish_every: int = 1) -> dict:
     config = A3CConfig(task=TASK, steps=frames, workers=workers, processes=processes, log_every=max(100, frames // 50),
-                       epoch_steps=10 * frames, run_root=str(root))
+                       epoch_steps=10 * frames, run_root=str(root), publish_every=publish_every)
     started = time.perf_counter()
     with CpuShares() as shares:
         run = train_a3c(config, progress=False)
@@ -138,18 +143,20 @@ def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frame
     rate, steps, measured = interval_rate(metrics_rows(run), warmup_frames)
     return {"cpu_seconds": shares.seconds(), "workers": workers, "processes": processes,
             "env_frames_per_s": round(rate, 1), "measured_frames": steps, "measured_s": round(measured, 1),
-            "budget_frames": frames, "wall_s": round(wall, 1)}
+            "budget_frames": frames, "publish_every": publish_every, "wall_s": round(wall, 1)}
 
 
-def measure_backend(label: str, checkpoint: Path, root: Path, args: argparse.Namespace) -> tuple[dict, list[dict]]:
-    """The evaluation and the A3C cases on the backend ``NAVSUITE_RAY`` selects now."""
+def measure_backend(label: str, checkpoint: Path, root: Path, args: argparse.Namespace,
+                    publish: tuple[int, ...] = (1,)) -> tuple[dict, list[dict]]:
+    """The evaluation and the A3C cases on the backend ``NAVSUITE_RAY`` selects now, the A3C cases
+    at each of ``publish`` (:attr:`A3CConfig.publish_every`: Ray only)."""
     evaluation = evaluation_rate(checkpoint, args.episodes, args.limit_scale)
     print(f"evaluation, {label}: {evaluation['steady_episodes_per_s']} episodes/s "
           f"({evaluation['episodes_per_s']} with start-up)", flush=True)
-    a3c = [a3c_rate(root, *case, args.a3c_frames, args.warmup_frames) for case in A3C_CASES]
+    a3c = [a3c_rate(root, *case, args.a3c_frames, args.warmup_frames, every) for case in A3C_CASES for every in publish]
     for rate in a3c:
-        print(f"A3C, {label}, {rate['workers']} workers in {rate['processes']}: {rate['env_frames_per_s']} env frames/s",
-              flush=True)
+        print(f"A3C, {label}, {rate['workers']} workers in {rate['processes']}, weights published every "
+              f"{rate['publish_every']} updates: {rate['env_frames_per_s']} env frames/s", flush=True)
     return evaluation, a3c
 
 
@@ -169,7 +176,7 @@ def main() -> None:
         with cluster.local_cluster(nodes=2, cpus_per_node=1) as address:
             os.environ[cluster.RAY_VARIABLE] = address
             try:
-                ray_eval, ray_a3c = measure_backend("Ray, 2 nodes x 1 CPU", checkpoint, root / "ray", args)
+                ray_eval, ray_a3c = measure_backend("Ray, 2 nodes x 1 CPU", checkpoint, root / "ray", args, PUBLISH)
             finally:
                 del os.environ[cluster.RAY_VARIABLE]
     same = ray_eval.pop("traces") == local_eval.pop("traces")
@@ -180,12 +187,14 @@ def main() -> None:
                        "ratio": round(ray_eval["steady_episodes_per_s"] / local_eval["steady_episodes_per_s"], 3),
                        "ratio_with_startup": round(ray_eval["episodes_per_s"] / local_eval["episodes_per_s"], 3), "goal": 0.9,
                        "same_episodes": same},
-        "a3c": [{"workers": local["workers"], "processes": local["processes"], "hogwild": local, "ray_2_nodes": remote,
+        "a3c": [{"workers": local["workers"], "processes": local["processes"], "publish_every": remote["publish_every"],
+                 "hogwild": local, "ray_2_nodes": remote,
                  "ratio": round(remote["env_frames_per_s"] / local["env_frames_per_s"], 3), "goal": 0.8}
-                for local, remote in zip(local_a3c, ray_a3c)],
+                for local, remote in zip((case for case in local_a3c for _ in PUBLISH), ray_a3c)],
     }
     print(f"evaluation ratio {record['evaluation']['ratio']} (goal 0.9); A3C ratios "
-          + ", ".join(f"{case['workers']} workers {case['ratio']}" for case in record["a3c"]) + " (goal 0.8)")
+          + ", ".join(f"{case['workers']} workers, published every {case['publish_every']}: {case['ratio']}"
+                      for case in record["a3c"]) + " (goal 0.8)")
     print(f"wrote {write_results(args.out, record)}")
 
 

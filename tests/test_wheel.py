@@ -15,6 +15,9 @@ from pathlib import Path
 from navsuite.envs.registration import TASKS
 
 REPO = Path(__file__).resolve().parents[1]
+PIP_INSTALL = ("-q", "--no-compile", "-c", str(REPO / "constraints.txt"))
+"""At the pinned versions. ``--no-compile``: byte-compiling torch's thousands of modules was most
+of the time pip took to install it; Python compiles what it imports either way."""
 
 USER_SCRIPT = """
     import importlib.util
@@ -43,7 +46,7 @@ def _fresh_venv(root: Path) -> tuple[Path, Path]:
     run(sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(root / "dist"), str(REPO))
     (wheel,) = (root / "dist").glob("navsuite-*.whl")
     run(sys.executable, "-m", "venv", str(root / "venv"))
-    run(str(root / "venv" / "bin" / "pip"), "install", "-q", "-c", str(REPO / "constraints.txt"), str(wheel))
+    run(str(root / "venv" / "bin" / "pip"), "install", *PIP_INSTALL, str(wheel))
     return root / "venv", wheel
 
 
@@ -58,8 +61,8 @@ def test_the_wheel_runs_every_env_and_teacher_without_torch_and_trains_with_the_
                               "--workers", "1"], cwd=tmp_path, capture_output=True, text=True, timeout=900)
     assert teacher.returncode == 0 and "follow_line: success 100.0%" in teacher.stdout, teacher.stderr
 
-    install = subprocess.run([str(fresh_venv / "bin" / "pip"), "install", "-q", "-c", str(REPO / "constraints.txt"),
-                              f"{wheel}[train]"], capture_output=True, text=True, timeout=900)
+    install = subprocess.run([str(fresh_venv / "bin" / "pip"), "install", *PIP_INSTALL, f"{wheel}[train]"],
+                             capture_output=True, text=True, timeout=900)
     assert install.returncode == 0, install.stderr
     navsuite = lambda *args: subprocess.run([str(fresh_venv / "bin" / "navsuite"), *args], cwd=tmp_path,  # noqa: E731
                                             capture_output=True, text=True, timeout=900)

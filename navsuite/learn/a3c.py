@@ -212,11 +212,13 @@ class ActorLearner:
         self.episode_return = np.zeros(len(self.envs))
         self.episode_frames = np.zeros(len(self.envs), dtype=np.int64)
 
-    def gradient(self, weights: dict[str, torch.Tensor], step: int, pretraining: bool) -> Gradient:
-        """The update of a rollout from ``weights`` after ``step`` env steps of the run;
-        ``pretraining`` trains the value head alone (:attr:`A3CConfig.value_pretrain_steps`)."""
+    def gradient(self, weights: dict[str, torch.Tensor] | None, step: int, pretraining: bool) -> Gradient:
+        """The update of a rollout from ``weights`` (None: the copy from the last call) after
+        ``step`` env steps of the run; ``pretraining`` trains the value head alone
+        (:attr:`A3CConfig.value_pretrain_steps`)."""
         config, local = self.config, self.local
-        local.load_state_dict(weights)
+        if weights is not None:
+            local.load_state_dict(weights)
         segment = Segment()
         episodes: list[tuple[float, bool, int]] = []
         # Value pre-training uses whole episodes, so its targets are Monte-Carlo returns of the
