@@ -87,7 +87,7 @@ def test_eval_rejects_a_checkpoint_of_another_task(tmp_path):
 
 def test_pipeline_runs_every_stage(tmp_path, capsys):
     # DAgger labels every state, so its 15 labels take one episode; the entropy rule, which a
-    # one-epoch student rarely triggers, played some 60 (two minutes). test_active covers that rule.
+    # one-epoch student rarely triggers, played dozens (minutes). test_active covers that rule.
     args = ["pipeline", "--task", "reach_flag", "--samples", "150", "--test-samples", "60", "--net", "fast",
             "--epochs", "1", "--episodes", "2", "--active-budget", "0.1", "--active-query", "dagger",
             "--active-epochs", "1", "--workers", "1", "--data-root", str(tmp_path / "data"), "--runs", str(tmp_path / "runs")]
