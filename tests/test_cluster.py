@@ -161,8 +161,9 @@ def test_the_cli_switch_sends_an_evaluation_to_the_cluster(address):
 
 @pytest.mark.parametrize("publish_every", [1, 4])
 def test_a3c_learns_grid5_with_actor_learners_on_both_nodes(publish_every, on_ray, tmp_path, caplog):
-    # 10 000 steps: after 7500 the greedy test failed now and then, on Ray and under Hogwild alike
-    config = A3CConfig(task="grid5", workers=2, processes=2, gamma=0.9, steps=10_000, epoch_steps=2500,
+    # 15 000 steps: a single greedy test on grid5 still fails now and then after 7500 or 10 000
+    # (on Ray and under Hogwild alike; once in CI at publish_every 4), rarely after that
+    config = A3CConfig(task="grid5", workers=2, processes=2, gamma=0.9, steps=15_000, epoch_steps=2500,
                        publish_every=publish_every, run_root=str(tmp_path))
     with caplog.at_level(logging.INFO, logger="navsuite.learn.a3c_ray"):
         run = train_a3c(config, progress=False)
@@ -171,10 +172,10 @@ def test_a3c_learns_grid5_with_actor_learners_on_both_nodes(publish_every, on_ra
     # one put per update that an actor asked weights for, and never two within publish_every updates
     assert updates // publish_every // 2 < publications <= updates // publish_every + 1
     state = load_checkpoint(run / "checkpoints" / "last.pt")
-    assert state["env_steps"] >= 10_000 and state["epoch"] == 4
+    assert state["env_steps"] >= 15_000 and state["epoch"] == 6
     with (run / "metrics.csv").open() as f:
         tests = [row for row in csv.DictReader(f) if row["epoch"]]
-    assert [row["epoch"] for row in tests] == ["1", "2", "3", "4"]
+    assert [row["epoch"] for row in tests] == ["1", "2", "3", "4", "5", "6"]
     assert float(tests[-1]["test_success"]) == 1.0, "the final greedy test failed"
 
 
