@@ -39,8 +39,6 @@ class _RemoteLearner(ActorLearner):
                  demos: tuple | None, start_steps: int) -> None:
         cluster.enter_driver_directory()
         super().__init__(config, process, obs_shape, n_actions, demos, start_steps)
-        self.weights = FlatBuffer(self.local.state_dict().values())
-        self.grads = FlatBuffer(self.local.parameters())
         self.version: int | None = None
         """The learner's update count when the weights in ``local`` were published; None in a
         new actor, and in one Ray restarted after its process died."""
@@ -53,7 +51,7 @@ class _RemoteLearner(ActorLearner):
 
     def flat_gradient(self, published: tuple[int, list[Any]], step: int, pretraining: bool) -> tuple[Gradient, list[bool], np.ndarray]:
         """:meth:`ActorLearner.gradient` from the latest ``published`` weights: ``(version, [ref])``,
-        a flat array (:class:`FlatBuffer`) in the object store, fetched only when this actor's
+        a flat array (:func:`flatten`) in the object store, fetched only when this actor's
         copy is of another version (the reference comes in a list, which Ray does not resolve
         before the call). The gradient comes back flat too, with which parameters have one."""
         import ray
@@ -61,40 +59,27 @@ class _RemoteLearner(ActorLearner):
         version, (reference,) = published
         weights = None
         if version != self.version:
-            weights = dict(zip(self.local.state_dict(), self.weights.unpack(ray.get(reference))))
+            weights = dict(zip(self.local.state_dict(), unflatten(ray.get(reference), self.local.state_dict().values())))
             self.version = version
         gradient = self.gradient(weights, step, pretraining)
         present = [grad is not None for grad in gradient.grads]
-        return replace(gradient, grads=[]), present, self.grads.pack(grad for grad in gradient.grads if grad is not None)
+        return replace(gradient, grads=[]), present, flatten(grad for grad in gradient.grads if grad is not None)
 
 
-class FlatBuffer:
-    """One float32 vector, allocated once, that tensors shaped as ``like`` (or the first of them)
-    are packed into end to end: what crosses the object store. Ray reads a numpy array in place
-    from a node's store, where a list of tensors would be pickled tensor by tensor. ``ray.put``
-    and an actor method's return copy the array into the store at once, so the next pack may
-    overwrite it."""
+def flatten(tensors: Iterable[torch.Tensor]) -> np.ndarray:
+    """One float32 array of ``tensors`` end to end: what crosses the object store. Ray reads a numpy
+    array in place from a node's store; a list of tensors would be pickled, tensor by tensor."""
+    return torch.cat([tensor.detach().reshape(-1) for tensor in tensors]).numpy()
 
-    def __init__(self, like: Iterable[torch.Tensor]) -> None:
-        self.shapes = [tensor.shape for tensor in like]
-        self.vector = torch.empty(sum(shape.numel() for shape in self.shapes))
 
-    def pack(self, tensors: Iterable[torch.Tensor]) -> np.ndarray:
-        """``tensors`` end to end, as a view of the vector."""
-        flat = [tensor.detach().reshape(-1) for tensor in tensors]
-        used = self.vector[:sum(tensor.numel() for tensor in flat)]
-        torch.cat(flat, out=used)
-        return used.numpy()
-
-    def unpack(self, flat: np.ndarray, shapes: Iterable[torch.Size] | None = None) -> list[torch.Tensor]:
-        """Tensors of ``shapes`` (default: all of ``like``'s) from :meth:`pack`'s array, as views of
-        the vector (the array is copied into it: the store's is read-only)."""
-        np.copyto(self.vector[:len(flat)].numpy(), flat)
-        tensors, offset = [], 0
-        for shape in self.shapes if shapes is None else shapes:
-            tensors.append(self.vector[offset:offset + shape.numel()].view(shape))
-            offset += shape.numel()
-        return tensors
+def unflatten(flat: np.ndarray, like: Iterable[torch.Tensor]) -> list[torch.Tensor]:
+    """Tensors shaped as ``like`` from :func:`flatten`'s array (copied: the store's is read-only)."""
+    flat = torch.from_numpy(np.array(flat))
+    tensors, offset = [], 0
+    for tensor in like:
+        tensors.append(flat[offset:offset + tensor.numel()].view_as(tensor))
+        offset += tensor.numel()
+    return tensors
 
 
 QUEUED = 2
@@ -118,7 +103,6 @@ class RayEngine:
         demos_ref = self.ray.put(demos) if demos is not None else None
         self.actors = [learner.remote(config, rank, model.policy.obs_shape, model.policy.n_actions, demos_ref,
                                       self.steps) for rank in range(config.processes)]
-        self.weights, self.grads = FlatBuffer(model.state_dict().values()), FlatBuffer(model.parameters())
         self.in_flight: dict[Any, tuple[int, bool]] = {}
         """Each outstanding gradient call: its actor and whether it pre-trains the value head."""
         self.published: tuple[int, Any] | None = None
@@ -142,7 +126,7 @@ class RayEngine:
         if self.steps >= min(self.limit, self.config.steps):
             return
         if self.published is None or self.updates - self.published[0] >= self.config.publish_every:
-            self.published = (self.updates, self.ray.put(self.weights.pack(self.model.state_dict().values())))
+            self.published = (self.updates, self.ray.put(flatten(self.model.state_dict().values())))
             self.publications += 1
         version, weights = self.published
         pretraining = pretraining_at(self.config, self.updates, self.steps)
@@ -161,7 +145,7 @@ class RayEngine:
                 gradient, present, flat = self.ray.get(reference)
             except self.ray.exceptions.RayError as error:
                 raise RuntimeError(f"A3C actor {rank} failed:\n{error}") from None
-            grads = iter(self.grads.unpack(flat, [param.shape for param, has in zip(self.model.parameters(), present) if has]))
+            grads = iter(unflatten(flat, [param for param, has in zip(self.model.parameters(), present) if has]))
             apply_gradient(self.model, self.optimizer, replace(gradient, grads=[next(grads) if has else None for has in present]))
             self.steps += gradient.frames
             self.updates += 1
