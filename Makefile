@@ -44,7 +44,9 @@ sysdeps:
 	fi
 
 # Exact versions of the reproducible path (CPU torch, MuJoCo ...) come from constraints.txt.
-PIP_INSTALL := $(BIN)/pip install -q -c constraints.txt
+# --no-compile: byte-compiling every module of torch and the rest was most of a fresh install's
+# time; Python compiles, once, only the modules that are imported.
+PIP_INSTALL := $(BIN)/pip install -q --no-compile -c constraints.txt
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(MAKE) --no-print-directory sysdeps
@@ -63,7 +65,7 @@ RAY_EXTRA := $(if $(NAVSUITE_RAY),ray-extra)
 
 # The cluster tests start Ray nodes of their own: they run in test-ray, on one pytest worker.
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -q -m "not cluster"
+	$(BIN)/python -m pytest -n 2 --dist loadfile --no-loadscope-reorder -q -m "not cluster"
 
 test-ray: ray-extra
 	$(BIN)/python -m pytest -q -m cluster -p no:xdist

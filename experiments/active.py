@@ -115,12 +115,13 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
 
 def save(table: ResultTable, row: Row, out: Path) -> None:
     """Add ``row``, replacing the stored row of the same variant and dropping rows of its task,
-    net and frame stack that refined an older imitation run; then redraw the report."""
+    net and frame stack that refined an older imitation run; then rewrite the Markdown (the
+    figures are drawn once, at the end of the run: a plot per row cost seconds each)."""
     scope = (row["task"], row["net"], row["frame_stack"])
     table.remove(lambda r: (r["task"], r["net"], value(r, "frame_stack")) == scope
                  and r["init_run_dir"] != row["init_run_dir"])
     table.upsert(row)
-    report(table.save(), out, [row["task"]])
+    write_markdown(table.save(), out.with_suffix(".md"))
 
 
 def report(record: dict, out: Path, tasks: list[str]) -> None:

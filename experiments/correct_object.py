@@ -33,11 +33,37 @@ TASK = "reach_correct_object"
 VARIANTS: dict[str, dict] = {
     "avoid": {},
     "reveal": {"teacher": "reveal"},
+    "mash_camera": {"profile": "mash", "step_length": 0.15, "turn_angle": 10.0},
 }
-"""Variant name -> env options of its demonstrations, student and evaluation."""
+"""Variant name -> env options of its demonstrations, student and evaluation. ``mash_camera``: MASH's
+camera (1.75 m high, level) on the default profile's motion (0.15 m, 10°), which separates what
+the mash profile's camera and its motion each do for the student."""
 PAPER_SUCCESS = 53.1
 RESULTS = Path(__file__).resolve().parent / "results" / "correct_object.json"
 PROBE = RESULTS.with_name("correct_object_probe.json")
+IMITATION = RESULTS.with_name("imitation.json")
+ACTIVE = RESULTS.with_name("active.json")
+GOAL_ROUNDS = 1000
+"""The issue's goals are judged over 1000 evaluation rounds."""
+
+
+def levers() -> list[tuple[str, str, dict]]:
+    """Every stored 1000-round result of this task, wherever its driver keeps it, as (lever, what
+    changed, evaluation result): direct imitation per profile and net (``imitation.py``), each
+    query rule of active learning (``active.py``) and this driver's variants."""
+    out = []
+    for row in read_results(IMITATION)["rows"]:
+        if row["task"].startswith(TASK) and row["episodes"] == GOAL_ROUNDS:
+            profile = row["task"].removeprefix(TASK).lstrip("_") or "default"
+            out.append(("direct imitation", f"{profile} profile, {row['net']} net", row["policy"]["1.0"]))
+    for row in read_results(ACTIVE)["rows"]:
+        if row["task"] == TASK and row["episodes"] == GOAL_ROUNDS and row["query"] != "none":
+            out.append(("active learning", f"{row['query']}, {row['budget']:.0%} extra labels, {row['net']} net",
+                        row["result"]))
+    for row in read_results(RESULTS)["rows"]:
+        if row["episodes"] == GOAL_ROUNDS:
+            out.append((f"variant {row['variant']}", f"`{row['env_kwargs']}`, {row['net']} net", row["student"]))
+    return out
 
 
 def distractor_kinds(seeds: range, env_kwargs: dict) -> dict[int, str]:
@@ -114,6 +140,16 @@ def write_markdown(record: dict, path: Path) -> None:
                          + f" | {row['train_frames']}/{row['test_frames']} | {row['epochs']} |")
         lines += [""] + [f"- {row['name']} / {row['probe']}: `{row['command']}` ({row['date']}, "
                          f"{row['wall_time_s']} s)" for row in probe_rows] + [""]
+    lines += ["## Against the goals", "",
+              f"Every stored {GOAL_ROUNDS}-round result of this task (from `imitation.json`, `active.json` and this "
+              f"file's rows). Goals: direct imitation ≥ 80 % and active learning ≥ 95 % on the default profile; "
+              f"≥ {PAPER_SUCCESS + 20:.1f} % on the mash profile (the paper's {PAPER_SUCCESS} % + 20).", "",
+              "| lever | what changed | success (95 % CI) | failure (at the distractor) |", "|---|---|---|---|"]
+    for lever, change, result in levers():
+        failure = f"{result['failure_rate']:.1%}" if "failure_rate" in result else "—"
+        lines.append(f"| {lever} | {change} | {result['success_rate']:.1%} ({result['success_rate_ci95'][0]:.1%}–"
+                     f"{result['success_rate_ci95'][1]:.1%}) | {failure} |")
+    lines.append("")
     if rows:
         lines += [
             "## Students", "",

@@ -231,10 +231,12 @@ def method_row(args: argparse.Namespace, table: ResultTable, method: str, seed: 
             "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes, args.workers)}
 
 
-def report(table: ResultTable, out: Path) -> None:
+def report(table: ResultTable, out: Path, figures: bool = True) -> None:
+    """Save the rows and rewrite the Markdown; with ``figures``, redraw the PNGs too (drivers do
+    that once, at the end of a run: a plot per row cost seconds each)."""
     record = table.save(paper=PAPER)
     write_markdown(record, out.with_suffix(".md"))
-    for task in {r["task"] for r in record["rows"]}:
+    for task in {r["task"] for r in record["rows"]} if figures else ():
         plot(record, task, out.parent / f"{out.name}_{task}.png")
 
 
@@ -245,13 +247,13 @@ def main() -> int:
     init, grid_demo_samples, imitation = imitation_start(args, table)
     if imitation is not None:
         table.upsert(imitation)
-        report(table, out)
+        report(table, out, figures=False)
     for method in args.methods:
         for seed in args.seeds:
             if args.force or not table.find_current(task=args.task, method=method, seed=seed, steps=args.steps,
                                             episodes=args.episodes):
                 table.upsert(timed(method_row, args, table, method, seed, init, grid_demo_samples))
-                report(table, out)
+                report(table, out, figures=False)
     report(table, out)  # also when every row was stored: the report then names this command
     return 0
 

@@ -119,12 +119,12 @@ def main() -> int:
         for seed in args.seeds:
             if args.force or table.find_current(task=task, algo="imitation", seed=seed, steps=0, gamma=None) is None:
                 table.upsert(timed(imitation_row, task, args.demonstrations, seed, args.runs, args.data_root))
-                report(table, out)
+                report(table, out, figures=False)
             for algo in args.algos:
                 steps = args.steps or DEFAULT_STEPS[task]
                 if args.force or not table.find_current(task=task, algo=algo, seed=seed, steps=steps, gamma=args.gamma):
                     table.upsert(timed(rl_row, task, algo, seed, steps, args))
-                    report(table, out)
+                    report(table, out, figures=False)
     report(table, out)  # also when every row was stored: the report then names this command
     return 0
 
@@ -139,10 +139,13 @@ def rl_row(task: str, algo: str, seed: int, steps: int, args: argparse.Namespace
     return {"task": task, "algo": algo, "seed": seed, "steps": steps, "gamma": args.gamma, **extra, **run_summary(run_dir)}
 
 
-def report(table: ResultTable, out: Path) -> None:
+def report(table: ResultTable, out: Path, figures: bool = True) -> None:
+    """Save the rows and rewrite the Markdown; with ``figures``, redraw the PNG too (once, at the
+    end of a run: a plot per row cost seconds each)."""
     record = table.save(paper=PAPER)
     write_markdown(record, out.with_suffix(".md"))
-    plot(record, out.with_suffix(".png"))
+    if figures:
+        plot(record, out.with_suffix(".png"))
 
 
 if __name__ == "__main__":

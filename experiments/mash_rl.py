@@ -145,9 +145,12 @@ def main() -> int:
                 continue
             table.upsert({"task": task, "algo": algo, "seed": args.seed, "steps": steps, "episodes": args.episodes,
                           **timed(measure, task, algo, args)})
-            record = table.save(paper=PAPER)
-            write_markdown(record, out.with_suffix(".md"))
-            plot(record, out.with_suffix(".png"))
+            write_markdown(table.save(paper=PAPER), out.with_suffix(".md"))
+    # the figure once, from every stored row (a plot per row cost seconds each); the Markdown
+    # again, so a run with nothing left to do still refreshes both
+    record = table.save(paper=PAPER)
+    write_markdown(record, out.with_suffix(".md"))
+    plot(record, out.with_suffix(".png"))
     return 0
 
 

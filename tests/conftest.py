@@ -10,6 +10,15 @@ from navsuite.envs.registration import MUJOCO_TASKS, make_env
 SMALL = {"width": 40, "height": 30}
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests marked ``long`` (minutes each) first. ``make test`` runs ``-n 2 --dist loadfile
+    --no-loadscope-reorder``, which hands out whole modules in collection order (without the flag
+    xdist puts the modules with most tests first): each long module then starts at once on a worker
+    of its own and the short ones fill in beside it, instead of one long test being the tail that
+    the other worker waits for (that tail took ``make test`` past 10 minutes)."""
+    items.sort(key=lambda item: item.get_closest_marker("long") is None)
+
+
 @pytest.fixture(params=MUJOCO_TASKS)
 def mujoco_task(request) -> str:
     return request.param

@@ -32,6 +32,7 @@ def table_rows(text: str) -> list[str]:
             and not line.startswith("| stage")]
 
 
+@pytest.mark.long
 @pytest.mark.timeout(2400)  # minutes on one free core; several times that on a busy machine
 def test_make_paper_smoke_fills_every_row_and_figure_and_then_skips_everything(tmp_path: Path) -> None:
     results = tmp_path / "results"

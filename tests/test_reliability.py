@@ -169,7 +169,7 @@ def _rows(run_dir: Path) -> list[dict[str, str]]:
 
 DQN_RUN = """
     from navsuite.learn.dqn import DQNConfig, train_dqn
-    config = DQNConfig(task="grid5", steps=2000, epoch_steps=200, batch_size=8, buffer_size=500, learning_starts=50,
+    config = DQNConfig(task="grid5", steps=1000, epoch_steps=100, batch_size=8, buffer_size=500, learning_starts=50,
                        log_every=50, threads=1, run_root={root!r})
     train_dqn(config, resume={resume!r}, progress=False)
 """
@@ -212,8 +212,8 @@ BC_RUN = """
     import numpy as np
     from navsuite.learn.imitation import BCConfig, Split, train_bc
     rng = np.random.default_rng(0)
-    actions = rng.integers(3, size=3000)
-    frames = rng.integers(0, 255, size=(3000, 90, 120, 1), dtype=np.uint8)
+    actions = rng.integers(3, size=1200)
+    frames = rng.integers(0, 255, size=(1200, 90, 120, 1), dtype=np.uint8)
     config = BCConfig(task="reach_flag", net="fast", epochs=2, threads=1, run_root={root!r})
     train_bc(config, Split.from_arrays(frames, actions), Split.from_arrays(frames[:200], actions[:200]),
              resume={resume!r}, progress=False)

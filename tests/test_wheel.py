@@ -12,6 +12,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 from navsuite.envs.registration import TASKS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -34,7 +36,9 @@ USER_SCRIPT = """
         assert observation.shape == env.observation_space.shape
         env.step(env.action_space.sample())
         env.close()
-        episode = run_episode(make_env(spec.slug), TeacherPolicy(), seed=1)
+        # teachers read the simulator, not the pixels: small frames keep the long mash episodes quick
+        small = {} if spec.is_grid else {"width": 40, "height": 30}
+        episode = run_episode(make_env(spec.slug, **small), TeacherPolicy(), seed=1)
         assert episode.disks_eaten > 0 if spec.scoring == DISKS_EATEN else episode.success, spec.slug
         print(spec.slug, "ok", episode.steps)
 """
@@ -50,6 +54,7 @@ def _fresh_venv(root: Path) -> tuple[Path, Path]:
     return root / "venv", wheel
 
 
+@pytest.mark.long
 def test_the_wheel_runs_every_env_and_teacher_without_torch_and_trains_with_the_extra(tmp_path_factory, tmp_path):
     fresh_venv, wheel = _fresh_venv(tmp_path_factory.mktemp("wheel"))
     python = fresh_venv / "bin" / "python"
