@@ -44,9 +44,9 @@ sysdeps:
 	fi
 
 # Exact versions of the reproducible path (CPU torch, MuJoCo ...) come from constraints.txt.
-# --no-compile: byte-compiling every module of torch and the rest was most of a fresh install's
-# time; Python compiles, once, only the modules that are imported.
-PIP_INSTALL := $(BIN)/pip install -q --no-compile -c constraints.txt
+# Byte-compiled at install (pip's default): with PYTHONDONTWRITEBYTECODE set, as on our CI machines,
+# an install without .pyc files recompiles torch in every process that imports it.
+PIP_INSTALL := $(BIN)/pip install -q -c constraints.txt
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(MAKE) --no-print-directory sysdeps
