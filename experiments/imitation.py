@@ -34,7 +34,7 @@ from navsuite.experiment import (
 from navsuite.learn.imitation import BCConfig, train_bc_on_dataset
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
-from navsuite.results import ResultTable, Row, code_fingerprint, timed
+from navsuite.results import ResultTable, Row, code_fingerprint, read_results, timed
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
 SWEEP = (0.5, 1.0, 1.5, 2.0)
@@ -165,9 +165,9 @@ def main() -> int:
                                                frame_stack=args.frame_stack):
                 continue
             table.upsert(timed(run_row, task, net, args, table))
-            record = table.save()
-            write_markdown(record, out.with_suffix(".md"))
-            plot_sweep(record, out.parent / "imitation_time_limits.png")
+            write_markdown(table.save(), out.with_suffix(".md"))
+    # the figure once, at the end of the run (a plot per row cost seconds each)
+    plot_sweep(read_results(table.path), out.parent / "imitation_time_limits.png")
     print(out.with_suffix(".md").read_text())
     return 0
 

@@ -145,13 +145,18 @@ def main() -> int:
                 continue
             table.upsert({"task": task, "algo": algo, "seed": args.seed, "steps": steps, "episodes": args.episodes,
                           **timed(measure, task, algo, args)})
-            write_markdown(table.save(paper=PAPER), out.with_suffix(".md"))
-    # the figure once, from every stored row (a plot per row cost seconds each); the Markdown
-    # again, so a run with nothing left to do still refreshes both
+            report(table, out, figures=False)
+    report(table, out)  # also when every row was stored: the report then names this command
+    return 0
+
+
+def report(table: ResultTable, out: Path, figures: bool = True) -> None:
+    """Save the rows and rewrite the Markdown; with ``figures``, redraw the PNG too (once, at the
+    end of a run: a plot per row cost seconds each)."""
     record = table.save(paper=PAPER)
     write_markdown(record, out.with_suffix(".md"))
-    plot(record, out.with_suffix(".png"))
-    return 0
+    if figures:
+        plot(record, out.with_suffix(".png"))
 
 
 if __name__ == "__main__":
