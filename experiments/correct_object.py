@@ -16,28 +16,58 @@ from __future__ import annotations
 import argparse
 import time
 from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
-from navsuite.data import collect_demos
+from navsuite.data import collect_demos, load_split
 from navsuite.envs.registration import make_env
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import last_checkpoint
-from navsuite.learn.imitation import BCConfig, train_bc_on_dataset
+from navsuite.learn.active import ActiveConfig, train_active
+from navsuite.learn.imitation import BCConfig, auxiliary_head_from_checkpoint, predict_auxiliary, train_bc_on_dataset
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
 from navsuite.results import ResultTable, Row, read_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 
 TASK = "reach_correct_object"
-VARIANTS: dict[str, dict] = {
-    "avoid": {},
-    "reveal": {"teacher": "reveal"},
-    "mash_camera": {"profile": "mash", "step_length": 0.15, "turn_angle": 10.0},
+
+
+@dataclass(frozen=True)
+class Variant:
+    """What a variant changes: the env options of its demonstrations, student and evaluation, and
+    the weight of the auxiliary loss in training (:attr:`BCConfig.auxiliary_weight`)."""
+
+    env_kwargs: dict = field(default_factory=dict)
+    auxiliary_weight: float = 0.0
+    data: str = ""
+    """Suffix of its demonstrations' directory (``data/reach_correct_object-DATA``; empty: the
+    task's own); variants with the same env options share them."""
+    dagger_rounds: int = 0
+    """DAgger rounds after behavioural cloning (``navsuite.learn.active``, query ``dagger``), each
+    labelling :data:`DAGGER_BUDGET` of the training set on the student's own states."""
+
+
+DAGGER_BUDGET = 0.10
+"""Extra labels per DAgger round, as a fraction of the demonstrations (the issue's ≤ 10 %)."""
+
+
+VARIANTS: dict[str, Variant] = {
+    "avoid": Variant(),
+    "reveal": Variant({"teacher": "reveal"}, data="reveal"),
+    "mash_camera": Variant({"profile": "mash", "step_length": 0.15, "turn_angle": 10.0}, data="mash_camera"),
+    "avoid_aux": Variant(auxiliary_weight=1.0),
+    "reveal_aux": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, data="reveal"),
+    "reveal_dagger": Variant({"teacher": "reveal"}, data="reveal", dagger_rounds=1),
 }
-"""Variant name -> env options of its demonstrations, student and evaluation. ``mash_camera``: MASH's
-camera (1.75 m high, level) on the default profile's motion (0.15 m, 10°), which separates what
-the mash profile's camera and its motion each do for the student."""
+"""``mash_camera``: MASH's camera (1.75 m high, level) on the default profile's motion (0.15 m,
+10°), which separates what the mash profile's camera and its motion each do for the student.
+``*_aux``: the student also predicts where the trophy and where the distractor stand in the frame
+(the task's privileged auxiliary targets, a bearing bin each), so its features must tell them
+apart; the deployed policy is the same network without that head. ``reveal_dagger``: the
+``reveal`` student, then one DAgger round: the revealing teacher labels the states the student
+drives into, where it heads for the distractor, which its demonstrations rarely show."""
 PAPER_SUCCESS = 53.1
 RESULTS = Path(__file__).resolve().parent / "results" / "correct_object.json"
 PROBE = RESULTS.with_name("correct_object_probe.json")
@@ -62,8 +92,49 @@ def levers() -> list[tuple[str, str, dict]]:
                         row["result"]))
     for row in read_results(RESULTS)["rows"]:
         if row["episodes"] == GOAL_ROUNDS:
-            out.append((f"variant {row['variant']}", f"`{row['env_kwargs']}`, {row['net']} net", row["student"]))
+            out.append((f"variant {row['variant']}", f"`{row['env_kwargs']}`, {row['net']} net{_auxiliary(row)}",
+                        row["student"]))
     return out
+
+
+SITUATIONS = {"trophy only": (True, False), "distractor only": (False, True), "both": (True, True),
+              "neither": (False, False)}
+"""Which objects stand in the frame (the auxiliary targets' bins: 0 is out of view)."""
+
+
+def what_the_head_sees(checkpoint: Path, test_split: Path) -> dict[str, dict[str, float]]:
+    """On the held-out demonstration frames, by which objects are really in view: how often the
+    auxiliary head says the trophy is in view, and the distractor. A head that tells them apart
+    says "trophy" on trophy-only frames and "distractor" on distractor-only ones; one that has
+    learnt only "a pedestal" gives both the same answer."""
+    import torch
+
+    torch.set_num_threads(1)
+    net, head = auxiliary_head_from_checkpoint(checkpoint)
+    demos = load_split(test_split)
+    seen = predict_auxiliary(net, head, torch.from_numpy(demos.frames)).numpy() > 0
+    truth = demos.auxiliary > 0
+    out = {}
+    for name, (trophy, distractor) in SITUATIONS.items():
+        frames = (truth[:, 0] == trophy) & (truth[:, 1] == distractor)
+        if frames.any():
+            out[name] = {"frames": int(frames.sum()), "trophy_seen": round(float(seen[frames, 0].mean()), 4),
+                         "distractor_seen": round(float(seen[frames, 1].mean()), 4)}
+    return out
+
+
+def _auxiliary(row: Row) -> str:
+    """What the row's learner adds to behavioural cloning."""
+    weight, dagger = row.get("auxiliary_weight", 0.0), row.get("dagger")
+    return (f", auxiliary loss × {weight:g}" if weight else "") + (
+        f", {dagger['rounds']} DAgger round(s) of {dagger['budget']:.0%} extra labels" if dagger else "")
+
+
+def _additions_cell(row: Row) -> str:
+    weight, dagger = row.get("auxiliary_weight", 0.0), row.get("dagger")
+    cells = ([f"auxiliary loss × {weight:g} (test error {row['test_auxiliary_error']:.1%})"] if weight else []) + (
+        [f"DAgger {dagger['rounds']} × {dagger['budget']:.0%}"] if dagger else [])
+    return ", ".join(cells) or "—"
 
 
 def distractor_kinds(seeds: range, env_kwargs: dict) -> dict[int, str]:
@@ -88,24 +159,34 @@ def by_distractor(traces: list[dict], kinds: dict[int, str]) -> dict[str, dict[s
 
 def run_variant(name: str, args: argparse.Namespace) -> Row:
     start = time.perf_counter()
-    env_kwargs = VARIANTS[name]
-    data = Path(args.data_root) / (TASK if name == "avoid" else f"{TASK}-{name}")
+    variant = VARIANTS[name]
+    env_kwargs = variant.env_kwargs
+    data = Path(args.data_root) / (f"{TASK}-{variant.data}" if variant.data else TASK)
     collect_demos(TASK, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
                   test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers)
     config = BCConfig(task=TASK, net=args.net, epochs=args.epochs, seed=args.seed, threads=args.threads,
-                      run_root=args.runs)
+                      run_root=args.runs, auxiliary_weight=variant.auxiliary_weight)
     run_dir = train_bc_on_dataset(config, data, env_kwargs)
+    if variant.dagger_rounds:
+        dagger = ActiveConfig(task=TASK, init_checkpoint=str(last_checkpoint(run_dir)), data_dir=str(data),
+                              budget=DAGGER_BUDGET, rounds=variant.dagger_rounds, query="dagger", seed=args.seed,
+                              workers=args.workers, threads=args.threads, run_root=args.runs, env_kwargs=env_kwargs)
+        run_dir = train_active(dagger)
     checkpoint = last_checkpoint(run_dir)
+    metrics = load_checkpoint(checkpoint)["metrics"]
     seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + args.episodes)
     kinds = distractor_kinds(seeds, env_kwargs)
     student = evaluate(TASK, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, workers=args.workers)
     teacher = evaluate(TASK, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, env_kwargs=env_kwargs,
                        workers=args.workers)
     return {
-        "variant": name, "env_kwargs": env_kwargs, "net": args.net,
+        "variant": name, "env_kwargs": env_kwargs, "auxiliary_weight": variant.auxiliary_weight, "net": args.net,
+        "dagger": {"rounds": variant.dagger_rounds, "budget": DAGGER_BUDGET} if variant.dagger_rounds else None,
         "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes, "seed": args.seed,
         "demo_seeds": {"train": TRAIN_SEED_BASE, "test": TEST_SEED_BASE}, "eval_seeds": [seeds.start, seeds.stop],
-        "run_dir": str(run_dir), "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
+        "run_dir": str(run_dir), "test_error": metrics["test_error"],
+        "test_auxiliary_error": metrics.get("test_auxiliary_error"),
+        "auxiliary_seen": what_the_head_sees(checkpoint, data / "test") if variant.auxiliary_weight else None,
         "student": student["results"]["1.0"], "teacher": teacher["results"]["1.0"],
         "student_by_distractor": by_distractor(student["traces"], kinds),
         "teacher_by_distractor": by_distractor(teacher["traces"], kinds),
@@ -156,16 +237,25 @@ def write_markdown(record: dict, path: Path) -> None:
             "Behavioural cloning on the variant's teacher demonstrations (train seeds from "
             f"{TRAIN_SEED_BASE}, test from {TEST_SEED_BASE}); evaluation on seeds from {EVAL_SEED_BASE}. "
             f"Paper (direct imitation): {PAPER_SUCCESS} %.", "",
-            "| variant | env options | net | samples | epochs | test error | student success (95 % CI) | student failure (at the distractor) | teacher success | rounds | wall time |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
+            "| variant | env options | net | added to cloning | samples | epochs | test error | student success (95 % CI) | student failure (at the distractor) | teacher success | rounds | wall time |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for row in rows:
             student, teacher = row["student"], row["teacher"]
             lines.append(
-                f"| {row['variant']} | `{row['env_kwargs']}` | {row['net']} | {row['samples']} | {row['epochs']} | "
+                f"| {row['variant']} | `{row['env_kwargs']}` | {row['net']} | {_additions_cell(row)} | {row['samples']} | "
+                f"{row['epochs']} | "
                 f"{row['test_error']:.2%} | {student['success_rate']:.1%} ({student['success_rate_ci95'][0]:.1%}–"
                 f"{student['success_rate_ci95'][1]:.1%}) | {student['failure_rate']:.1%} | "
                 f"{teacher['success_rate']:.1%} | {row['episodes']} | {row['wall_time_s'] / 60:.0f} min |")
+        seeing = [row for row in rows if row.get("auxiliary_seen")]
+        if seeing:
+            lines += ["", "What the auxiliary head says is in view, on the held-out demonstration frames, by what is "
+                      "(share of frames where it says trophy / distractor; frames):", ""]
+            for row in seeing:
+                cells = ", ".join(f"{name}: {seen['trophy_seen']:.0%} / {seen['distractor_seen']:.0%} ({seen['frames']})"
+                                  for name, seen in row["auxiliary_seen"].items())
+                lines.append(f"- {row['variant']} / {row['net']}: {cells}")
         lines += ["", "Student episodes by distractor (success / failure / truncated):", ""]
         for row in rows:
             cells = ", ".join(f"{kind} {ends.get('success', 0)}/{ends.get('failure', 0)}/{ends.get('truncated', 0)}"

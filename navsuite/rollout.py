@@ -170,6 +170,9 @@ class Episode:
     teacher_actions: np.ndarray | None = None
     """With ``record=True`` in a privileged env: ``(steps + 1,)`` the teacher's action for each
     observation (``-1`` where none is optimal, e.g. on the grid's target)."""
+    auxiliary_targets: np.ndarray | None = None
+    """With ``record=True`` in a privileged env of a task that defines them: ``(steps + 1, K)``
+    the task's auxiliary targets for each observation (``info["auxiliary_targets"]``)."""
     extras: dict[str, Any] = field(default_factory=dict)
     """What the policy's ``end_episode`` reported."""
 
@@ -199,17 +202,22 @@ class _Recorder:
         self.observations: list[np.ndarray] = []
         self.actions: list[int] = []
         self.teacher: list[int] = []
+        self.auxiliary: list[tuple[int, ...]] = []
 
     def see(self, observation: np.ndarray, info: dict[str, Any]) -> None:
         self.observations.append(np.array(observation, copy=True))
         if "teacher_action" in info:
             self.teacher.append(int(info["teacher_action"]))
+        if "auxiliary_targets" in info:
+            self.auxiliary.append(tuple(info["auxiliary_targets"]))
 
     def fill(self, episode: Episode) -> None:
         episode.observations = np.stack(self.observations)
         episode.actions = np.asarray(self.actions, dtype=np.int64)
         if len(self.teacher) == len(self.observations):
             episode.teacher_actions = np.asarray(self.teacher, dtype=np.int64)
+        if self.auxiliary and len(self.auxiliary) == len(self.observations):
+            episode.auxiliary_targets = np.asarray(self.auxiliary, dtype=np.int64)
 
 
 # -- how: in this process -----------------------------------------------------------------------

@@ -15,6 +15,7 @@ import torch
 import torch.multiprocessing as mp
 
 from navsuite.data import collect_split, load_split
+from navsuite.learn import a3c
 from navsuite.envs.registration import make_env
 from navsuite.learn.a3c import (
     FIELDS,
@@ -204,6 +205,18 @@ def test_several_workers_per_process_with_episodes_cut_by_the_time_limit(tmp_pat
 
 
 # -- runs -----------------------------------------------------------------------------------------
+
+
+def test_one_process_runs_here_with_the_updates_of_a_spawned_one(tmp_path, monkeypatch):
+    """``processes=1`` trains in this process (no process start); its weights, step and update
+    counts equal those of the same run in one spawned Hogwild process."""
+    config = A3CConfig(**{**TINY, "workers": 1}, steps=200)
+    here = load_checkpoint(train_a3c(replace(config, run_root=str(tmp_path / "here")), progress=False))
+    monkeypatch.setattr(a3c, "InProcess", a3c.Hogwild)
+    spawned = load_checkpoint(train_a3c(replace(config, run_root=str(tmp_path / "spawned")), progress=False))
+    assert here["env_steps"] == spawned["env_steps"] >= 200 and here["updates"] == spawned["updates"] > 0
+    for key, value in here["actor_critic"].items():
+        torch.testing.assert_close(value, spawned["actor_critic"][key], rtol=0, atol=0)
 
 
 @pytest.fixture(scope="module")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import sys
 from collections import Counter
 from collections.abc import Callable
 from functools import cache
@@ -37,6 +38,7 @@ CARD = PolicyCard("grid5", "dqn", "fast", (84, 84, 1), 4)
 def driver(name: str) -> ModuleType:
     spec = importlib.util.spec_from_file_location(f"experiments.{name}", EXPERIMENTS / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 

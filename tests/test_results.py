@@ -115,7 +115,10 @@ def test_a_saved_file_and_its_rows_name_their_command_date_library_versions_and_
     assert stored["command"].startswith("python ") and datetime.fromisoformat(stored["date"]).tzinfo is not None
     assert {"numpy", "gymnasium"} <= set(stored["versions"])
     assert stored["paper"] == "Fig. 10" and stored["code"] == stored["rows"][0]["code"]
-    assert stored["rows"] == [{"task": "grid5", "seed": 0, **{k: stored[k] for k in ("command", "date", "versions", "code")}}]
+    [row] = stored["rows"]
+    # The row is stamped when it is upserted, the file when it is saved: a second may pass between.
+    assert row == {"task": "grid5", "seed": 0, "date": row["date"], **{k: stored[k] for k in ("command", "versions", "code")}}
+    assert datetime.fromisoformat(row["date"]) <= datetime.fromisoformat(stored["date"])
     assert table.header["paper"] == "Fig. 10"
 
 

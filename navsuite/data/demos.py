@@ -47,6 +47,9 @@ EPISODE_KEYS = frozenset({"frames", "actions", "seed"})
 STEP_KEYS = frozenset({"rewards", "terminated", "truncated"})
 """Per-sample outcome of the step taken from each frame, in teacher demonstrations (files written
 before they were stored hold :data:`EPISODE_KEYS` only, and still load)."""
+AUXILIARY_KEY = "auxiliary"
+"""Optional ``(T, K)`` int64: the task's privileged auxiliary targets of each frame, in splits of
+tasks that define them (the manifest's ``auxiliary_classes`` gives each target's class count)."""
 _TEMP_PREFIX = ".tmp-"
 _IDENTITY = ("task", "env_id", "split", "seed_base", "image_shape", "action_names", "env_kwargs")
 """Manifest fields that define what a split contains; a writer reopening a split must agree on all."""
@@ -67,6 +70,8 @@ class Demonstration(NamedTuple):
     """(T,) bool: that step ended the episode (the goal reached, or failed)."""
     truncated: np.ndarray
     """(T,) bool: that step hit the time limit."""
+    auxiliary: np.ndarray | None = None
+    """(T, K) int64: the task's auxiliary targets of each frame, on tasks that define them."""
 
 
 class DatasetError(ValueError):
@@ -103,6 +108,14 @@ class Demos:
     None when some episode file predates per-step outcomes (or holds active-learning samples)."""
     terminated: np.ndarray | None = None
     truncated: np.ndarray | None = None
+    auxiliary: np.ndarray | None = None
+    """(N, K) int64, the task's auxiliary targets of each frame (:data:`AUXILIARY_KEY`); None unless
+    every episode holds them."""
+
+    @property
+    def auxiliary_classes(self) -> tuple[int, ...]:
+        """Class count of each auxiliary target, from the manifest (empty without targets)."""
+        return tuple(self.manifest.get("auxiliary_classes", ())) if self.auxiliary is not None else ()
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -122,7 +135,8 @@ class SplitWriter:
     growth) unless the split already holds more samples than that.
 
     ``extra`` is free-form JSON stored under ``manifest["extra"]`` (e.g. an active-learning
-    round); when given it replaces the stored one.
+    round); when given it replaces the stored one. ``auxiliary_classes`` (the task's
+    :attr:`~navsuite.tasks.base.Task.auxiliary_classes`) lets episodes carry auxiliary targets.
     """
 
     def __init__(
@@ -137,6 +151,7 @@ class SplitWriter:
         image_shape: Sequence[int],
         action_names: Sequence[str],
         extra: dict[str, Any] | None = None,
+        auxiliary_classes: Sequence[int] = (),
     ) -> None:
         _check_count("target_samples", target_samples)
         spec = task_spec(task)
@@ -158,6 +173,8 @@ class SplitWriter:
             self._manifest = _new_manifest(identity, target_samples)
         if extra is not None:
             self._manifest["extra"] = _json_normalised("extra", extra)
+        if auxiliary_classes:
+            self._manifest["auxiliary_classes"] = [int(n) for n in auxiliary_classes]
         self._remove_temp_files()
         self._write_manifest()
 
@@ -186,13 +203,16 @@ class SplitWriter:
 
     # -- changes ----------------------------------------------------------------------------
     def add_episode(self, seed: int, frames: np.ndarray, actions: np.ndarray, *, partial: bool = False,
-                    outcomes: dict[str, np.ndarray] | None = None) -> None:
+                    outcomes: dict[str, np.ndarray] | None = None, auxiliary: np.ndarray | None = None) -> None:
         """Store one episode's samples; ``partial`` marks an episode cut short of its end, which
         a later, larger collection must re-record in full. ``outcomes`` holds the per-sample
-        ``rewards``, ``terminated`` and ``truncated`` (:class:`Demonstration`), when known."""
+        ``rewards``, ``terminated`` and ``truncated`` (:class:`Demonstration`), when known;
+        ``auxiliary`` the auxiliary targets, in a split opened with ``auxiliary_classes``."""
         seed = int(seed)
         self._check_episode(seed, frames, actions)
         steps = _checked_outcomes(outcomes, len(frames)) if outcomes is not None else {}
+        if auxiliary is not None:
+            steps[AUXILIARY_KEY] = self._checked_auxiliary(auxiliary, len(frames))
         path = self.directory / episode_filename(seed)
         buffer = io.BytesIO()
         np.savez_compressed(buffer, frames=frames, actions=np.asarray(actions, np.int64), seed=np.int64(seed), **steps)
@@ -297,6 +317,17 @@ class SplitWriter:
                 f"({self.samples} stored)"
             )
 
+    def _checked_auxiliary(self, auxiliary: np.ndarray, samples: int) -> np.ndarray:
+        classes = self._manifest.get("auxiliary_classes")
+        if not classes:
+            raise ValueError(f"{self.path}: auxiliary targets need a split opened with auxiliary_classes")
+        auxiliary = np.asarray(auxiliary)
+        if (auxiliary.shape != (samples, len(classes)) or not np.issubdtype(auxiliary.dtype, np.integer)
+                or not _auxiliary_in_range(auxiliary, classes)):
+            raise ValueError(f"auxiliary targets must be integers of shape ({samples}, {len(classes)}) below "
+                             f"{classes}, got {auxiliary.dtype}{list(auxiliary.shape)}")
+        return auxiliary.astype(np.int64)
+
     def _write_manifest(self) -> None:
         text = json.dumps(self._manifest, indent=1) + "\n"
         _atomic_write(self.path, lambda file: file.write(text.encode()))
@@ -387,6 +418,10 @@ def _actions_in_range(actions: np.ndarray, manifest: dict[str, Any]) -> bool:
     return bool(len(actions) == 0 or (actions.min() >= 0 and actions.max() < len(manifest["action_names"])))
 
 
+def _auxiliary_in_range(auxiliary: np.ndarray, classes: Sequence[int]) -> bool:
+    return bool(len(auxiliary) == 0 or ((auxiliary >= 0).all() and (auxiliary < np.asarray(classes)).all()))
+
+
 # -- collecting ---------------------------------------------------------------------------------
 
 
@@ -413,8 +448,9 @@ def demonstration(episode: Episode) -> Demonstration:
         ended[episode.steps - 1] = True
     terminated = ended if episode.end != "truncated" else np.zeros_like(ended)
     truncated = ended if episode.end == "truncated" else np.zeros_like(ended)
+    auxiliary = episode.auxiliary_targets[valid] if episode.auxiliary_targets is not None else None
     return Demonstration(episode.seed, episode.observations[valid], labels[valid], rewards[valid], terminated[valid],
-                         truncated[valid])
+                         truncated[valid], auxiliary)
 
 
 def teacher_episodes(factory: EnvFactory, first_seed: int, workers: int) -> Iterator[Demonstration]:
@@ -452,7 +488,7 @@ def collect_split(
     env_kwargs = _json_normalised("env_kwargs", env_kwargs or {})
     spec = task_spec(task)
     factory = EnvFactory(spec.slug, env_kwargs, remote=remote)
-    image_shape, action_names = _env_metadata(factory)
+    image_shape, action_names, auxiliary_classes = _env_metadata(factory)
     writer = SplitWriter(
         directory,
         task=spec.slug,
@@ -462,6 +498,7 @@ def collect_split(
         env_kwargs=env_kwargs,
         image_shape=image_shape,
         action_names=action_names,
+        auxiliary_classes=auxiliary_classes,
     )
     if writer.complete:
         logger.info("%s is complete (%d samples)", writer.path, writer.samples)
@@ -491,8 +528,9 @@ def _fill(writer: SplitWriter, factory: EnvFactory, first_seed: int, workers: in
         for demo in stream:
             keep = min(len(demo.actions), writer.target_samples - writer.samples)
             outcomes = {"rewards": demo.rewards[:keep], "terminated": demo.terminated[:keep], "truncated": demo.truncated[:keep]}
+            auxiliary = demo.auxiliary[:keep] if demo.auxiliary is not None else None
             writer.add_episode(demo.seed, demo.frames[:keep], demo.actions[:keep], partial=keep < len(demo.actions),
-                               outcomes=outcomes)
+                               outcomes=outcomes, auxiliary=auxiliary)
             bar.update(keep)
             if writer.samples == writer.target_samples:
                 break
@@ -500,13 +538,15 @@ def _fill(writer: SplitWriter, factory: EnvFactory, first_seed: int, workers: in
     logger.info("%s: %d samples in %.1f s (%.0f samples/s)", writer.directory, added, elapsed, added / elapsed)
 
 
-def _env_metadata(factory: EnvFactory) -> tuple[tuple[int, ...], list[str]]:
-    """Observation shape and action names of the env; building it here also reports bad
-    ``env_kwargs`` before any worker starts. Nothing is rendered, so no GL context is made."""
+def _env_metadata(factory: EnvFactory) -> tuple[tuple[int, ...], list[str], tuple[int, ...]]:
+    """Observation shape, action names and auxiliary target classes of the env; building it here
+    also reports bad ``env_kwargs`` before any worker starts. Nothing is rendered, so no GL
+    context is made."""
     env = factory.make()
     try:
         names = getattr(env.unwrapped, "action_names", None) or [str(i) for i in range(env.action_space.n)]
-        return tuple(env.observation_space.shape), list(names)
+        task = getattr(env.unwrapped, "task", None)
+        return tuple(env.observation_space.shape), list(names), tuple(getattr(task, "auxiliary_classes", ()))
     finally:
         env.close()
 
@@ -560,6 +600,8 @@ class StoredEpisode(NamedTuple):
     actions: np.ndarray
     outcomes: dict[str, np.ndarray] | None
     """``rewards``, ``terminated``, ``truncated`` per sample; None in files written before them."""
+    auxiliary: np.ndarray | None = None
+    """The auxiliary targets per sample, in splits of tasks that define them."""
 
 
 def split_episodes(directory: str | os.PathLike[str], *,
@@ -580,8 +622,8 @@ def split_episodes(directory: str | os.PathLike[str], *,
 
     def episodes() -> Iterator[StoredEpisode]:
         for entry in manifest["episodes"]:
-            frames, actions, outcomes = _read_episode(directory / entry["file"], entry, manifest)
-            yield StoredEpisode(entry["seed"], entry["partial"], frames, actions, outcomes)
+            frames, actions, outcomes, auxiliary = _read_episode(directory / entry["file"], entry, manifest)
+            yield StoredEpisode(entry["seed"], entry["partial"], frames, actions, outcomes, auxiliary)
 
     return manifest, episodes()
 
@@ -598,16 +640,19 @@ def load_split(directory: str | os.PathLike[str], *, require_complete: bool = Tr
     frames = np.empty((total, *manifest["image_shape"]), dtype=np.uint8)
     actions = np.empty(total, dtype=np.int64)
     seeds = np.empty(total, dtype=np.int64)
-    steps = []
+    steps, auxiliary = [], []
     offset = 0
     for episode in episodes:
         end = offset + len(episode.actions)
         frames[offset:end], actions[offset:end], seeds[offset:end] = episode.frames, episode.actions, episode.seed
         offset = end
         steps.append(episode.outcomes)
-    outcomes = {}
+        auxiliary.append(episode.auxiliary)
+    outcomes: dict[str, Any] = {}
     if steps and all(episode is not None for episode in steps):  # else some file predates them
         outcomes = {key: np.concatenate([episode[key] for episode in steps]) for key in sorted(STEP_KEYS)}
+    if auxiliary and all(targets is not None for targets in auxiliary):
+        outcomes["auxiliary"] = np.concatenate(auxiliary)
     return Demos(frames, actions, seeds, manifest, **outcomes)
 
 
@@ -635,6 +680,10 @@ def load_splits(directories: Sequence[str | os.PathLike[str]], *, require_comple
     }
     outcomes = {key: np.concatenate([getattr(part, key) for part in parts]) for key in sorted(STEP_KEYS)
                 if all(getattr(part, key) is not None for part in parts)}
+    auxiliary_classes = {part.auxiliary_classes for part in parts}
+    if len(auxiliary_classes) == 1 and () not in auxiliary_classes:  # every part has the same targets
+        manifest["auxiliary_classes"] = list(auxiliary_classes.pop())
+        outcomes["auxiliary"] = np.concatenate([part.auxiliary for part in parts])
     return Demos(
         np.concatenate([part.frames for part in parts]),
         np.concatenate([part.actions for part in parts]),
@@ -724,19 +773,20 @@ def _episode_bytes(path: Path, entry: dict[str, Any]) -> bytes:
     return content
 
 
-def _read_episode(path: Path, entry: dict[str, Any],
-                  manifest: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray] | None]:
-    """An episode's frames, actions and per-sample outcomes (None in files written before them),
-    validated against its manifest entry and its checksum."""
+def _read_episode(path: Path, entry: dict[str, Any], manifest: dict[str, Any],
+                  ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray] | None, np.ndarray | None]:
+    """An episode's frames, actions, per-sample outcomes (None in files written before them) and
+    auxiliary targets (None unless stored), validated against its manifest entry and checksum."""
     content = _episode_bytes(path, entry)
     try:
         with np.load(io.BytesIO(content), allow_pickle=False) as archive:
             keys = set(archive.files)
-            if keys not in (EPISODE_KEYS, EPISODE_KEYS | STEP_KEYS):
+            if keys - {AUXILIARY_KEY} not in (EPISODE_KEYS, EPISODE_KEYS | STEP_KEYS):
                 raise DatasetError(f"{path}: keys {sorted(keys)}, expected {sorted(EPISODE_KEYS)} "
-                                   f"(and, since they are stored, {sorted(STEP_KEYS)})")
+                                   f"(and, since they are stored, {sorted(STEP_KEYS)} and {AUXILIARY_KEY!r})")
             frames, actions, seed = archive["frames"], archive["actions"], archive["seed"]
             steps = {key: archive[key] for key in sorted(STEP_KEYS)} if STEP_KEYS <= keys else None
+            auxiliary = archive[AUXILIARY_KEY] if AUXILIARY_KEY in keys else None
     except DatasetError:
         raise
     except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, zlib.error) as error:
@@ -757,6 +807,12 @@ def _read_episode(path: Path, entry: dict[str, Any],
         problems.append(f"seed {seed!r}, the manifest says {entry['seed']}")
     if steps is not None and any(values.shape != (len(frames),) for values in steps.values()):
         problems.append(f"rewards, terminated and truncated must hold one value per frame ({len(frames)})")
+    if auxiliary is not None:
+        classes = manifest.get("auxiliary_classes") or []
+        if (auxiliary.dtype != np.int64 or auxiliary.shape != (len(frames), len(classes))
+                or not _auxiliary_in_range(auxiliary, classes)):
+            problems.append(f"auxiliary targets are {auxiliary.dtype}{list(auxiliary.shape)}, expected int64 "
+                            f"[{len(frames)}, {len(classes)}] below the manifest's auxiliary_classes {classes}")
     if problems:
         raise DatasetError(f"{path}: " + "; ".join(problems))
-    return frames, actions, steps
+    return frames, actions, steps, auxiliary

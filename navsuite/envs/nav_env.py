@@ -58,8 +58,10 @@ class NavEnv(gym.Env):
     ``info["reward_terms"]`` has both terms.
 
     **Info** — ``is_success``, ``reward_terms``, ``frames`` (physics actions this step simulated),
-    ``teacher_action`` (the teacher's action for the returned state; only with ``privileged=True``)
-    and task extras (``disks_eaten``). The privileged state (robot pose and the layout) comes from
+    ``teacher_action`` (the teacher's action for the returned state; only with ``privileged=True``),
+    ``auxiliary_targets`` (the task's privileged training targets, :attr:`Task.auxiliary_classes`;
+    likewise only with ``privileged=True``, and only on tasks that define them) and task extras
+    (``disks_eaten``). The privileged state (robot pose and the layout) comes from
     :meth:`privileged_state`.
 
     **Action repeat** — ``action_repeat=k`` performs the chosen action for ``k`` frames (control
@@ -201,6 +203,8 @@ class NavEnv(gym.Env):
         info = {"is_success": success, "reward_terms": terms, "frames": frames, **self.task.info()}
         if self.privileged:
             info["teacher_action"] = self.teacher_action()
+            if self.task.auxiliary_classes:
+                info["auxiliary_targets"] = self.task.auxiliary_targets(self.data)
         return info
 
 

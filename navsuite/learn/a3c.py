@@ -13,11 +13,13 @@ paper's greedy test episodes (§5.1: epochs of 2500 steps on the grid, then a te
 cumulative number of successful tests), writes metrics and checkpoints, and resumes a run.
 
 On a Ray cluster (``NAVSUITE_RAY``) the same actor-learners run in Ray actors and this process
-applies their gradients (:mod:`navsuite.learn.a3c_ray`); :func:`train_a3c` drives either engine.
+applies their gradients (:mod:`navsuite.learn.a3c_ray`); with ``processes=1`` they run in this
+process between its polls (:class:`InProcess`, the same updates without a process start);
+:func:`train_a3c` drives each engine the same way.
 
 Read top to bottom: config, network, shared optimizer, the training env, the two pure pieces (returns and
 the demonstration weight), one actor-learner and the Hogwild process around it, the main process
-and its two engines.
+and its engines.
 """
 from __future__ import annotations
 
@@ -575,12 +577,14 @@ class Engine(Protocol):
 
 def _engine(config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, demos: tuple | None,
             state: dict[str, Any]) -> Engine:
-    """A Ray engine when ``NAVSUITE_RAY`` names a cluster, the Hogwild processes otherwise."""
+    """A Ray engine when ``NAVSUITE_RAY`` names a cluster, else the Hogwild processes, or with one
+    process this one (:class:`InProcess`)."""
     if cluster.ray_address() is not None:
         from navsuite.learn.a3c_ray import RayEngine
 
         return RayEngine(config, model, optimizer, demos, state)
-    return Hogwild(config, model, optimizer, demos, state)
+    engine = InProcess if config.processes == 1 else Hogwild
+    return engine(config, model, optimizer, demos, state)
 
 
 def next_limit(config: A3CConfig, steps: int) -> int:
@@ -645,3 +649,57 @@ class Hogwild:
             if process.is_alive():
                 process.terminate()
                 process.join()
+
+
+class InProcess:
+    """One process's actor-learners run in this process, between the polls: for a run of
+    ``processes=1``, which parallelises nothing, the updates of one Hogwild process without
+    starting one (a process start costs seconds of imports). Same :class:`ActorLearner`, same
+    seeds, same order of gradient steps, so the same weights."""
+
+    def __init__(self, config: A3CConfig, model: ActorCritic, optimizer: SharedAdam, demos: tuple | None,
+                 state: dict[str, Any]) -> None:
+        self.config, self.model, self.optimizer, self.demos = config, model, optimizer, demos
+        self.start_steps = self.steps = state["env_steps"]
+        self.updates, self.policy_updates = state["updates"], state["policy_updates"]
+        self.limit = next_limit(config, self.steps)
+        self.learner: ActorLearner | None = None
+
+    def start(self) -> None:
+        policy = self.model.policy
+        self.learner = ActorLearner(self.config, 0, policy.obs_shape, policy.n_actions, self.demos, self.start_steps)
+
+    def poll(self, episodes: list, updates: list, timeout: float) -> None:
+        """Updates until the limit, the budget or ``timeout`` s (at least one, when any is due)."""
+        assert self.learner is not None, "start() first"
+        deadline = time.perf_counter() + timeout
+        while self.steps < min(self.limit, self.config.steps):
+            pretraining = pretraining_at(self.config, self.updates, self.steps)
+            try:
+                gradient = self.learner.gradient(self.model.state_dict(), self.steps, pretraining)
+            except Exception as error:  # as a Hogwild worker's error reads
+                raise RuntimeError(f"A3C worker 0 failed:\n{traceback.format_exc()}") from error
+            apply_gradient(self.model, self.optimizer, gradient)
+            self.steps += gradient.frames
+            self.updates += 1
+            self.policy_updates += not pretraining
+            episodes.extend(gradient.episodes)
+            updates.append(gradient.losses)
+            if time.perf_counter() >= deadline:
+                return
+
+    def progress(self) -> tuple[int, bool, int]:
+        return self.steps, True, self.limit
+
+    def counters(self) -> dict[str, int]:
+        return {"updates": self.updates, "policy_updates": self.policy_updates}
+
+    def set_limit(self, limit: int) -> None:
+        self.limit = limit
+
+    def finished(self) -> bool:
+        return self.steps >= self.config.steps
+
+    def close(self) -> None:
+        if self.learner is not None:
+            self.learner.close()

@@ -58,6 +58,10 @@ class BCConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Env options the data was collected with, stored so evaluation rebuilds the same env."""
     action_names: tuple[str, ...] = ()
+    auxiliary_weight: float = 0.0
+    """Weight of the auxiliary loss: cross-entropy of the task's privileged auxiliary targets
+    (``Task.auxiliary_classes``, stored with the demonstrations), predicted from the hidden layer
+    by a head used only in training. 0 (default) trains on the teacher's actions alone."""
 
     def __post_init__(self) -> None:
         if self.net not in NETS:
@@ -67,6 +71,8 @@ class BCConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not self.auxiliary_weight >= 0:
+            raise ValueError(f"auxiliary_weight must be >= 0, got {self.auxiliary_weight}")
 
 
 @dataclass(frozen=True)

@@ -21,27 +21,39 @@ from tqdm import tqdm
 
 from navsuite.data import load_dataset
 from navsuite.learn.configs import BCConfig
-from navsuite.learn.nets import PolicyNet
+from navsuite.learn.nets import AuxiliaryHead, PolicyNet
 from navsuite.learn.runs import (MetricsLog, PolicyCard, checkpoint_to_resume, load_checkpoint, new_run_dir,
-                                 read_config, save_checkpoint, write_config)
+                                 policy_from_checkpoint, read_config, save_checkpoint, write_config)
 
 log = logging.getLogger(__name__)
 
 
-
-
 @dataclass(frozen=True)
 class Split:
-    """Frames (N, H, W, C) uint8 and teacher actions (N,) as torch tensors."""
+    """Frames (N, H, W, C) uint8 and teacher actions (N,) as torch tensors, and the task's
+    auxiliary targets (N, K) with each target's class count when the demonstrations hold them."""
 
     frames: torch.Tensor
     actions: torch.Tensor
+    auxiliary: torch.Tensor | None = None
+    auxiliary_classes: tuple[int, ...] = ()
 
     @classmethod
-    def from_arrays(cls, frames: np.ndarray, actions: np.ndarray) -> "Split":
+    def from_arrays(cls, frames: np.ndarray, actions: np.ndarray, auxiliary: np.ndarray | None = None,
+                    auxiliary_classes: tuple[int, ...] = ()) -> "Split":
         if len(frames) != len(actions) or len(frames) == 0:
             raise ValueError(f"need as many frames as actions (and at least one): {len(frames)} vs {len(actions)}")
-        return cls(torch.from_numpy(np.ascontiguousarray(frames)), torch.from_numpy(np.asarray(actions, np.int64)))
+        if auxiliary is not None and (auxiliary.shape != (len(frames), len(auxiliary_classes)) or not auxiliary_classes):
+            raise ValueError(f"auxiliary targets of shape {auxiliary.shape} for {len(frames)} frames and classes "
+                             f"{auxiliary_classes}")
+        return cls(torch.from_numpy(np.ascontiguousarray(frames)), torch.from_numpy(np.asarray(actions, np.int64)),
+                   None if auxiliary is None else torch.from_numpy(np.asarray(auxiliary, np.int64)),
+                   tuple(auxiliary_classes) if auxiliary is not None else ())
+
+    @classmethod
+    def from_demos(cls, demos: Any) -> "Split":
+        """A :class:`navsuite.data.Demos`' frames, actions and auxiliary targets."""
+        return cls.from_arrays(demos.frames, demos.actions, demos.auxiliary, demos.auxiliary_classes)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -64,19 +76,55 @@ def class_weights(actions: torch.Tensor, n_actions: int) -> torch.Tensor:
     return torch.where(counts > 0, len(actions) / (n_actions * counts.clamp_min(1)), torch.ones_like(counts))
 
 
+@torch.no_grad()
+def predict_auxiliary(net: PolicyNet, head: AuxiliaryHead, frames: torch.Tensor, batch_size: int = 512) -> torch.Tensor:
+    """(N, K) the head's most probable class of each auxiliary target for each frame."""
+    net.eval()
+    return torch.cat([torch.stack([logits.argmax(dim=1) for logits in head(net.hidden(frames[start : start + batch_size]))],
+                                  dim=1) for start in range(0, len(frames), batch_size)])
+
+
+def auxiliary_error(net: PolicyNet, head: AuxiliaryHead, split: Split) -> float:
+    """Fraction of auxiliary targets (all of them, over all frames) the head gets wrong."""
+    assert split.auxiliary is not None
+    return float((predict_auxiliary(net, head, split.frames) != split.auxiliary).float().mean())
+
+
+def auxiliary_head_from_checkpoint(checkpoint: str | Path) -> tuple[PolicyNet, AuxiliaryHead]:
+    """The network and the auxiliary head of a checkpoint trained with ``auxiliary_weight > 0``."""
+    state = load_checkpoint(checkpoint)
+    if "auxiliary_head" not in state:
+        raise ValueError(f"{checkpoint} was trained without auxiliary targets")
+    net, _ = policy_from_checkpoint(checkpoint)
+    head = AuxiliaryHead(net.hidden_size, tuple(state["auxiliary_classes"]))
+    head.load_state_dict(state["auxiliary_head"])
+    return net, head
+
+
+def _auxiliary_loss(head: AuxiliaryHead, hidden: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Sum over the targets of each one's cross-entropy."""
+    return sum((F.cross_entropy(logits, targets[:, i]) for i, logits in enumerate(head(hidden))),
+               start=torch.zeros(()))
+
+
 def train_epoch(
     net: PolicyNet, optimizer: torch.optim.Optimizer, split: Split, batch_size: int, generator: torch.Generator,
-    weights: torch.Tensor | None = None,
+    weights: torch.Tensor | None = None, auxiliary: AuxiliaryHead | None = None, auxiliary_weight: float = 0.0,
 ) -> tuple[float, float, float]:
-    """One pass in a random order; returns (mean loss, training error, samples/s)."""
+    """One pass in a random order; returns (mean loss, training error, samples/s). With an
+    ``auxiliary`` head, the loss adds ``auxiliary_weight`` times its targets' cross-entropy."""
     net.train()
     order = torch.randperm(len(split), generator=generator)
     total_loss, wrong, start_time = 0.0, 0, time.perf_counter()
     for start in range(0, len(split), batch_size):
         index = order[start : start + batch_size]
-        logits = net(split.frames[index])
+        hidden = net.hidden(split.frames[index])
+        logits = net.head[2](hidden)
         targets = split.actions[index]
         loss = F.cross_entropy(logits, targets, weight=weights)
+        if auxiliary is not None:
+            assert split.auxiliary is not None
+            loss = loss + auxiliary_weight * _auxiliary_loss(auxiliary, hidden, split.auxiliary[index])
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -85,11 +133,15 @@ def train_epoch(
     return total_loss / len(split), wrong / len(split), len(split) / (time.perf_counter() - start_time)
 
 
-def _checkpoint_state(config: BCConfig, net: PolicyNet, optimizer, epoch: int, metrics: dict) -> dict[str, Any]:
+def _checkpoint_state(config: BCConfig, net: PolicyNet, optimizer, epoch: int, metrics: dict,
+                      auxiliary: AuxiliaryHead | None) -> dict[str, Any]:
     card = PolicyCard(task=config.task, algo=config.algo, net=net.name, obs_shape=net.obs_shape, n_actions=net.n_actions,
                       action_names=config.action_names, env_kwargs=config.env_kwargs)
-    return {"card": card, "config": asdict(config), "epoch": epoch, "model": net.state_dict(),
-            "optimizer": optimizer.state_dict(), "metrics": metrics}
+    state = {"card": card, "config": asdict(config), "epoch": epoch, "model": net.state_dict(),
+             "optimizer": optimizer.state_dict(), "metrics": metrics}
+    if auxiliary is not None:  # for resuming; the policy is "model" alone
+        state["auxiliary_head"], state["auxiliary_classes"] = auxiliary.state_dict(), list(auxiliary.classes)
+    return state
 
 
 def train_bc_on_dataset(config: BCConfig, data: str | Path, env_kwargs: dict[str, Any] | None = None, *,
@@ -100,8 +152,21 @@ def train_bc_on_dataset(config: BCConfig, data: str | Path, env_kwargs: dict[str
     env the data came from."""
     train, test = load_dataset(data, config.task, env_kwargs)
     config = replace(config, env_kwargs=train.manifest["env_kwargs"], action_names=tuple(train.manifest["action_names"]))
-    return train_bc(config, Split.from_arrays(train.frames, train.actions), Split.from_arrays(test.frames, test.actions),
-                    resume=resume)
+    return train_bc(config, Split.from_demos(train), Split.from_demos(test), resume=resume)
+
+
+def _auxiliary_head(config: BCConfig, net: PolicyNet, train: Split, test: Split) -> AuxiliaryHead | None:
+    """The head of the auxiliary targets when ``config`` weighs them, checked to be in the data."""
+    if config.auxiliary_weight == 0:
+        return None
+    for name, split in (("training", train), ("test", test)):
+        if split.auxiliary is None:
+            raise ValueError(f"auxiliary_weight={config.auxiliary_weight} needs auxiliary targets, and the {name} "
+                             f"demonstrations of {config.task} hold none: the task defines none, or the data was "
+                             "recorded before they were stored (record it again)")
+    if train.auxiliary_classes != test.auxiliary_classes:
+        raise ValueError(f"auxiliary classes differ: {train.auxiliary_classes} (training), {test.auxiliary_classes} (test)")
+    return AuxiliaryHead(net.hidden_size, train.auxiliary_classes)
 
 
 def train_bc(
@@ -126,8 +191,10 @@ def train_bc(
     weights = class_weights(train.actions, n_actions) if config.balance_classes else None
     torch.manual_seed(config.seed)
     net = PolicyNet(config.net, obs_shape, n_actions)
+    auxiliary = _auxiliary_head(config, net, train, test)
+    parameters = [*net.parameters(), *(auxiliary.parameters() if auxiliary is not None else ())]
     # fused: one kernel for all parameters instead of a Python loop over tensors (as DQN's)
-    optimizer = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True)
+    optimizer = torch.optim.Adam(parameters, lr=config.lr, weight_decay=config.weight_decay, fused=True)
     first_epoch, state = 1, None
     if resume is not None:
         run_dir = Path(resume)
@@ -140,6 +207,8 @@ def train_bc(
         state = checkpoint_to_resume(run_dir)
     if state is not None:
         net.load_state_dict(state["model"])
+        if auxiliary is not None:
+            auxiliary.load_state_dict(state["auxiliary_head"])
         optimizer.load_state_dict(state["optimizer"])
         first_epoch = state["epoch"] + 1
         log.info("resuming %s at epoch %d", run_dir, first_epoch)
@@ -154,7 +223,8 @@ def train_bc(
         write_config(run_dir, config)
     metrics_log = MetricsLog(
         run_dir,
-        ["epoch", "step", "train_loss", "train_error", "test_error", "samples_per_s"],
+        ["epoch", "step", "train_loss", "train_error", "test_error", *(["test_auxiliary_error"] if auxiliary else []),
+         "samples_per_s"],
         tags={"train_loss": "losses/cross_entropy", "samples_per_s": "charts/SPS"},
         keep_through=None if resume is None else (first_epoch - 1) * len(train),
     )
@@ -162,11 +232,15 @@ def train_bc(
     bar = tqdm(epochs, desc=f"{config.algo} {config.task} ({config.net})", unit="epoch", disable=not progress)
     for epoch in bar:
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
-        loss, train_error, speed = train_epoch(net, optimizer, train, config.batch_size, generator, weights)
+        loss, train_error, speed = train_epoch(net, optimizer, train, config.batch_size, generator, weights,
+                                               auxiliary, config.auxiliary_weight)
         test_error = classification_error(net, test)
         metrics = {"train_loss": loss, "train_error": train_error, "test_error": test_error, "samples_per_s": speed}
+        if auxiliary is not None:
+            metrics["test_auxiliary_error"] = auxiliary_error(net, auxiliary, test)
         metrics_log.log(epoch * len(train), epoch=epoch, **metrics)
-        save_checkpoint(run_dir / "checkpoints" / "last.pt", **_checkpoint_state(config, net, optimizer, epoch, metrics))
+        save_checkpoint(run_dir / "checkpoints" / "last.pt",
+                        **_checkpoint_state(config, net, optimizer, epoch, metrics, auxiliary))
         bar.set_postfix(loss=f"{loss:.3f}", test_error=f"{test_error:.2%}", sps=f"{speed:.0f}")
     metrics_log.close()
     return run_dir

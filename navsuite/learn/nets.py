@@ -103,13 +103,35 @@ class PolicyNet(nn.Module):
         self.features = _FEATURES[name](channels)
         with torch.no_grad():
             flat = self.features(torch.zeros(1, channels, height, width)).shape[1]
-        hidden = _HIDDEN[name]
+        hidden = self.hidden_size = _HIDDEN[name]
         self.head = nn.Sequential(nn.Linear(flat, hidden), nn.ReLU(), nn.Linear(hidden, n_actions))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         """(N, H, W, C) uint8 -> (N, n_actions) logits (or Q-values)."""
+        return self.head[2](self.hidden(observations))
+
+    def hidden(self, observations: torch.Tensor) -> torch.Tensor:
+        """(N, H, W, C) uint8 -> (N, hidden) activations of the fully connected layer: what the
+        action outputs read, and what an :class:`AuxiliaryHead` reads during training."""
         x = observations.permute(0, 3, 1, 2).float().div_(255.0)
-        return self.head(self.features(x))
+        return self.head[1](self.head[0](self.features(x)))
+
+
+class AuxiliaryHead(nn.Module):
+    """Logits of a task's privileged auxiliary targets (one categorical per target) from a
+    :class:`PolicyNet`'s hidden layer. A training device only: the policy's checkpoint holds the
+    ``PolicyNet`` alone, so the deployed student never sees the privileged state."""
+
+    def __init__(self, hidden: int, classes: tuple[int, ...]) -> None:
+        super().__init__()
+        if not classes or min(classes) < 2:
+            raise ValueError(f"auxiliary targets need at least two classes each, got {classes}")
+        self.classes = tuple(int(n) for n in classes)
+        self.linear = nn.Linear(hidden, sum(self.classes))
+
+    def forward(self, hidden: torch.Tensor) -> list[torch.Tensor]:
+        """One (N, classes[i]) logit tensor per target."""
+        return list(self.linear(hidden).split(self.classes, dim=1))
 
 
 def entropy_bits(probabilities: torch.Tensor) -> torch.Tensor:

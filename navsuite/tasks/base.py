@@ -145,3 +145,12 @@ class Task(abc.ABC):
     def info(self) -> dict[str, Any]:
         """Task-specific entries for the step ``info`` dict."""
         return {}
+
+    auxiliary_classes: ClassVar[tuple[int, ...]] = ()
+    """Class counts of the task's privileged auxiliary targets, one per target (none by default).
+    A learner may predict them from the frame during training, so that its features learn what the
+    frame shows of the privileged state (on reach the correct object: where each object stands)."""
+
+    def auxiliary_targets(self, data: mujoco.MjData) -> tuple[int, ...]:
+        """The auxiliary targets of the current state, target ``i`` in ``[0, auxiliary_classes[i])``."""
+        return ()

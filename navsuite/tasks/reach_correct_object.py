@@ -49,6 +49,9 @@ CIRCLE_RADIUS = 1.2
 REVEAL_DISTANCE = 2.5
 """Within this distance of a pedestal's axis the ``reveal`` teacher treats its object as recognised."""
 TEACHERS = ("avoid", "mash", "reveal")
+BEARING_BINS = 5
+"""Auxiliary targets: each object's bearing in one of this many equal slices of the horizontal
+field of view, or 0 when it is outside it."""
 
 
 class ReachCorrectObjectTask(Task):
@@ -143,6 +146,21 @@ class ReachCorrectObjectTask(Task):
         # Tangent angle off the line to the distractor; inside the circle, head outward along it.
         offset = math.asin(min(1.0, CIRCLE_RADIUS / gap)) + max(0.0, CIRCLE_RADIUS - gap) / CIRCLE_RADIUS
         return wrap_angle(bearing(pose, self.distractor) + side * offset)
+
+    auxiliary_classes = (BEARING_BINS + 1, BEARING_BINS + 1)
+
+    def auxiliary_targets(self, data: mujoco.MjData) -> tuple[int, ...]:
+        """Where the trophy and where the distractor stand in the frame (:data:`BEARING_BINS`).
+        Both pedestals look alike; only a net that tells the objects on top apart can predict
+        which is which, so these targets train exactly the recognition the student lacks (#20)."""
+        pose = self.robot.pose(data)
+        return tuple(self._bearing_bin(bearing(pose, xy)) for xy in (self.trophy, self.distractor))
+
+    def _bearing_bin(self, angle: float) -> int:
+        half = self.view.half_fov
+        if abs(angle) >= half:
+            return 0
+        return 1 + min(BEARING_BINS - 1, int((angle + half) / (2 * half) * BEARING_BINS))
 
     def layout(self) -> dict[str, Any]:
         return {

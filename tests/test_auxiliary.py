@@ -1,0 +1,126 @@
+"""Privileged auxiliary targets (issue #20): the task says where each object stands in the frame,
+demonstrations store it beside the teacher's action, and behavioural cloning can learn it through
+a training-only head while the checkpoint stays a plain policy."""
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from navsuite.data import DatasetError, SplitWriter, collect_demos, load_dataset, load_split, load_splits
+from navsuite.learn.imitation import (BCConfig, Split, auxiliary_head_from_checkpoint, predict_auxiliary, train_bc,
+                                     train_bc_on_dataset)
+from navsuite.learn.nets import AuxiliaryHead, PolicyNet
+from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
+from navsuite.seeds import EVAL_SEED_BASE
+from navsuite.tasks.reach_correct_object import BEARING_BINS
+from tests.conftest import SMALL, small_env
+
+TASK = "reach_correct_object"
+
+
+def test_bearing_bins_follow_each_object_across_the_field_of_view():
+    """Facing an object puts it in the middle bin, the view's left edge in the last, its right
+    edge in the first, and behind the robot in 0 (out of view); the distractor's bin is its own."""
+    env = small_env(TASK)
+    env.reset(seed=EVAL_SEED_BASE)
+    task, data = env.unwrapped.task, env.unwrapped.data
+    x, y, _ = task.robot.pose(data)
+    half = task.view.half_fov
+    to_trophy = math.atan2(task.trophy[1] - y, task.trophy[0] - x)
+    for offset, expected in ((0.0, 1 + BEARING_BINS // 2), (0.95 * half, 1), (-0.95 * half, BEARING_BINS),
+                             (math.pi, 0)):
+        task.robot.set_pose(data, x, y, to_trophy + offset)  # the trophy at -offset from the heading
+        mujoco.mj_forward(env.unwrapped.model, data)
+        assert task.auxiliary_targets(data)[0] == expected, offset
+    info = env.step(1)[-1]
+    assert len(info["auxiliary_targets"]) == 2 and all(0 <= t <= BEARING_BINS for t in info["auxiliary_targets"])
+
+
+def test_only_privileged_envs_of_tasks_with_targets_report_them():
+    assert "auxiliary_targets" not in small_env(TASK, privileged=False).reset(seed=EVAL_SEED_BASE)[1]
+    assert "auxiliary_targets" not in small_env("reach_flag").reset(seed=EVAL_SEED_BASE)[1]
+
+
+def test_demonstrations_store_the_targets_and_refuse_bad_ones(tmp_path):
+    collect_demos(TASK, tmp_path / "data", samples=120, test_samples=40, env_kwargs=SMALL, workers=1, progress=False)
+    train, test = load_dataset(tmp_path / "data", TASK)
+    assert train.auxiliary.shape == (120, 2) and train.auxiliary_classes == (BEARING_BINS + 1,) * 2
+    assert test.auxiliary.shape == (40, 2)
+    assert (train.auxiliary[:, 0] > 0).any(), "the trophy is in view somewhere along a teacher episode"
+    both = load_splits([tmp_path / "data" / "train", tmp_path / "data" / "test"])
+    assert both.auxiliary.shape == (160, 2) and both.auxiliary_classes == train.auxiliary_classes
+
+    plain = collect_demos("reach_flag", tmp_path / "flag", samples=30, test_samples=10, env_kwargs=SMALL, workers=1,
+                          progress=False)
+    assert "auxiliary_classes" not in plain["train"] and load_split(tmp_path / "flag" / "train").auxiliary is None
+
+    writer = SplitWriter(tmp_path / "bad", task=TASK, split="train", seed_base=0, target_samples=4, env_kwargs={},
+                         image_shape=(30, 40, 1), action_names=("a", "b", "c"), auxiliary_classes=(6, 6))
+    frames, actions = np.zeros((2, 30, 40, 1), np.uint8), np.zeros(2, np.int64)
+    with pytest.raises(ValueError, match="auxiliary targets must be"):
+        writer.add_episode(0, frames, actions, auxiliary=np.array([[0, 6], [0, 0]]))
+    writer.add_episode(0, frames, actions, auxiliary=np.array([[0, 5], [1, 0]]))
+    entry = writer.episodes[0]
+    np.savez_compressed(tmp_path / "bad" / entry["file"], frames=frames, actions=actions, seed=np.int64(0),
+                        auxiliary=np.zeros((2, 3), np.int64))
+    manifest = (tmp_path / "bad" / "manifest.json")
+    manifest.write_text(manifest.read_text().replace(f'"sha256": "{entry["sha256"]}"', '"sha256": null'))
+    with pytest.raises(DatasetError, match="auxiliary targets are int64"):
+        load_split(tmp_path / "bad", require_complete=False)
+
+
+def _located_split(n: int, seed: int) -> Split:
+    """Frames with a bright square in one of three columns: the action says nothing of it, the
+    one auxiliary target says which column."""
+    rng = np.random.default_rng(seed)
+    where = rng.integers(3, size=n)
+    frames = rng.integers(0, 40, size=(n, 30, 40, 1), dtype=np.uint8)
+    for i, column in enumerate(where):
+        frames[i, 10:20, 3 + 13 * column : 11 + 13 * column] = 250
+    return Split.from_arrays(frames, rng.integers(3, size=n), where[:, None], (3,))
+
+
+def test_the_auxiliary_head_learns_its_target_and_stays_out_of_the_policy(tmp_path):
+    train, test = _located_split(600, 0), _located_split(200, 1)
+    config = BCConfig(task=TASK, net="fast", epochs=3, lr=1e-3, threads=1, run_root=str(tmp_path / "a"),
+                      auxiliary_weight=1.0)
+    run = train_bc(config, train, test, progress=False)
+    state = load_checkpoint(run)
+    assert state["metrics"]["test_auxiliary_error"] < 0.1, "the head finds the square (chance: 67 % wrong)"
+    net, _ = policy_from_checkpoint(run)  # a plain PolicyNet: the head is not part of the policy
+    assert not any(key.startswith("auxiliary") for key in state["model"])
+    assert isinstance(net, PolicyNet) and net(test.frames[:4]).shape == (4, 3)
+    net, head = auxiliary_head_from_checkpoint(run)
+    assert float((predict_auxiliary(net, head, test.frames) == test.auxiliary).float().mean()) > 0.9
+
+    # Resuming restores the head as well: two epochs, then a third, equal three at once.
+    short = BCConfig(**{**config.__dict__, "epochs": 2, "run_root": str(tmp_path / "b")})
+    resumed = train_bc(config, train, test, resume=train_bc(short, train, test, progress=False), progress=False)
+    for key, value in load_checkpoint(resumed)["auxiliary_head"].items():
+        torch.testing.assert_close(value, state["auxiliary_head"][key])
+
+
+def test_an_auxiliary_weight_needs_targets_in_the_data(tmp_path):
+    plain = Split.from_arrays(np.zeros((8, 30, 40, 1), np.uint8), np.zeros(8, np.int64))
+    config = BCConfig(task="reach_flag", net="fast", epochs=1, threads=1, run_root=str(tmp_path), auxiliary_weight=0.5)
+    with pytest.raises(ValueError, match="needs auxiliary targets"):
+        train_bc(config, plain, plain, progress=False)
+    with pytest.raises(ValueError, match="auxiliary_weight must be >= 0"):
+        BCConfig(task="reach_flag", auxiliary_weight=-1.0)
+    with pytest.raises(ValueError, match="at least two classes"):
+        AuxiliaryHead(16, (1,))
+    without = train_bc(BCConfig(task="reach_flag", net="fast", epochs=1, threads=1, run_root=str(tmp_path)), plain, plain,
+                       progress=False)
+    with pytest.raises(ValueError, match="trained without auxiliary targets"):
+        auxiliary_head_from_checkpoint(without)
+
+
+def test_training_on_recorded_targets_end_to_end(tmp_path):
+    collect_demos(TASK, tmp_path / "data", samples=150, test_samples=50, env_kwargs=SMALL, workers=1, progress=False)
+    config = BCConfig(task=TASK, net="fast", epochs=1, threads=1, run_root=str(tmp_path / "runs"), auxiliary_weight=1.0)
+    run = train_bc_on_dataset(config, tmp_path / "data")
+    assert 0.0 <= load_checkpoint(run)["metrics"]["test_auxiliary_error"] <= 1.0
