@@ -27,9 +27,10 @@ from navsuite.experiment import last_checkpoint
 from navsuite.learn.active import ActiveConfig, train_active
 from navsuite.learn.imitation import BCConfig, auxiliary_head_from_checkpoint, predict_auxiliary, train_bc_on_dataset
 from navsuite.learn.nets import NETS
-from navsuite.learn.runs import load_checkpoint
+from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
 from navsuite.results import ResultTable, Row, read_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
+from navsuite.sim.robot import Action
 
 TASK = "reach_correct_object"
 
@@ -41,6 +42,8 @@ class Variant:
 
     env_kwargs: dict = field(default_factory=dict)
     auxiliary_weight: float = 0.0
+    auxiliary_targets: tuple[int, ...] = ()
+    """Which of the task's auxiliary targets (:data:`AUXILIARY_TARGETS`) it learns; empty: all."""
     data: str = ""
     """Suffix of its demonstrations' directory (``data/reach_correct_object-DATA``; empty: the
     task's own); variants with the same env options share them."""
@@ -49,6 +52,11 @@ class Variant:
     labelling :data:`DAGGER_BUDGET` of the training set on the student's own states."""
 
 
+AUXILIARY_TARGETS = ("trophy's bearing", "distractor's bearing", "which is within 2.5 m")
+"""The task's auxiliary targets, in order (``ReachCorrectObjectTask.auxiliary_targets``)."""
+BEARINGS = (0, 1)
+"""The two bearing targets: all there were before the third was added, so rows without
+``auxiliary_targets`` learnt these."""
 DAGGER_BUDGET = 0.10
 """Extra labels per DAgger round, as a fraction of the demonstrations (the issue's ≤ 10 %)."""
 
@@ -57,15 +65,17 @@ VARIANTS: dict[str, Variant] = {
     "avoid": Variant(),
     "reveal": Variant({"teacher": "reveal"}, data="reveal"),
     "mash_camera": Variant({"profile": "mash", "step_length": 0.15, "turn_angle": 10.0}, data="mash_camera"),
-    "avoid_aux": Variant(auxiliary_weight=1.0),
-    "reveal_aux": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, data="reveal"),
+    "avoid_aux": Variant(auxiliary_weight=1.0, auxiliary_targets=BEARINGS),
+    "reveal_aux": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, auxiliary_targets=BEARINGS, data="reveal"),
+    "reveal_aux_close": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, data="reveal"),
     "reveal_dagger": Variant({"teacher": "reveal"}, data="reveal", dagger_rounds=1),
 }
 """``mash_camera``: MASH's camera (1.75 m high, level) on the default profile's motion (0.15 m,
 10°), which separates what the mash profile's camera and its motion each do for the student.
 ``*_aux``: the student also predicts where the trophy and where the distractor stand in the frame
-(the task's privileged auxiliary targets, a bearing bin each), so its features must tell them
-apart; the deployed policy is the same network without that head. ``reveal_dagger``: the
+(two of the task's privileged auxiliary targets), so its features must tell them apart; the
+deployed policy is the same network without that head. ``reveal_aux_close``: and which of them is
+in view within 2.5 m, where the revealing teacher decides. ``reveal_dagger``: the
 ``reveal`` student, then one DAgger round: the revealing teacher labels the states the student
 drives into, where it heads for the distractor, which its demonstrations rarely show."""
 PAPER_SUCCESS = 53.1
@@ -102,18 +112,20 @@ SITUATIONS = {"trophy only": (True, False), "distractor only": (False, True), "b
 """Which objects stand in the frame (the auxiliary targets' bins: 0 is out of view)."""
 
 
-def what_the_head_sees(checkpoint: Path, test_split: Path) -> dict[str, dict[str, float]]:
+def what_the_head_sees(checkpoint: Path, test_split: Path, targets: tuple[int, ...]) -> dict[str, dict[str, float]]:
     """On the held-out demonstration frames, by which objects are really in view: how often the
     auxiliary head says the trophy is in view, and the distractor. A head that tells them apart
     says "trophy" on trophy-only frames and "distractor" on distractor-only ones; one that has
-    learnt only "a pedestal" gives both the same answer."""
+    learnt only "a pedestal" gives both the same answer. ``targets``: those the head learnt, in
+    its order; both bearings must be among them."""
     import torch
 
     torch.set_num_threads(1)
     net, head = auxiliary_head_from_checkpoint(checkpoint)
     demos = load_split(test_split)
-    seen = predict_auxiliary(net, head, torch.from_numpy(demos.frames)).numpy() > 0
-    truth = demos.auxiliary > 0
+    predicted = predict_auxiliary(net, head, torch.from_numpy(demos.frames)).numpy()
+    seen = predicted[:, [targets.index(i) for i in BEARINGS]] > 0
+    truth = demos.auxiliary[:, list(BEARINGS)] > 0
     out = {}
     for name, (trophy, distractor) in SITUATIONS.items():
         frames = (truth[:, 0] == trophy) & (truth[:, 1] == distractor)
@@ -123,16 +135,49 @@ def what_the_head_sees(checkpoint: Path, test_split: Path) -> dict[str, dict[str
     return out
 
 
+CLOSE = {"trophy": 1, "distractor": 2}
+"""The third auxiliary target: which object is in view within ``REVEAL_DISTANCE`` (0: neither)."""
+
+
+def what_the_student_does(checkpoint: Path, test_split: Path) -> dict[str, dict[str, float]]:
+    """On the held-out demonstration frames where the trophy, or the distractor, is in view
+    within ``REVEAL_DISTANCE`` (where the ``reveal`` teacher recognises it): how often the
+    student's greedy action is the teacher's, and how often each of them drives forward. Near the
+    distractor the teacher turns away; a student that cannot tell it from the trophy drives on."""
+    import torch
+
+    torch.set_num_threads(1)
+    net, _ = policy_from_checkpoint(checkpoint)
+    demos = load_split(test_split)
+    with torch.no_grad():
+        chosen = torch.cat([net(torch.from_numpy(demos.frames[start : start + 512])).argmax(dim=1)
+                            for start in range(0, len(demos), 512)]).numpy()
+    out = {}
+    for name, code in CLOSE.items():
+        frames = demos.auxiliary[:, 2] == code
+        if frames.any():
+            out[name] = {"frames": int(frames.sum()),
+                         "agreement": round(float((chosen[frames] == demos.actions[frames]).mean()), 4),
+                         "teacher_forward": round(float((demos.actions[frames] == Action.GO_FORWARD).mean()), 4),
+                         "student_forward": round(float((chosen[frames] == Action.GO_FORWARD).mean()), 4)}
+    return out
+
+
 def _auxiliary(row: Row) -> str:
     """What the row's learner adds to behavioural cloning."""
     weight, dagger = row.get("auxiliary_weight", 0.0), row.get("dagger")
-    return (f", auxiliary loss × {weight:g}" if weight else "") + (
+    return (f", auxiliary loss × {weight:g} ({_targets(row)})" if weight else "") + (
         f", {dagger['rounds']} DAgger round(s) of {dagger['budget']:.0%} extra labels" if dagger else "")
+
+
+def _targets(row: Row) -> str:
+    return ", ".join(AUXILIARY_TARGETS[i] for i in row.get("auxiliary_targets", BEARINGS))
 
 
 def _additions_cell(row: Row) -> str:
     weight, dagger = row.get("auxiliary_weight", 0.0), row.get("dagger")
-    cells = ([f"auxiliary loss × {weight:g} (test error {row['test_auxiliary_error']:.1%})"] if weight else []) + (
+    cells = ([f"auxiliary loss × {weight:g}: {_targets(row)} (test error {row['test_auxiliary_error']:.1%})"]
+             if weight else []) + (
         [f"DAgger {dagger['rounds']} × {dagger['budget']:.0%}"] if dagger else [])
     return ", ".join(cells) or "—"
 
@@ -165,7 +210,8 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
     collect_demos(TASK, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
                   test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers)
     config = BCConfig(task=TASK, net=args.net, epochs=args.epochs, seed=args.seed, threads=args.threads,
-                      run_root=args.runs, auxiliary_weight=variant.auxiliary_weight)
+                      run_root=args.runs, auxiliary_weight=variant.auxiliary_weight,
+                      auxiliary_targets=variant.auxiliary_targets)
     run_dir = train_bc_on_dataset(config, data, env_kwargs)
     if variant.dagger_rounds:
         dagger = ActiveConfig(task=TASK, init_checkpoint=str(last_checkpoint(run_dir)), data_dir=str(data),
@@ -174,19 +220,23 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
         run_dir = train_active(dagger)
     checkpoint = last_checkpoint(run_dir)
     metrics = load_checkpoint(checkpoint)["metrics"]
+    learnt = variant.auxiliary_targets or tuple(range(len(AUXILIARY_TARGETS)))
     seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + args.episodes)
     kinds = distractor_kinds(seeds, env_kwargs)
     student = evaluate(TASK, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, workers=args.workers)
     teacher = evaluate(TASK, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, env_kwargs=env_kwargs,
                        workers=args.workers)
     return {
-        "variant": name, "env_kwargs": env_kwargs, "auxiliary_weight": variant.auxiliary_weight, "net": args.net,
+        "variant": name, "env_kwargs": env_kwargs, "auxiliary_weight": variant.auxiliary_weight,
+        "auxiliary_targets": list(learnt), "net": args.net,
         "dagger": {"rounds": variant.dagger_rounds, "budget": DAGGER_BUDGET} if variant.dagger_rounds else None,
         "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes, "seed": args.seed,
         "demo_seeds": {"train": TRAIN_SEED_BASE, "test": TEST_SEED_BASE}, "eval_seeds": [seeds.start, seeds.stop],
         "run_dir": str(run_dir), "test_error": metrics["test_error"],
         "test_auxiliary_error": metrics.get("test_auxiliary_error"),
-        "auxiliary_seen": what_the_head_sees(checkpoint, data / "test") if variant.auxiliary_weight else None,
+        "auxiliary_seen": what_the_head_sees(checkpoint, data / "test", learnt)
+        if variant.auxiliary_weight and set(BEARINGS) <= set(learnt) else None,
+        "student_near": what_the_student_does(checkpoint, data / "test"),
         "student": student["results"]["1.0"], "teacher": teacher["results"]["1.0"],
         "student_by_distractor": by_distractor(student["traces"], kinds),
         "teacher_by_distractor": by_distractor(teacher["traces"], kinds),
@@ -255,6 +305,16 @@ def write_markdown(record: dict, path: Path) -> None:
             for row in seeing:
                 cells = ", ".join(f"{name}: {seen['trophy_seen']:.0%} / {seen['distractor_seen']:.0%} ({seen['frames']})"
                                   for name, seen in row["auxiliary_seen"].items())
+                lines.append(f"- {row['variant']} / {row['net']}: {cells}")
+        agreeing = [row for row in rows if row.get("student_near")]
+        if agreeing:
+            lines += ["", "On the held-out demonstration frames with the trophy, or the distractor, in view within "
+                      "2.5 m (where the revealing teacher recognises it): how often the student acts as the teacher, "
+                      "and how often teacher / student drive forward (frames):", ""]
+            for row in agreeing:
+                cells = ", ".join(f"{name}: agrees {near['agreement']:.0%}, forward {near['teacher_forward']:.0%} / "
+                                  f"{near['student_forward']:.0%} ({near['frames']})"
+                                  for name, near in row["student_near"].items())
                 lines.append(f"- {row['variant']} / {row['net']}: {cells}")
         lines += ["", "Student episodes by distractor (success / failure / truncated):", ""]
         for row in rows:

@@ -16,7 +16,7 @@ from navsuite.learn.imitation import (BCConfig, Split, auxiliary_head_from_check
 from navsuite.learn.nets import AuxiliaryHead, PolicyNet
 from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
 from navsuite.seeds import EVAL_SEED_BASE
-from navsuite.tasks.reach_correct_object import BEARING_BINS
+from navsuite.tasks.reach_correct_object import BEARING_BINS, REVEAL_DISTANCE
 from tests.conftest import SMALL, small_env
 
 TASK = "reach_correct_object"
@@ -37,7 +37,22 @@ def test_bearing_bins_follow_each_object_across_the_field_of_view():
         mujoco.mj_forward(env.unwrapped.model, data)
         assert task.auxiliary_targets(data)[0] == expected, offset
     info = env.step(1)[-1]
-    assert len(info["auxiliary_targets"]) == 2 and all(0 <= t <= BEARING_BINS for t in info["auxiliary_targets"])
+    assert len(info["auxiliary_targets"]) == 3 and all(0 <= t <= BEARING_BINS for t in info["auxiliary_targets"])
+
+
+def test_the_close_target_names_the_object_in_view_within_recognising_distance():
+    """0 with neither pedestal in view within REVEAL_DISTANCE, 1 facing the trophy that close,
+    2 facing the distractor that close; farther away, 0 again."""
+    env = small_env(TASK)
+    env.reset(seed=EVAL_SEED_BASE)
+    task, data, model = env.unwrapped.task, env.unwrapped.data, env.unwrapped.model
+    for kind, (xy, other) in enumerate(((task.trophy, task.distractor), (task.distractor, task.trophy)), 1):
+        away = (xy - other) / np.linalg.norm(xy - other)  # stand on the far side, the other one behind
+        for gap, expected in ((0.8 * REVEAL_DISTANCE, kind), (1.5 * REVEAL_DISTANCE, 0)):
+            x, y = xy + gap * away
+            task.robot.set_pose(data, float(x), float(y), math.atan2(-away[1], -away[0]))
+            mujoco.mj_forward(model, data)
+            assert task.auxiliary_targets(data)[2] == expected, (kind, gap)
 
 
 def test_only_privileged_envs_of_tasks_with_targets_report_them():
@@ -48,11 +63,15 @@ def test_only_privileged_envs_of_tasks_with_targets_report_them():
 def test_demonstrations_store_the_targets_and_refuse_bad_ones(tmp_path):
     collect_demos(TASK, tmp_path / "data", samples=120, test_samples=40, env_kwargs=SMALL, workers=1, progress=False)
     train, test = load_dataset(tmp_path / "data", TASK)
-    assert train.auxiliary.shape == (120, 2) and train.auxiliary_classes == (BEARING_BINS + 1,) * 2
-    assert test.auxiliary.shape == (40, 2)
+    assert train.auxiliary.shape == (120, 3) and train.auxiliary_classes == (BEARING_BINS + 1, BEARING_BINS + 1, 3)
+    assert test.auxiliary.shape == (40, 3)
     assert (train.auxiliary[:, 0] > 0).any(), "the trophy is in view somewhere along a teacher episode"
     both = load_splits([tmp_path / "data" / "train", tmp_path / "data" / "test"])
-    assert both.auxiliary.shape == (160, 2) and both.auxiliary_classes == train.auxiliary_classes
+    assert both.auxiliary.shape == (160, 3) and both.auxiliary_classes == train.auxiliary_classes
+    with pytest.raises(DatasetError, match="auxiliary_classes: stored"):  # targets of another definition
+        SplitWriter(tmp_path / "data" / "train", task=TASK, split="train", seed_base=0, target_samples=120,
+                    env_kwargs=SMALL, image_shape=(30, 40, 1), action_names=("GO_FORWARD", "TURN_LEFT", "TURN_RIGHT"),
+                    auxiliary_classes=(6, 6))
 
     plain = collect_demos("reach_flag", tmp_path / "flag", samples=30, test_samples=10, env_kwargs=SMALL, workers=1,
                           progress=False)
@@ -124,3 +143,18 @@ def test_training_on_recorded_targets_end_to_end(tmp_path):
     config = BCConfig(task=TASK, net="fast", epochs=1, threads=1, run_root=str(tmp_path / "runs"), auxiliary_weight=1.0)
     run = train_bc_on_dataset(config, tmp_path / "data")
     assert 0.0 <= load_checkpoint(run)["metrics"]["test_auxiliary_error"] <= 1.0
+
+
+def test_a_run_may_learn_some_of_the_targets(tmp_path):
+    """``auxiliary_targets`` picks targets by index: the head is sized for those alone, and an
+    index the data does not hold is refused."""
+    located = _located_split(200, 0)
+    two = Split.from_arrays(located.frames.numpy(), located.actions.numpy(),
+                            np.concatenate([np.zeros((200, 1), np.int64), located.auxiliary.numpy()], axis=1), (2, 3))
+    config = BCConfig(task=TASK, net="fast", epochs=1, threads=1, run_root=str(tmp_path), auxiliary_weight=1.0,
+                      auxiliary_targets=("1",))  # as the command line passes it
+    assert config.auxiliary_targets == (1,)
+    _, head = auxiliary_head_from_checkpoint(train_bc(config, two, two, progress=False))
+    assert head.classes == (3,)
+    with pytest.raises(ValueError, match=r"auxiliary_targets \[2\] out of range"):
+        train_bc(BCConfig(**{**config.__dict__, "auxiliary_targets": (2,)}), two, two, progress=False)

@@ -51,8 +51,10 @@ AUXILIARY_KEY = "auxiliary"
 """Optional ``(T, K)`` int64: the task's privileged auxiliary targets of each frame, in splits of
 tasks that define them (the manifest's ``auxiliary_classes`` gives each target's class count)."""
 _TEMP_PREFIX = ".tmp-"
-_IDENTITY = ("task", "env_id", "split", "seed_base", "image_shape", "action_names", "env_kwargs")
-"""Manifest fields that define what a split contains; a writer reopening a split must agree on all."""
+_IDENTITY = ("task", "env_id", "split", "seed_base", "image_shape", "action_names", "env_kwargs", "auxiliary_classes")
+"""Manifest fields that define what a split contains; a writer reopening a split must agree on all
+(``auxiliary_classes`` is absent, meaning none, from splits of tasks without auxiliary targets and
+from splits written before they were stored)."""
 
 class Demonstration(NamedTuple):
     """One teacher episode's samples, aligned: sample ``i`` is a frame, the teacher's action there
@@ -166,6 +168,7 @@ class SplitWriter:
             "image_shape": [int(n) for n in image_shape],
             "action_names": [str(name) for name in action_names],
             "env_kwargs": _json_normalised("env_kwargs", env_kwargs),
+            "auxiliary_classes": [int(n) for n in auxiliary_classes],
         }
         if self.path.exists():
             self._manifest = self._reopen(identity, target_samples)
@@ -173,8 +176,6 @@ class SplitWriter:
             self._manifest = _new_manifest(identity, target_samples)
         if extra is not None:
             self._manifest["extra"] = _json_normalised("extra", extra)
-        if auxiliary_classes:
-            self._manifest["auxiliary_classes"] = [int(n) for n in auxiliary_classes]
         self._remove_temp_files()
         self._write_manifest()
 
@@ -256,10 +257,11 @@ class SplitWriter:
     # -- internals --------------------------------------------------------------------------
     def _reopen(self, identity: dict[str, Any], target_samples: int) -> dict[str, Any]:
         manifest = _read_manifest(self.path)
-        differing = [key for key in _IDENTITY if manifest[key] != identity[key]]
+        stored = {key: manifest.get(key, []) if key == "auxiliary_classes" else manifest[key] for key in _IDENTITY}
+        differing = [key for key in _IDENTITY if stored[key] != identity[key]]
         if differing:
             details = "; ".join(
-                f"{key}: stored {manifest[key]!r}, requested {identity[key]!r}" for key in differing
+                f"{key}: stored {stored[key]!r}, requested {identity[key]!r}" for key in differing
             )
             raise DatasetError(
                 f"{self.path} describes a different dataset ({details}); use another directory or delete this one"
@@ -353,6 +355,7 @@ def _new_manifest(identity: dict[str, Any], target_samples: int) -> dict[str, An
         "image_shape": identity["image_shape"],
         "action_names": identity["action_names"],
         "env_kwargs": identity["env_kwargs"],
+        **({"auxiliary_classes": identity["auxiliary_classes"]} if identity["auxiliary_classes"] else {}),
         "extra": {},
         "episodes": [],
     }

@@ -62,6 +62,8 @@ class BCConfig:
     """Weight of the auxiliary loss: cross-entropy of the task's privileged auxiliary targets
     (``Task.auxiliary_classes``, stored with the demonstrations), predicted from the hidden layer
     by a head used only in training. 0 (default) trains on the teacher's actions alone."""
+    auxiliary_targets: tuple[int, ...] = ()
+    """Which of the task's auxiliary targets the head learns, by index (empty: all of them)."""
 
     def __post_init__(self) -> None:
         if self.net not in NETS:
@@ -73,6 +75,8 @@ class BCConfig:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if not self.auxiliary_weight >= 0:
             raise ValueError(f"auxiliary_weight must be >= 0, got {self.auxiliary_weight}")
+        # From the command line or a JSON config the indices come as strings or a list.
+        object.__setattr__(self, "auxiliary_targets", tuple(int(index) for index in self.auxiliary_targets))
 
 
 @dataclass(frozen=True)

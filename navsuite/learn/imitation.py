@@ -166,7 +166,20 @@ def _auxiliary_head(config: BCConfig, net: PolicyNet, train: Split, test: Split)
                              "recorded before they were stored (record it again)")
     if train.auxiliary_classes != test.auxiliary_classes:
         raise ValueError(f"auxiliary classes differ: {train.auxiliary_classes} (training), {test.auxiliary_classes} (test)")
-    return AuxiliaryHead(net.hidden_size, train.auxiliary_classes)
+    unknown = [index for index in config.auxiliary_targets if not 0 <= index < len(train.auxiliary_classes)]
+    if unknown:
+        raise ValueError(f"auxiliary_targets {unknown} out of range: {config.task}'s data holds "
+                         f"{len(train.auxiliary_classes)} targets")
+    return AuxiliaryHead(net.hidden_size, _chosen(config, train).auxiliary_classes)
+
+
+def _chosen(config: BCConfig, split: Split) -> Split:
+    """``split`` with only the auxiliary targets ``config`` learns (all when it names none)."""
+    if split.auxiliary is None or not config.auxiliary_targets:
+        return split
+    index = list(config.auxiliary_targets)
+    return replace(split, auxiliary=split.auxiliary[:, index],
+                   auxiliary_classes=tuple(split.auxiliary_classes[i] for i in index))
 
 
 def train_bc(
@@ -192,6 +205,7 @@ def train_bc(
     torch.manual_seed(config.seed)
     net = PolicyNet(config.net, obs_shape, n_actions)
     auxiliary = _auxiliary_head(config, net, train, test)
+    train, test = _chosen(config, train), _chosen(config, test)
     parameters = [*net.parameters(), *(auxiliary.parameters() if auxiliary is not None else ())]
     # fused: one kernel for all parameters instead of a Python loop over tensors (as DQN's)
     optimizer = torch.optim.Adam(parameters, lr=config.lr, weight_decay=config.weight_decay, fused=True)

@@ -147,14 +147,19 @@ class ReachCorrectObjectTask(Task):
         offset = math.asin(min(1.0, CIRCLE_RADIUS / gap)) + max(0.0, CIRCLE_RADIUS - gap) / CIRCLE_RADIUS
         return wrap_angle(bearing(pose, self.distractor) + side * offset)
 
-    auxiliary_classes = (BEARING_BINS + 1, BEARING_BINS + 1)
+    auxiliary_classes = (BEARING_BINS + 1, BEARING_BINS + 1, 3)
 
     def auxiliary_targets(self, data: mujoco.MjData) -> tuple[int, ...]:
-        """Where the trophy and where the distractor stand in the frame (:data:`BEARING_BINS`).
-        Both pedestals look alike; only a net that tells the objects on top apart can predict
-        which is which, so these targets train exactly the recognition the student lacks (#20)."""
+        """Where the trophy and where the distractor stand in the frame (:data:`BEARING_BINS`),
+        and which of them is in view within ``REVEAL_DISTANCE``, where its shape can be told
+        (0 neither, 1 the trophy, 2 the distractor; the nearer if both). Both pedestals look
+        alike; only a net that tells the objects on top apart can predict which is which, so these
+        targets train exactly the recognition the student lacks (#20)."""
         pose = self.robot.pose(data)
-        return tuple(self._bearing_bin(bearing(pose, xy)) for xy in (self.trophy, self.distractor))
+        bins = [self._bearing_bin(bearing(pose, xy)) for xy in (self.trophy, self.distractor)]
+        close = [(distance(pose, xy), kind) for kind, (xy, seen) in enumerate(zip((self.trophy, self.distractor), bins), 1)
+                 if seen and distance(pose, xy) < REVEAL_DISTANCE]
+        return (*bins, min(close)[1] if close else 0)
 
     def _bearing_bin(self, angle: float) -> int:
         half = self.view.half_fov
