@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from navsuite.data import load_dataset
+from navsuite.data import Demos, load_dataset
 from navsuite.learn.configs import BCConfig
 from navsuite.learn.nets import AuxiliaryHead, PolicyNet
 from navsuite.learn.runs import (MetricsLog, PolicyCard, checkpoint_to_resume, load_checkpoint, new_run_dir,
@@ -51,7 +51,7 @@ class Split:
                    tuple(auxiliary_classes) if auxiliary is not None else ())
 
     @classmethod
-    def from_demos(cls, demos: Any) -> "Split":
+    def from_demos(cls, demos: Demos) -> "Split":
         """A :class:`navsuite.data.Demos`' frames, actions and auxiliary targets."""
         return cls.from_arrays(demos.frames, demos.actions, demos.auxiliary, demos.auxiliary_classes)
 
