@@ -28,7 +28,7 @@ def _value_for(name: str, kind: typing.Any, default: typing.Any) -> tuple[str, t
                "query": ("dagger", "dagger"), "remote": ("127.0.0.1:9", "127.0.0.1:9"),
                "processes": ("2", 2), "workers": ("3", 3), "budget": ("0.25", 0.25), "gamma": ("0.9", 0.9),
                "epsilon_start": ("0.9", 0.9), "epsilon_end": ("0.1", 0.1), "alpha_start": ("0.4", 0.4),
-               "alpha_end": ("0.1", 0.1), "demo_fraction": ("0.5", 0.5)}
+               "alpha_end": ("0.1", 0.1), "demo_fraction": ("0.5", 0.5), "auxiliary_targets": ("2", (2,))}
     if name in special:
         return special[name]
     if kind is bool:
