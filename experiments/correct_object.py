@@ -19,18 +19,21 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
-from navsuite.data import collect_demos, load_split
+from navsuite.data import Demos, collect_demos, load_split
 from navsuite.envs.registration import make_env
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import last_checkpoint
 from navsuite.learn.active import ActiveConfig, train_active
-from navsuite.learn.imitation import BCConfig, auxiliary_head_from_checkpoint, predict_auxiliary, train_bc_on_dataset
+from navsuite.learn.imitation import BCConfig, auxiliary_head_from_checkpoint, train_bc_on_dataset
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
 from navsuite.results import ResultTable, Row, read_results
 from navsuite.seeds import EVAL_SEED_BASE, TEST_SEED_BASE, TRAIN_SEED_BASE
 from navsuite.sim.robot import Action
+from navsuite.tasks.reach_correct_object import AUXILIARY_NAMES
 
 TASK = "reach_correct_object"
 
@@ -43,17 +46,12 @@ class Variant:
     env_kwargs: dict = field(default_factory=dict)
     auxiliary_weight: float = 0.0
     auxiliary_targets: tuple[int, ...] = ()
-    """Which of the task's auxiliary targets (:data:`AUXILIARY_TARGETS`) it learns; empty: all."""
-    data: str = ""
-    """Suffix of its demonstrations' directory (``data/reach_correct_object-DATA``; empty: the
-    task's own); variants with the same env options share them."""
+    """Which of the task's auxiliary targets (:data:`AUXILIARY_NAMES`) it learns; empty: all."""
     dagger_rounds: int = 0
     """DAgger rounds after behavioural cloning (``navsuite.learn.active``, query ``dagger``), each
     labelling :data:`DAGGER_BUDGET` of the training set on the student's own states."""
 
 
-AUXILIARY_TARGETS = ("trophy's bearing", "distractor's bearing", "which is within 2.5 m")
-"""The task's auxiliary targets, in order (``ReachCorrectObjectTask.auxiliary_targets``)."""
 BEARINGS = (0, 1)
 """The two bearing targets: all there were before the third was added, so rows without
 ``auxiliary_targets`` learnt these."""
@@ -63,12 +61,12 @@ DAGGER_BUDGET = 0.10
 
 VARIANTS: dict[str, Variant] = {
     "avoid": Variant(),
-    "reveal": Variant({"teacher": "reveal"}, data="reveal"),
-    "mash_camera": Variant({"profile": "mash", "step_length": 0.15, "turn_angle": 10.0}, data="mash_camera"),
+    "reveal": Variant({"teacher": "reveal"}),
+    "mash_camera": Variant({"profile": "mash", "step_length": 0.15, "turn_angle": 10.0}),
     "avoid_aux": Variant(auxiliary_weight=1.0, auxiliary_targets=BEARINGS),
-    "reveal_aux": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, auxiliary_targets=BEARINGS, data="reveal"),
-    "reveal_aux_close": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, data="reveal"),
-    "reveal_dagger": Variant({"teacher": "reveal"}, data="reveal", dagger_rounds=1),
+    "reveal_aux": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, auxiliary_targets=BEARINGS),
+    "reveal_aux_close": Variant({"teacher": "reveal"}, auxiliary_weight=1.0),
+    "reveal_dagger": Variant({"teacher": "reveal"}, dagger_rounds=1),
 }
 """``mash_camera``: MASH's camera (1.75 m high, level) on the default profile's motion (0.15 m,
 10°), which separates what the mash profile's camera and its motion each do for the student.
@@ -102,8 +100,8 @@ def levers() -> list[tuple[str, str, dict]]:
                         row["result"]))
     for row in read_results(RESULTS)["rows"]:
         if row["episodes"] == GOAL_ROUNDS:
-            out.append((f"variant {row['variant']}", f"`{row['env_kwargs']}`, {row['net']} net{_auxiliary(row)}",
-                        row["student"]))
+            out.append((f"variant {row['variant']}", ", ".join([f"`{row['env_kwargs']}`", f"{row['net']} net",
+                                                                 *additions(row)]), row["student"]))
     return out
 
 
@@ -112,18 +110,33 @@ SITUATIONS = {"trophy only": (True, False), "distractor only": (False, True), "b
 """Which objects stand in the frame (the auxiliary targets' bins: 0 is out of view)."""
 
 
-def what_the_head_sees(checkpoint: Path, test_split: Path, targets: tuple[int, ...]) -> dict[str, dict[str, float]]:
-    """On the held-out demonstration frames, by which objects are really in view: how often the
-    auxiliary head says the trophy is in view, and the distractor. A head that tells them apart
-    says "trophy" on trophy-only frames and "distractor" on distractor-only ones; one that has
-    learnt only "a pedestal" gives both the same answer. ``targets``: those the head learnt, in
-    its order; both bearings must be among them."""
+def held_out_predictions(checkpoint: Path, demos: Demos) -> tuple[np.ndarray, np.ndarray | None]:
+    """The student's greedy action on every held-out demonstration frame, and its auxiliary
+    head's most probable class of each target it learnt (None without a head), in one pass."""
     import torch
 
     torch.set_num_threads(1)
-    net, head = auxiliary_head_from_checkpoint(checkpoint)
-    demos = load_split(test_split)
-    predicted = predict_auxiliary(net, head, torch.from_numpy(demos.frames)).numpy()
+    state = load_checkpoint(checkpoint)
+    if "auxiliary_head" in state:
+        net, head = auxiliary_head_from_checkpoint(checkpoint)
+    else:
+        net, head = policy_from_checkpoint(checkpoint)[0], None
+    actions, auxiliary = [], []
+    with torch.no_grad():
+        for start in range(0, len(demos), 512):
+            hidden = net.hidden(torch.from_numpy(demos.frames[start : start + 512]))
+            actions.append(net.outputs(hidden).argmax(dim=1))
+            if head is not None:
+                auxiliary.append(torch.stack([logits.argmax(dim=1) for logits in head(hidden)], dim=1))
+    return torch.cat(actions).numpy(), torch.cat(auxiliary).numpy() if head is not None else None
+
+
+def what_the_head_sees(predicted: np.ndarray, demos: Demos, targets: tuple[int, ...]) -> dict[str, dict[str, float]]:
+    """On the held-out demonstration frames, by which objects are really in view: how often the
+    auxiliary head (``predicted``: its classes of ``targets``, in that order; both bearings must be
+    among them) says the trophy is in view, and the distractor. A head that tells them apart
+    says "trophy" on trophy-only frames and "distractor" on distractor-only ones; one that has
+    learnt only "a pedestal" gives both the same answer."""
     seen = predicted[:, [targets.index(i) for i in BEARINGS]] > 0
     truth = demos.auxiliary[:, list(BEARINGS)] > 0
     out = {}
@@ -139,19 +152,12 @@ CLOSE = {"trophy": 1, "distractor": 2}
 """The third auxiliary target: which object is in view within ``REVEAL_DISTANCE`` (0: neither)."""
 
 
-def what_the_student_does(checkpoint: Path, test_split: Path) -> dict[str, dict[str, float]]:
+def what_the_student_does(chosen: np.ndarray, demos: Demos) -> dict[str, dict[str, float]]:
     """On the held-out demonstration frames where the trophy, or the distractor, is in view
     within ``REVEAL_DISTANCE`` (where the ``reveal`` teacher recognises it): how often the
-    student's greedy action is the teacher's, and how often each of them drives forward. Near the
-    distractor the teacher turns away; a student that cannot tell it from the trophy drives on."""
-    import torch
-
-    torch.set_num_threads(1)
-    net, _ = policy_from_checkpoint(checkpoint)
-    demos = load_split(test_split)
-    with torch.no_grad():
-        chosen = torch.cat([net(torch.from_numpy(demos.frames[start : start + 512])).argmax(dim=1)
-                            for start in range(0, len(demos), 512)]).numpy()
+    student's greedy action (``chosen``) is the teacher's, and how often each of them drives
+    forward. Near the distractor the teacher turns away; a student that cannot tell it from the
+    trophy drives on."""
     out = {}
     for name, code in CLOSE.items():
         frames = demos.auxiliary[:, 2] == code
@@ -163,23 +169,16 @@ def what_the_student_does(checkpoint: Path, test_split: Path) -> dict[str, dict[
     return out
 
 
-def _auxiliary(row: Row) -> str:
-    """What the row's learner adds to behavioural cloning."""
-    weight, dagger = row.get("auxiliary_weight", 0.0), row.get("dagger")
-    return (f", auxiliary loss × {weight:g} ({_targets(row)})" if weight else "") + (
-        f", {dagger['rounds']} DAgger round(s) of {dagger['budget']:.0%} extra labels" if dagger else "")
-
-
-def _targets(row: Row) -> str:
-    return ", ".join(AUXILIARY_TARGETS[i] for i in row.get("auxiliary_targets", BEARINGS))
-
-
-def _additions_cell(row: Row) -> str:
-    weight, dagger = row.get("auxiliary_weight", 0.0), row.get("dagger")
-    cells = ([f"auxiliary loss × {weight:g}: {_targets(row)} (test error {row['test_auxiliary_error']:.1%})"]
-             if weight else []) + (
-        [f"DAgger {dagger['rounds']} × {dagger['budget']:.0%}"] if dagger else [])
-    return ", ".join(cells) or "—"
+def additions(row: Row, *, errors: bool = False) -> list[str]:
+    """What the row's learner adds to behavioural cloning (with the auxiliary head's test error)."""
+    weight, dagger, parts = row.get("auxiliary_weight", 0.0), row.get("dagger"), []
+    if weight:
+        targets = ", ".join(AUXILIARY_NAMES[i] for i in row.get("auxiliary_targets", BEARINGS))
+        parts.append(f"auxiliary loss × {weight:g} ({targets}"
+                     + (f"; test error {row['test_auxiliary_error']:.1%})" if errors else ")"))
+    if dagger:
+        parts.append(f"{dagger['rounds']} DAgger round(s) of {dagger['budget']:.0%} extra labels")
+    return parts
 
 
 def distractor_kinds(seeds: range, env_kwargs: dict) -> dict[int, str]:
@@ -202,11 +201,17 @@ def by_distractor(traces: list[dict], kinds: dict[int, str]) -> dict[str, dict[s
     return {kind: dict(sorted(counter.items())) for kind, counter in sorted(counts.items())}
 
 
+def data_dir(root: Path, env_kwargs: dict) -> Path:
+    """The demonstrations of these env options: ``ROOT/reach_correct_object`` without any, else
+    ``ROOT/reach_correct_object-KEY=VALUE-...``; variants with the same options share them."""
+    return root / "-".join([TASK, *(f"{key}={value}" for key, value in sorted(env_kwargs.items()))])
+
+
 def run_variant(name: str, args: argparse.Namespace) -> Row:
     start = time.perf_counter()
     variant = VARIANTS[name]
     env_kwargs = variant.env_kwargs
-    data = Path(args.data_root) / (f"{TASK}-{variant.data}" if variant.data else TASK)
+    data = data_dir(Path(args.data_root), env_kwargs)
     collect_demos(TASK, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
                   test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers)
     config = BCConfig(task=TASK, net=args.net, epochs=args.epochs, seed=args.seed, threads=args.threads,
@@ -220,7 +225,9 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
         run_dir = train_active(dagger)
     checkpoint = last_checkpoint(run_dir)
     metrics = load_checkpoint(checkpoint)["metrics"]
-    learnt = variant.auxiliary_targets or tuple(range(len(AUXILIARY_TARGETS)))
+    learnt = variant.auxiliary_targets or tuple(range(len(AUXILIARY_NAMES)))
+    held_out = load_split(data / "test")
+    chosen, predicted = held_out_predictions(checkpoint, held_out)
     seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + args.episodes)
     kinds = distractor_kinds(seeds, env_kwargs)
     student = evaluate(TASK, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, workers=args.workers)
@@ -234,9 +241,9 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
         "demo_seeds": {"train": TRAIN_SEED_BASE, "test": TEST_SEED_BASE}, "eval_seeds": [seeds.start, seeds.stop],
         "run_dir": str(run_dir), "test_error": metrics["test_error"],
         "test_auxiliary_error": metrics.get("test_auxiliary_error"),
-        "auxiliary_seen": what_the_head_sees(checkpoint, data / "test", learnt)
-        if variant.auxiliary_weight and set(BEARINGS) <= set(learnt) else None,
-        "student_near": what_the_student_does(checkpoint, data / "test"),
+        "auxiliary_seen": what_the_head_sees(predicted, held_out, learnt)
+        if predicted is not None and set(BEARINGS) <= set(learnt) else None,
+        "student_near": what_the_student_does(chosen, held_out),
         "student": student["results"]["1.0"], "teacher": teacher["results"]["1.0"],
         "student_by_distractor": by_distractor(student["traces"], kinds),
         "teacher_by_distractor": by_distractor(teacher["traces"], kinds),
@@ -293,7 +300,7 @@ def write_markdown(record: dict, path: Path) -> None:
         for row in rows:
             student, teacher = row["student"], row["teacher"]
             lines.append(
-                f"| {row['variant']} | `{row['env_kwargs']}` | {row['net']} | {_additions_cell(row)} | {row['samples']} | "
+                f"| {row['variant']} | `{row['env_kwargs']}` | {row['net']} | {', '.join(additions(row, errors=True)) or '—'} | {row['samples']} | "
                 f"{row['epochs']} | "
                 f"{row['test_error']:.2%} | {student['success_rate']:.1%} ({student['success_rate_ci95'][0]:.1%}–"
                 f"{student['success_rate_ci95'][1]:.1%}) | {student['failure_rate']:.1%} | "

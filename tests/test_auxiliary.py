@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from navsuite.data import DatasetError, SplitWriter, collect_demos, load_dataset, load_split, load_splits
+from navsuite.envs.registration import task_spec
 from navsuite.learn.imitation import (BCConfig, Split, auxiliary_head_from_checkpoint, predict_auxiliary, train_bc,
                                      train_bc_on_dataset)
 from navsuite.learn.nets import AuxiliaryHead, PolicyNet
@@ -58,6 +59,9 @@ def test_the_close_target_names_the_object_in_view_within_recognising_distance()
 def test_only_privileged_envs_of_tasks_with_targets_report_them():
     assert "auxiliary_targets" not in small_env(TASK, privileged=False).reset(seed=EVAL_SEED_BASE)[1]
     assert "auxiliary_targets" not in small_env("reach_flag").reset(seed=EVAL_SEED_BASE)[1]
+    # The spec knows them without building an env (a remote env's collection needs that).
+    assert task_spec(TASK).auxiliary_classes == (BEARING_BINS + 1, BEARING_BINS + 1, 3)
+    assert task_spec("reach_flag").auxiliary_classes == () == task_spec("grid5").auxiliary_classes
 
 
 def test_demonstrations_store_the_targets_and_refuse_bad_ones(tmp_path):

@@ -491,7 +491,7 @@ def collect_split(
     env_kwargs = _json_normalised("env_kwargs", env_kwargs or {})
     spec = task_spec(task)
     factory = EnvFactory(spec.slug, env_kwargs, remote=remote)
-    image_shape, action_names, auxiliary_classes = _env_metadata(factory)
+    image_shape, action_names = _env_metadata(factory)
     writer = SplitWriter(
         directory,
         task=spec.slug,
@@ -501,7 +501,7 @@ def collect_split(
         env_kwargs=env_kwargs,
         image_shape=image_shape,
         action_names=action_names,
-        auxiliary_classes=auxiliary_classes,
+        auxiliary_classes=spec.auxiliary_classes,
     )
     if writer.complete:
         logger.info("%s is complete (%d samples)", writer.path, writer.samples)
@@ -541,15 +541,13 @@ def _fill(writer: SplitWriter, factory: EnvFactory, first_seed: int, workers: in
     logger.info("%s: %d samples in %.1f s (%.0f samples/s)", writer.directory, added, elapsed, added / elapsed)
 
 
-def _env_metadata(factory: EnvFactory) -> tuple[tuple[int, ...], list[str], tuple[int, ...]]:
-    """Observation shape, action names and auxiliary target classes of the env; building it here
-    also reports bad ``env_kwargs`` before any worker starts. Nothing is rendered, so no GL
-    context is made."""
+def _env_metadata(factory: EnvFactory) -> tuple[tuple[int, ...], list[str]]:
+    """Observation shape and action names of the env; building it here also reports bad
+    ``env_kwargs`` before any worker starts. Nothing is rendered, so no GL context is made."""
     env = factory.make()
     try:
         names = getattr(env.unwrapped, "action_names", None) or [str(i) for i in range(env.action_space.n)]
-        task = getattr(env.unwrapped, "task", None)
-        return tuple(env.observation_space.shape), list(names), tuple(getattr(task, "auxiliary_classes", ()))
+        return tuple(env.observation_space.shape), list(names)
     finally:
         env.close()
 

@@ -68,6 +68,13 @@ class TaskSpec:
     def is_grid(self) -> bool:
         return self.family == "grid"
 
+    @property
+    def auxiliary_classes(self) -> tuple[int, ...]:
+        """Class counts of the task's privileged auxiliary targets (``Task.auxiliary_classes``;
+        none on the grid), read from its definition, so a remote env's collection knows them too."""
+        task_class = getattr(load_env_creator(self.entry_point), "task_class", None)
+        return tuple(getattr(task_class, "auxiliary_classes", ()))
+
 
 _MUJOCO = "navsuite.envs.nav_env:"
 _GRID = "navsuite.envs.grid:GridNavEnv"

@@ -551,8 +551,8 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
 
 class Engine(Protocol):
     """Where the actor-learners run and how their updates reach the weights: :class:`Hogwild`
-    processes on this machine, or Ray actors on a cluster (:class:`navsuite.learn.a3c_ray.RayEngine`).
-    :func:`train_a3c` drives either the same way: it polls, and at every epoch boundary, once no
+    processes on this machine, this process alone (:class:`InProcess`), or Ray actors on a cluster
+    (:class:`navsuite.learn.a3c_ray.RayEngine`). :func:`train_a3c` drives each the same way: it polls, and at every epoch boundary, once no
     rollout is in flight, tests the weights and raises the limit."""
 
     def start(self) -> None: ...

@@ -119,7 +119,7 @@ def train_epoch(
     for start in range(0, len(split), batch_size):
         index = order[start : start + batch_size]
         hidden = net.hidden(split.frames[index])
-        logits = net.head[2](hidden)
+        logits = net.outputs(hidden)
         targets = split.actions[index]
         loss = F.cross_entropy(logits, targets, weight=weights)
         if auxiliary is not None:

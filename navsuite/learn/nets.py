@@ -108,7 +108,12 @@ class PolicyNet(nn.Module):
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         """(N, H, W, C) uint8 -> (N, n_actions) logits (or Q-values)."""
-        return self.head[2](self.hidden(observations))
+        return self.outputs(self.hidden(observations))
+
+    def outputs(self, hidden: torch.Tensor) -> torch.Tensor:
+        """The action outputs of :meth:`hidden`'s activations (a trainer that also feeds them to an
+        :class:`AuxiliaryHead` computes them once)."""
+        return self.head[2](hidden)
 
     def hidden(self, observations: torch.Tensor) -> torch.Tensor:
         """(N, H, W, C) uint8 -> (N, hidden) activations of the fully connected layer: what the

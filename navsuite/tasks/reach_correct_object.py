@@ -52,6 +52,8 @@ TEACHERS = ("avoid", "mash", "reveal")
 BEARING_BINS = 5
 """Auxiliary targets: each object's bearing in one of this many equal slices of the horizontal
 field of view, or 0 when it is outside it."""
+AUXILIARY_NAMES = ("trophy's bearing", "distractor's bearing", f"which is within {REVEAL_DISTANCE:g} m")
+"""What each of :meth:`ReachCorrectObjectTask.auxiliary_targets` says, in order."""
 
 
 class ReachCorrectObjectTask(Task):
@@ -156,9 +158,10 @@ class ReachCorrectObjectTask(Task):
         alike; only a net that tells the objects on top apart can predict which is which, so these
         targets train exactly the recognition the student lacks (#20)."""
         pose = self.robot.pose(data)
-        bins = [self._bearing_bin(bearing(pose, xy)) for xy in (self.trophy, self.distractor)]
-        close = [(distance(pose, xy), kind) for kind, (xy, seen) in enumerate(zip((self.trophy, self.distractor), bins), 1)
-                 if seen and distance(pose, xy) < REVEAL_DISTANCE]
+        objects = (self.trophy, self.distractor)
+        bins = [self._bearing_bin(bearing(pose, xy)) for xy in objects]
+        gaps = [distance(pose, xy) for xy in objects]
+        close = [(gap, kind) for kind, (gap, seen) in enumerate(zip(gaps, bins), 1) if seen and gap < REVEAL_DISTANCE]
         return (*bins, min(close)[1] if close else 0)
 
     def _bearing_bin(self, angle: float) -> int:
