@@ -30,9 +30,12 @@ from navsuite.seeds import EVAL_SEED_BASE
 VARIANTS = (("entropy", 0.05), ("entropy", 0.10), ("random", 0.10), ("dagger", 0.10))
 QUERIES = ("none", "entropy", "random", "dagger")
 """Query rules in table order; ``none`` is direct imitation, the row every rule starts from."""
-KEY = ("task", "net", "frame_stack", "query", "budget", "active_rounds", "episodes", "seed")
-"""A row's variant, its evaluation length and the active-learning seed (0 on direct imitation's rows)."""
-DEFAULTS = {"frame_stack": 1, "active_rounds": 1, "seed": 0, "epochs": ActiveConfig.epochs}
+KEY = ("task", "net", "frame_stack", "query", "budget", "active_rounds", "episodes", "seed", "teacher_option", "mirror")
+"""A row's variant, its evaluation length and the active-learning seed (0 on direct imitation's
+rows); ``teacher_option`` is the task's teacher when another than its default labels the data,
+``mirror`` whether the imitation row it refines (and so its fine-tuning) trains on mirrored frames."""
+DEFAULTS = {"frame_stack": 1, "active_rounds": 1, "seed": 0, "epochs": ActiveConfig.epochs, "teacher_option": None,
+            "mirror": False}
 """What rows written before these fields existed mean."""
 
 
@@ -60,7 +63,8 @@ def stored(table: ResultTable, args: argparse.Namespace, task: str, query: str, 
     """A row counts only if it refined the current imitation run (a new one, e.g. after a teacher
     change, makes every row of its task stale)."""
     row = table.find_current(task=task, net=args.net, frame_stack=args.frame_stack, query=query, budget=budget,
-                     active_rounds=rounds, episodes=args.episodes, seed=args.seed if query != "none" else 0)
+                             active_rounds=rounds, episodes=args.episodes, seed=args.seed if query != "none" else 0,
+                             teacher_option=args.teacher, mirror=args.mirror)
     return row is not None and row["init_run_dir"] == base["run_dir"]
 
 
@@ -75,7 +79,8 @@ def shorter_run(table: ResultTable, task: str, args: argparse.Namespace, query: 
         return value(row, "active_rounds") <= rounds and Path(row["run_dir"], "config.json").is_file()
 
     candidates = table.select(resumable, task=task, net=args.net, frame_stack=args.frame_stack, query=query,
-                              budget=budget, init_run_dir=init_run_dir, epochs=args.epochs, seed=args.seed)
+                              budget=budget, init_run_dir=init_run_dir, epochs=args.epochs, seed=args.seed,
+                              teacher_option=args.teacher, mirror=args.mirror)
     return max(candidates, key=lambda r: value(r, "active_rounds"))["run_dir"] if candidates else None
 
 
@@ -84,7 +89,8 @@ def imitation_baseline(task: str, base: Row, args: argparse.Namespace) -> Row:
     is reused when it has as many rounds."""
     result = base["policy"]["1.0"] if base["episodes"] == args.episodes else final_evaluation(
         task, last_checkpoint(base["run_dir"]), args.episodes, args.workers)
-    return {"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": "none", "budget": 0.0,
+    return {"task": task, "net": args.net, "frame_stack": args.frame_stack, "teacher_option": args.teacher,
+            "mirror": args.mirror, "query": "none", "budget": 0.0,
             "episodes": args.episodes, "test_error": base["test_error"], "result": result,
             "run_dir": base["run_dir"], "init_run_dir": base["run_dir"]}
 
@@ -94,7 +100,7 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
     """Refine ``base`` with ``rounds`` rounds of ``query`` at ``budget`` each and evaluate the result."""
     init = last_checkpoint(base["run_dir"])
     config = ActiveConfig(task=task, init_checkpoint=str(init),
-                          data_dir=str(dataset_dir(args.data_root, task, args.frame_stack)), budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
+                          data_dir=str(dataset_dir(args.data_root, task, args.frame_stack, args.teacher)), budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
                           threads=args.threads, workers=args.workers, run_root=args.runs, env_kwargs=load_card(init).env_kwargs)
     shorter = shorter_run(table, task, args, query, budget, rounds, base["run_dir"])
     if shorter is None:
@@ -105,7 +111,8 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
         write_config(run_dir, config)
         run_dir = train_active(config, resume=run_dir)
     checkpoint = last_checkpoint(run_dir)
-    return {"task": task, "net": args.net, "frame_stack": args.frame_stack, "query": query, "budget": budget,
+    return {"task": task, "net": args.net, "frame_stack": args.frame_stack, "teacher_option": args.teacher,
+            "mirror": args.mirror, "query": query, "budget": budget,
             "active_rounds": rounds, "episodes": args.episodes, "epochs": args.epochs, "seed": args.seed,
             "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
             "result": final_evaluation(task, checkpoint, args.episodes, args.workers), "run_dir": str(run_dir),
@@ -115,11 +122,10 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
 
 def save(table: ResultTable, row: Row, out: Path) -> None:
     """Add ``row``, replacing the stored row of the same variant and dropping rows of its task,
-    net and frame stack that refined an older imitation run; then rewrite the Markdown (the
-    figures are drawn once, at the end of the run: a plot per row cost seconds each)."""
-    scope = (row["task"], row["net"], row["frame_stack"])
-    table.remove(lambda r: (r["task"], r["net"], value(r, "frame_stack")) == scope
-                 and r["init_run_dir"] != row["init_run_dir"])
+    net, frame stack and teacher that refined an older imitation run; then rewrite the Markdown
+    (the figures are drawn once, at the end of the run: a plot per row cost seconds each)."""
+    scope = observation(row)
+    table.remove(lambda r: observation(r) == scope and r["init_run_dir"] != row["init_run_dir"])
     table.upsert(row)
     write_markdown(table.save(), out.with_suffix(".md"))
 
@@ -143,6 +149,10 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--data-root", default="data")
     parser.add_argument("--frame-stack", type=int, default=1,
                         help="refine the imitation row of this frame stack (experiments/imitation.py --frame-stack)")
+    parser.add_argument("--teacher", help="refine the imitation row of this teacher (experiments/imitation.py "
+                        "--teacher); it labels the active samples too")
+    parser.add_argument("--mirror", action="store_true", help="refine the imitation row trained on mirrored frames "
+                        "(experiments/imitation.py --mirror); its fine-tuning mirrors too")
     parser.add_argument("--runs", default="runs/experiments/active")
     parser.add_argument("--out", default="experiments/results/active")
     parser.add_argument("--variants", default=",".join(f"{q}:{b}" for q, b in VARIANTS),
@@ -158,7 +168,7 @@ def main() -> int:
     out = Path(args.out)
     table = results_table(out.with_suffix(".json"))
     for task in args.tasks:
-        base = imitation_row(imitation, task, args.net, args.frame_stack)
+        base = imitation_row(imitation, task, args.net, args.frame_stack, args.teacher, args.mirror)
         if not stored(table, args, task, "none", 0.0, 1, base):
             save(table, timed(imitation_baseline, task, base, args), out)
         for query, budget, rounds in variants:
@@ -179,9 +189,7 @@ def write_markdown(record: dict, path: Path) -> None:
              "| task | net | method | labels (of training set) | seed | test error | success (95 % CI) or disks | evaluation rounds |",
              "|---|---|---|---|---|---|---|---|"]
     for row in record["rows"]:
-        frames = value(row, "frame_stack")
-        net = row["net"] + (f", {frames} frames" if frames > 1 else "")
-        lines.append(f"| {row['task']} | {net} | {method_label(row)} | {labels(row):.0%} | {value(row, 'seed')} | "
+        lines.append(f"| {row['task']} | {net_label(row)} | {method_label(row)} | {labels(row):.0%} | {value(row, 'seed')} | "
                      f"{row['test_error']:.2%} | {outcome(row['result'], row['task'])} | {row['episodes']} |")
     lines += seed_summary(record["rows"])
     lines += ["", "Paper (follow the line): 40.7 % by direct imitation, rising with the active-set size (Fig. 14).", "",
@@ -190,6 +198,17 @@ def write_markdown(record: dict, path: Path) -> None:
               f"{value(row, 'seed')}, {row['episodes']} rounds: "
               + (f"`{row['command']}`" if "command" in row else "not recorded") for row in record["rows"]]
     path.write_text("\n".join(lines) + "\n")
+
+
+def observation(row: Row) -> tuple:
+    """Task, net, frame stack, teacher and mirror: the imitation row a row refines, and its plot line."""
+    return row["task"], row["net"], value(row, "frame_stack"), value(row, "teacher_option"), value(row, "mirror")
+
+
+def net_label(row: Row) -> str:
+    frames, teacher = value(row, "frame_stack"), value(row, "teacher_option")
+    return (row["net"] + (f", {frames} frames" if frames > 1 else "") + (f", teacher {teacher}" if teacher else "")
+            + (", mirrored" if value(row, "mirror") else ""))
 
 
 def method_label(row: Row) -> str:
@@ -223,13 +242,13 @@ def seed_summary(rows: list[Row]) -> list[str]:
     if not groups:
         return []
     lines = ["", "Over active-learning seeds (same direct-imitation policy; seeds change the rollouts and the "
-             "fine-tuning batches):", "", "| task | method | labels | evaluation rounds | seeds | mean | min – max |",
-             "|---|---|---|---|---|---|---|"]
+             "fine-tuning batches):", "", "| task | net | method | labels | evaluation rounds | seeds | mean | min – max |",
+             "|---|---|---|---|---|---|---|---|"]
     for (task, *_), group in groups.items():
         scores = [score(r["result"], task) for r in group]
         mean, low, high = (render_score(v, task) for v in (sum(scores) / len(scores), min(scores), max(scores)))
         row = group[0]
-        lines.append(f"| {task} | {method_label(row)} | {labels(row):.0%} | {row['episodes']} | "
+        lines.append(f"| {task} | {net_label(row)} | {method_label(row)} | {labels(row):.0%} | {row['episodes']} | "
                      f"{', '.join(str(value(r, 'seed')) for r in group)} | {mean} | {low} – {high} |")
     return lines
 
@@ -247,16 +266,17 @@ def plot(record: dict, directory: Path, task: str) -> None:
     rows = [r for r in rows if r["episodes"] == rounds]
     scale = 1 if counts_disks(task) else 100
     fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.5))
-    for frames in sorted({value(r, "frame_stack") for r in rows}):
-        base = [[r] for r in rows if r["query"] == "none" and value(r, "frame_stack") == frames]
+    for seen in sorted({observation(r) for r in rows}, key=lambda o: (o[1], o[2], o[3] or "", o[4])):
+        base = [[r] for r in rows if r["query"] == "none" and observation(r) == seen]
         for query in QUERIES[1:]:
-            groups = sorted((group for (_, _, stack, rule, *_), group in seed_groups(rows).items()
-                             if rule == query and stack == frames), key=lambda group: labels(group[0]))
+            groups = sorted((group for group in seed_groups(rows).values()
+                             if group[0]["query"] == query and observation(group[0]) == seen),
+                            key=lambda group: labels(group[0]))
             if not groups:
                 continue
             groups = base + groups
             sizes = [100 * labels(group[0]) for group in groups]
-            label = f"{query}, {frames} frame{'s' if frames > 1 else ''}"
+            label = f"{query}, {net_label(groups[0][0])}"
             for axis, values in ((left, [[score(r["result"], task) * scale for r in group] for group in groups]),
                                  (right, [[100 * r["test_error"] for r in group] for group in groups])):
                 means = [sum(v) / len(v) for v in values]

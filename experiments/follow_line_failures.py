@@ -1,9 +1,16 @@
 """Where and how follow-the-line policies fail: for each checkpoint, every evaluation episode's
-outcome (success, off the band, time limit), the stretch of the line where it ended (a leg, or
-within ``CORNER`` metres of a corner) and how often the policy reversed a turn in place (a
-TURN_LEFT right after a TURN_RIGHT, or the other way round: the dithering of a memoryless policy
-that cannot tell a pivot from a heading correction), with success split by the sense of the first
-corner (layouts along the room's x axis turn left first, the others right).
+outcome (success, off the band, time limit), the stretch of the line where it ended (a leg,
+within ``CORNER`` metres of a corner, or within ``FLAG_END`` metres of the flag) and how often the
+policy reversed a turn in place (a TURN_LEFT right after a TURN_RIGHT, or the other way round: the
+dithering of a memoryless policy that cannot tell a pivot from a heading correction), with success
+split by the sense of the first corner (layouts along the room's x axis turn left first, the
+others right). A time limit also says what the policy was doing over its last ``TAIL`` actions:
+``cycling`` (turning in place, left and right in alternation: a deterministic memoryless policy
+that says "left" in one view and "right" in the view one turn further left loops for ever),
+``turning`` (in place, one way) or ``driving``. Checkpoints of ``follow_line`` and
+``follow_line_mash`` (MASH's 3° turns, where the loop shows) are both read; each is played in the
+env of its card, teacher option included, with the teacher's action asked (never obeyed) so that
+the row also says how often the policy agreed with it.
 
     python experiments/follow_line_failures.py --checkpoints NAME=PATH [NAME=PATH ...] --episodes 50
 
@@ -14,6 +21,7 @@ from __future__ import annotations
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
 
 import argparse
+import multiprocessing as mp
 from collections import Counter
 from pathlib import Path
 
@@ -21,21 +29,28 @@ import gymnasium
 import numpy as np
 
 from navsuite.learn.policy import NetPolicy
-from navsuite.results import ResultTable, Row
+from navsuite.results import ResultTable, Row, timed
 from navsuite.rollout import EnvFactory, run_episode
 from navsuite.seeds import EVAL_SEED_BASE
 from navsuite.sim.robot import Action
 
 CORNER = 3.0
 """Metres of centre line on either side of a corner that count as "at the corner"."""
-STRETCHES = ("leg 1", "corner 1", "leg 2", "corner 2", "leg 3")
+FLAG_END = 3.0
+"""Metres of centre line before the flag that count as "at the flag" (a student that drives past
+the flag leaves the band there)."""
+TAIL = 200
+"""The last actions of a timed-out episode that say what the policy was doing."""
+TASKS = ("follow_line", "follow_line_mash")
 TURNS = {Action.TURN_LEFT.value, Action.TURN_RIGHT.value}
 OUTCOMES = {"success": "success", "failure": "off the band", "truncated": "time limit"}
 """An episode's end in this task's words: the only failure event of follow the line is leaving the band."""
 
 
-def stretch(arc: float, corners: list[float]) -> str:
+def stretch(arc: float, corners: list[float], length: float) -> str:
     first, second = corners
+    if arc >= length - FLAG_END:
+        return "the flag"
     if arc < first - CORNER:
         return "leg 1"
     if arc < first + CORNER:
@@ -55,27 +70,67 @@ def turn_reversals(actions: np.ndarray) -> int:
     return int(sum(a != b and a in TURNS and b in TURNS for a, b in zip(actions.tolist(), actions[1:].tolist())))
 
 
+def activity(tail: np.ndarray) -> str:
+    """``driving`` (some forward action), ``turning`` (in place, one way) or ``cycling`` (in place,
+    both ways)."""
+    if (tail == Action.GO_FORWARD.value).any():
+        return "driving"
+    return "turning" if len(set(tail.tolist())) == 1 else "cycling"
+
+
 def episode(env: gymnasium.Env, policy: NetPolicy, seed: int) -> dict:
     """One recorded episode, read off its actions and the robot's final place on the line (the
     env still holds the last state after the episode ends)."""
     played = run_episode(env, policy, seed, record=True)
     task = env.unwrapped.task
     arc = task.progress(task.robot.pose(env.unwrapped.data))
+    length = sum(leg_length for *_, leg_length in task._legs)
+    actions, teacher = played.actions, played.teacher_actions[:-1]
     return {"seed": seed, "first_turn": first_turn(task.path), "outcome": OUTCOMES[played.end],
-            "where": stretch(arc, task._corners), "steps": played.steps,
-            "turn_reversals": turn_reversals(played.actions)}
+            "where": stretch(arc, task._corners, length), "steps": played.steps,
+            "turn_reversals": turn_reversals(actions), "doing": activity(actions[-TAIL:]),
+            "agreement": float((actions == teacher).mean()) if len(actions) else 1.0}
 
 
-def summarise(name: str, checkpoint: str, episodes: list[dict]) -> Row:
-    counts = Counter((e["outcome"], e["where"]) for e in episodes if e["outcome"] != "success")
+_player: tuple[gymnasium.Env, NetPolicy] | None = None
+
+
+def _start_player(checkpoint: str) -> None:
+    global _player
+    policy = NetPolicy.from_checkpoint(checkpoint)
+    _player = (EnvFactory(policy.card.task, policy.card.env_kwargs).make(privileged=True), policy)
+
+
+def _play(seed: int) -> dict:
+    return episode(*_player, seed)
+
+
+def play_all(checkpoint: str, seeds: range, workers: int) -> list[dict]:
+    """:func:`episode` for every seed, in seed order, over ``workers`` processes (GL contexts and
+    policies are built in each)."""
+    if workers == 1:
+        _start_player(checkpoint)
+        return [_play(seed) for seed in seeds]
+    with mp.get_context("spawn").Pool(workers, _start_player, (checkpoint,)) as pool:
+        return pool.map(_play, seeds, chunksize=1)
+
+
+def failure_kind(episode: dict) -> str:
+    kind = f"{episode['outcome']} at {episode['where']}"
+    return f"{kind} ({episode['doing']})" if episode["outcome"] == "time limit" else kind
+
+
+def summarise(name: str, task: str, checkpoint: str, episodes: list[dict]) -> Row:
+    counts = Counter(failure_kind(e) for e in episodes if e["outcome"] != "success")
     return {
-        "name": name, "checkpoint": checkpoint, "episodes": len(episodes),
+        "name": name, "task": task, "checkpoint": checkpoint, "episodes": len(episodes),
         "success_rate": float(np.mean([e["outcome"] == "success" for e in episodes])),
         "success_by_first_turn": {
             turn: [sum(e["outcome"] == "success" for e in episodes if e["first_turn"] == turn),
                    sum(e["first_turn"] == turn for e in episodes)] for turn in ("left", "right")},
-        "failures": {f"{outcome} at {where}": n for (outcome, where), n in sorted(counts.items())},
+        "failures": dict(sorted(counts.items())),
         "mean_turn_reversals": float(np.mean([e["turn_reversals"] for e in episodes])),
+        "agreement": float(np.mean([e["agreement"] for e in episodes])),
         "per_episode": episodes,
     }
 
@@ -91,15 +146,19 @@ def write_markdown(record: dict, path: Path) -> None:
              f"`python experiments/follow_line_failures.py` (each row's command below). Evaluation seeds "
              f"{EVAL_SEED_BASE}+; \"corner\" is within {CORNER:g} m of a corner along the centre line; \"first turn left/right\": "
              "successes / episodes whose first corner turns that way; a turn reversal is a "
-             "TURN_LEFT right after a TURN_RIGHT or the other way round.", "",
-             "| policy | episodes | success | first turn left | first turn right | turn reversals per episode | "
-             + " | ".join(kinds) + " |",
-             "|---|---|---|---|---|---|" + "---|" * len(kinds)]
+             f"TURN_LEFT right after a TURN_RIGHT or the other way round; \"the flag\" is within {FLAG_END:g} m of it; "
+             f"a time limit names what the policy did in its last {TAIL} actions (cycling: turning in place left and "
+             "right in alternation); agreement: the share of the policy's actions that were the teacher's for "
+             "the state (— in rows measured before it was recorded).", "",
+             "| policy | task | episodes | success | first turn left | first turn right | turn reversals per episode | "
+             "agreement | " + " | ".join(kinds) + " |",
+             "|---|---|---|---|---|---|---|---|" + "---|" * len(kinds)]
     for row in record["rows"]:
         cells = " | ".join(str(row["failures"].get(kind, 0)) for kind in kinds)
         by_turn = " | ".join(f"{won}/{of}" for won, of in (row["success_by_first_turn"][t] for t in ("left", "right")))
-        lines.append(f"| {row['name']} | {row['episodes']} | {row['success_rate']:.0%} | {by_turn} | "
-                     f"{row['mean_turn_reversals']:.1f} | {cells} |")
+        agreement = f"{row['agreement']:.0%}" if "agreement" in row else "—"
+        lines.append(f"| {row['name']} | {row.get('task', 'follow_line')} | {row['episodes']} | {row['success_rate']:.0%} "
+                     f"| {by_turn} | {row['mean_turn_reversals']:.1f} | {agreement} | {cells} |")
     lines += ["", "Rows:", ""] + [f"- {row['name']}: `{row['command']}` ({row['date']}), `{row['checkpoint']}`"
                                   for row in record["rows"]]
     path.write_text("\n".join(lines) + "\n")
@@ -110,6 +169,7 @@ def main() -> int:
     parser.add_argument("--checkpoints", nargs="+", required=True, metavar="NAME=PATH")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
+    parser.add_argument("--workers", type=int, default=2, help="processes playing episodes")
     parser.add_argument("--out", default="experiments/results/follow_line_failures")
     args = parser.parse_args()
     out = Path(args.out)
@@ -118,12 +178,11 @@ def main() -> int:
         name, _, checkpoint = item.partition("=")
         if not checkpoint:
             raise SystemExit(f"expected NAME=PATH, got {item!r}")
-        policy = NetPolicy.from_checkpoint(checkpoint)
-        if policy.card.task != "follow_line":
-            raise SystemExit(f"{checkpoint} was trained on {policy.card.task}, not follow_line")
-        env = EnvFactory("follow_line", policy.card.env_kwargs).make(privileged=False)
-        row = summarise(name, checkpoint, [episode(env, policy, args.seed + i) for i in range(args.episodes)])
-        env.close()
+        task = NetPolicy.from_checkpoint(checkpoint).card.task
+        if task not in TASKS:
+            raise SystemExit(f"{checkpoint} was trained on {task}, not on one of {TASKS}")
+        seeds = range(args.seed, args.seed + args.episodes)
+        row = timed(summarise, name, task, checkpoint, play_all(checkpoint, seeds, args.workers))
         table.upsert(row)
         write_markdown(table.save(), out.with_suffix(".md"))
         print(f"{name}: {row['success_rate']:.0%} success; failures {row['failures']}; "

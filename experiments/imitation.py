@@ -19,7 +19,7 @@ from pathlib import Path
 
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
 from navsuite.data import collect_demos, dataset_dir
-from navsuite.envs.registration import MUJOCO_TASKS
+from navsuite.envs.registration import MUJOCO_TASKS, task_spec
 from navsuite.envs.wrappers import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import (
@@ -52,27 +52,36 @@ def stored_teacher(task: str, args: argparse.Namespace, scales: tuple[float, ...
     if args.force:
         return None
     wanted = {str(scale) for scale in scales}
-    rows = table.select(lambda r: set(r["teacher"]) == wanted, task=task, episodes=args.episodes)
+    rows = table.select(lambda r: set(r["teacher"]) == wanted, task=task, episodes=args.episodes,
+                        teacher_option=args.teacher)
     return rows[0]["teacher"] if rows else None
 
 
+def env_options(args: argparse.Namespace) -> dict:
+    """The env options of a row's demonstrations, student and teacher: the frame stack and, when
+    given, the teacher."""
+    return {**frame_stack_kwargs(args.frame_stack), **({"teacher": args.teacher} if args.teacher else {})}
+
+
 def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -> Row:
-    data = dataset_dir(args.data_root, task, args.frame_stack)
+    data = dataset_dir(args.data_root, task, args.frame_stack, args.teacher)
+    env_kwargs = env_options(args)
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
-                  test_seed=TEST_SEED_BASE, env_kwargs=frame_stack_kwargs(args.frame_stack), workers=args.workers)
+                  test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers)
     config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, threads=args.threads, run_root=args.runs,
-                      balance_classes=args.balance_classes)
-    run_dir = train_bc_on_dataset(config, data, frame_stack_kwargs(args.frame_stack))
+                      balance_classes=args.balance_classes, mirror=args.mirror)
+    run_dir = train_bc_on_dataset(config, data, env_kwargs)
     checkpoint = last_checkpoint(run_dir)
     scales = SWEEP if task == SWEEP_TASK else (1.0,)
     policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales,
                       workers=args.workers)
     teacher = stored_teacher(task, args, scales, table) or evaluate(
         task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales,
-        workers=args.workers)["results"]
+        workers=args.workers, env_kwargs={"teacher": args.teacher} if args.teacher else None)["results"]
     return {
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
-        "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack, "run_dir": str(run_dir),
+        "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack,
+        "teacher_option": args.teacher, "mirror": args.mirror, "run_dir": str(run_dir),
         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
         "policy": policy["results"], "teacher": teacher,
     }
@@ -108,6 +117,8 @@ def write_markdown(record: dict, path: Path) -> None:
 
 def _net(row: dict) -> str:
     label = row["net"] + (f", {row['frame_stack']} frames" if row.get("frame_stack", 1) > 1 else "")
+    label += f", teacher {row['teacher_option']}" if row.get("teacher_option") else ""
+    label += ", mirrored" if row.get("mirror") else ""
     return f"{label}, balanced loss" if row.get("balanced") else label
 
 
@@ -152,7 +163,13 @@ def main() -> int:
     parser.add_argument("--force", action="store_true", help="recompute the chosen rows even if they are stored")
     parser.add_argument("--frame-stack", type=int, default=1,
                         help="observations of the last K frames (navsuite.envs.wrappers); its own rows and dataset")
+    parser.add_argument("--mirror", action="store_true", help="train on mirrored frames too (BCConfig.mirror)")
+    parser.add_argument("--teacher", help="another of the tasks' teachers (e.g. mash on follow_line_mash, "
+                        "docs/tasks.md); its own rows and dataset")
     args = parser.parse_args()
+    for task in args.tasks if args.teacher else ():
+        if args.teacher not in task_spec(task).teachers:
+            parser.error(f"--teacher {args.teacher}: {task} has teachers {task_spec(task).teachers or 'none to choose'}")
 
     out = Path(args.out)
     table = imitation_table(out.with_suffix(".json"))
@@ -162,7 +179,8 @@ def main() -> int:
             if not args.force and table.select(lambda r: r.get("code") == code_fingerprint(), task=task, net=net,
                                                samples=args.samples, epochs=args.epochs,
                                                episodes=args.episodes, seed=args.seed, balanced=args.balance_classes,
-                                               frame_stack=args.frame_stack):
+                                               frame_stack=args.frame_stack, teacher_option=args.teacher,
+                                               mirror=args.mirror):
                 continue
             table.upsert(timed(run_row, task, net, args, table))
             write_markdown(table.save(), out.with_suffix(".md"))

@@ -1,5 +1,6 @@
 """Teacher reference rows: success rate, score and episode length of every task's privileged
-teacher over 200 evaluation seeds (and MASH's straight-line teacher on reach_correct_object),
+teacher over 200 evaluation seeds (and MASH's teachers where a task has another: the waypoint teacher
+of follow_line, the straight-line teacher of reach_correct_object),
 under the default agent profile and under MASH's (the ``*_mash`` tasks: 0.033 m and 3° per action).
 
     python experiments/teachers.py                 # writes experiments/results/teachers.{json,md}
@@ -21,6 +22,7 @@ from navsuite.seeds import EVAL_SEED_BASE
 ROWS = [
     ("reach_flag", {}),
     ("follow_line", {}),
+    ("follow_line", {"teacher": "mash"}),
     ("reach_correct_object", {"teacher": "avoid"}),
     ("reach_correct_object", {"teacher": "mash"}),
     ("eat_all_disks", {}),
@@ -29,6 +31,7 @@ ROWS = [
     ("grid30", {}),
     ("reach_flag_mash", {}),
     ("follow_line_mash", {}),
+    ("follow_line_mash", {"teacher": "mash"}),
     ("reach_correct_object_mash", {"teacher": "avoid"}),
     ("reach_correct_object_mash", {"teacher": "mash"}),
     ("eat_all_disks_mash", {}),

@@ -147,17 +147,21 @@ def imitation_table(path: str | Path) -> ResultTable:
     start from them, so those read them through here too."""
     from navsuite.learn.nets import NETS
 
-    return ResultTable(path, ("task", "net", "balanced", "frame_stack"), defaults={"balanced": False, "frame_stack": 1},
+    return ResultTable(path, ("task", "net", "balanced", "frame_stack", "teacher_option", "mirror"),
+                       defaults={"balanced": False, "frame_stack": 1, "teacher_option": None, "mirror": False},
                        order=lambda r: (EXPERIMENT_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
-                                        r.get("frame_stack", 1)))
+                                        r.get("frame_stack", 1), r.get("teacher_option") or "", r.get("mirror", False)))
 
 
-def imitation_row(table: ResultTable, task: str, net: str, frame_stack: int = 1) -> Row:
-    """The unbalanced imitation row of ``task``, ``net`` and ``frame_stack``; stops the driver
-    with what to run when there is none."""
-    row = table.find(task=task, net=net, balanced=False, frame_stack=frame_stack)
+def imitation_row(table: ResultTable, task: str, net: str, frame_stack: int = 1, teacher: str | None = None,
+                  mirror: bool = False) -> Row:
+    """The unbalanced imitation row of ``task``, ``net``, ``frame_stack``, ``teacher`` (None: the
+    task's default teacher) and ``mirror``; stops the driver with what to run when there is none."""
+    row = table.find(task=task, net=net, balanced=False, frame_stack=frame_stack, teacher_option=teacher, mirror=mirror)
     if row is None:
-        raise SystemExit(f"no {net} imitation row for {task} ({frame_stack} frames) in {table.path}; "
+        options = (f"{frame_stack} frames" + (f", teacher {teacher}" if teacher else "")
+                   + (", mirrored" if mirror else ""))
+        raise SystemExit(f"no {net} imitation row for {task} ({options}) in {table.path}; "
                          "run experiments/imitation.py")
     return row
 

@@ -162,3 +162,15 @@ def test_a_run_may_learn_some_of_the_targets(tmp_path):
     assert head.classes == (3,)
     with pytest.raises(ValueError, match=r"auxiliary_targets \[2\] out of range"):
         train_bc(BCConfig(**{**config.__dict__, "auxiliary_targets": (2,)}), two, two, progress=False)
+
+
+def test_a_bearing_slice_mirrors_to_the_slice_on_the_other_side() -> None:
+    """``auxiliary_mirrors``: an object at bearing a falls in the slice that the table maps the
+    slice of -a to (BCConfig.mirror trains on mirrored frames with these targets)."""
+    env = small_env("reach_correct_object")
+    task = env.unwrapped.task
+    table = task.auxiliary_mirrors[0]
+    half = task.view.half_fov
+    for angle in (np.arange(-60, 60) + 0.5) * 0.02 * half:  # none on a slice's edge
+        assert table[task._bearing_bin(angle)] == task._bearing_bin(-angle), angle
+    assert task.auxiliary_mirrors[2] == (0, 1, 2)  # which object is close does not change sides

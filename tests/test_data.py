@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from navsuite.data import DatasetError, SplitWriter, collect_demos, collect_split, load_split, load_splits
+from navsuite.data import DatasetError, SplitWriter, collect_demos, collect_split, dataset_dir, load_split, load_splits
 from navsuite.data import demos as demos_module
 from navsuite.envs.grid import NO_ACTION
 from navsuite.envs.registration import make_env
@@ -346,3 +346,10 @@ def test_files_written_before_outcomes_still_load(split_copy: Path) -> None:
         np.savez_compressed(path, frames=archive["frames"], actions=archive["actions"], seed=archive["seed"])
     demos = load_split(split_copy)
     assert len(demos) == SAMPLES and demos.rewards is None
+
+
+def test_each_variant_of_a_task_has_its_own_default_dataset_directory() -> None:
+    options = ((), (2,), (1, "mash"), (2, "mash"))
+    assert [dataset_dir("data", "follow_line_mash", *option).as_posix() for option in options] == [
+        "data/follow_line_mash", "data/follow_line_mash-stack2", "data/follow_line_mash-teacher=mash",
+        "data/follow_line_mash-stack2-teacher=mash"]

@@ -151,9 +151,13 @@ def test_follow_line_failures_reads_where_a_played_episode_ended() -> None:
     env = small_env("follow_line")
     episode = failures.episode(env, TeacherPolicy(), seed=2_000_000)
     env.close()
-    assert episode["outcome"] == "success" and episode["where"] == "leg 3" and episode["steps"] > 0
+    assert episode["outcome"] == "success" and episode["where"] == "the flag" and episode["steps"] > 0
     assert episode["first_turn"] in ("left", "right") and episode["turn_reversals"] >= 0
+    assert episode["agreement"] == 1.0  # the teacher, asked about its own states
     assert failures.turn_reversals(np.array([1, 2, 0, 2, 2, 1])) == 2  # 1→2 and 2→1; a GO_FORWARD between breaks one
+    assert [failures.activity(np.array(tail)) for tail in ([1, 2, 1, 2], [2, 2, 2], [1, 0, 1])] == [
+        "cycling", "turning", "driving"]
+    assert failures.stretch(39.5, [10.0, 25.0], 40.0) == "the flag" and failures.stretch(12.0, [10.0, 25.0], 40.0) == "corner 1"
     assert json.loads(json.dumps(episode)) == episode  # the row is stored as JSON
 
 

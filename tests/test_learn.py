@@ -151,3 +151,54 @@ def test_balanced_loss_weights_are_inverse_frequencies() -> None:
     # weighted by these, each seen class contributes the same total to the loss
     counts = torch.tensor([3.0, 1.0])
     assert (weights[:2] * counts).tolist() == pytest.approx([4 / 3, 4 / 3])
+
+
+ACTIONS = ("GO_FORWARD", "TURN_LEFT", "TURN_RIGHT")
+
+
+def sided_split(n: int, seed: int, actions: tuple[int, ...]) -> Split:
+    """Frames whose bright bar says the action: in the middle for GO_FORWARD, at the left edge for
+    TURN_LEFT, at the right edge for TURN_RIGHT (each the mirror of the other)."""
+    rng = np.random.default_rng(seed)
+    labels = rng.choice(actions, size=n)
+    frames = rng.integers(0, 40, size=(n, 30, 40, 1), dtype=np.uint8)
+    columns = {0: slice(16, 24), 1: slice(2, 10), 2: slice(30, 38)}
+    for i, action in enumerate(labels):
+        frames[i, :, columns[int(action)]] = 250
+    return Split.from_arrays(frames, labels)
+
+
+def test_a_mirrored_student_turns_the_way_it_never_saw(tmp_path) -> None:
+    """Trained on forward and left turns only, a student that also sees their mirror images
+    labels the right turns it was never shown; without the mirror it calls them something else."""
+    train, right_turns = sided_split(600, 0, (0, 1)), sided_split(100, 1, (2,))
+    errors = {}
+    for mirror in (False, True):
+        config = BCConfig(task="follow_line", net="fast", epochs=4, lr=1e-3, threads=1, mirror=mirror,
+                          action_names=ACTIONS, run_root=str(tmp_path / str(mirror)))
+        net, _ = policy_from_checkpoint(train_bc(config, train, train, progress=False))
+        errors[mirror] = classification_error(net, right_turns)
+    assert errors[False] == 1.0 and errors[True] < 0.05, errors
+    with pytest.raises(ValueError, match="TURN_LEFT and TURN_RIGHT"):  # the grid's actions: its digits do not mirror
+        train_bc(BCConfig(task="grid5", net="fast", epochs=1, threads=1, mirror=True, run_root=str(tmp_path / "grid"),
+                          action_names=("LEFT", "RIGHT", "FORWARD", "BACK")), train, train, progress=False)
+
+
+def test_mirroring_flips_a_random_half_of_a_batch_with_the_turns_swapped() -> None:
+    from navsuite.learn.imitation import Mirror, mirrored_actions
+
+    assert mirrored_actions(("TURN_RIGHT", "GO_FORWARD", "TURN_LEFT", "GO_BACKWARD")).tolist() == [2, 1, 0, 3]
+    mirror = Mirror.of(BCConfig(task="reach_correct_object", mirror=True, auxiliary_weight=1.0, action_names=ACTIONS))
+    assert mirror.actions.tolist() == [0, 2, 1]
+    assert [table.tolist() for table in mirror.auxiliary] == [[0, 5, 4, 3, 2, 1]] * 2 + [[0, 1, 2]]
+    split = sided_split(64, 2, (0, 1, 2))
+    bins = torch.randint(0, 6, (64, 3), generator=torch.Generator().manual_seed(1)) % torch.tensor([6, 6, 3])
+    frames, actions, facts = mirror.half(split.frames, split.actions, bins, torch.Generator().manual_seed(0))
+    flipped = 0
+    for i in range(64):  # each frame is itself or its mirror, with the labels its picture shows
+        same = torch.equal(frames[i], split.frames[i])
+        assert same or torch.equal(frames[i], split.frames[i].flip(1))
+        assert actions[i] == (split.actions[i] if same else mirror.actions[split.actions[i]])
+        assert facts[i].tolist() == (bins[i].tolist() if same else [int(t[b]) for t, b in zip(mirror.auxiliary, bins[i])])
+        flipped += not same
+    assert 16 < flipped < 48

@@ -22,6 +22,7 @@ EPISODES = 25
     [
         ("reach_flag", {}, 0.96),
         ("follow_line", {}, 0.96),
+        ("follow_line", {"teacher": "mash"}, 0.96),
         ("reach_correct_object", {}, 0.96),
         ("reach_correct_object", {"teacher": "mash"}, 0.80),
         ("reach_correct_object", {"teacher": "reveal"}, 0.96),
@@ -116,3 +117,25 @@ def test_follow_line_teacher_pivots_before_each_corner():
         for side, actions in runs:
             toward = Action.TURN_LEFT if side > 0 else Action.TURN_RIGHT
             assert actions == [toward] * 4, f"seed {seed}: expected four {toward.name} at the pivot, got {actions}"
+
+
+def test_mash_follow_line_teacher_steers_at_the_waypoint_before_each_corner_then_at_the_flag():
+    """MASH's waypoints, 2.4 m before each corner on the centre line, as a function of the
+    robot's progress: the next waypoint from WAYPOINT_REACHED before one, the flag after the last."""
+    from navsuite.envs.registration import task_spec
+    from navsuite.tasks.follow_line import WAYPOINT_BEFORE, WAYPOINT_REACHED
+
+    env = small_env("follow_line", teacher="mash")
+    env.reset(seed=EVAL_SEED_BASE)
+    task = env.unwrapped.task
+    first, second = task._corners
+    waypoints = [task.point_at(corner - WAYPOINT_BEFORE) for corner in (first, second)]
+    for arc, aim in ((0.0, waypoints[0]), (first - WAYPOINT_BEFORE - 2 * WAYPOINT_REACHED, waypoints[0]),
+                     (first - WAYPOINT_BEFORE, waypoints[1]), (first + 1.0, waypoints[1]),
+                     (second - WAYPOINT_BEFORE, tuple(task.path[-1])), (second + 5.0, tuple(task.path[-1]))):
+        x, y = task.point_at(arc)
+        assert tuple(task.teacher_aim((x, y, 0.0))) == pytest.approx(aim), arc
+    assert task_spec("follow_line").teachers == ("lookahead", "mash") == task_spec("follow_line_mash").teachers
+    assert task_spec("reach_flag").teachers == ()
+    with pytest.raises(ValueError, match="unknown teacher 'waypoints' for follow_line"):
+        small_env("follow_line", teacher="waypoints")

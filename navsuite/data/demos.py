@@ -81,10 +81,12 @@ class DatasetError(ValueError):
     names the offending file."""
 
 
-def dataset_dir(root: str | Path, task: str, frame_stack: int = 1) -> Path:
-    """Where a task's demonstrations live by default: ``ROOT/TASK``, and ``ROOT/TASK-stackK`` for
-    observations of K frames, so both datasets can sit side by side."""
-    return Path(root) / (f"{task}-stack{frame_stack}" if frame_stack > 1 else task)
+def dataset_dir(root: str | Path, task: str, frame_stack: int = 1, teacher: str | None = None) -> Path:
+    """Where a task's demonstrations live by default: ``ROOT/TASK``, ``ROOT/TASK-stackK`` for
+    observations of K frames and ``ROOT/TASK-teacher=NAME`` for another of the task's teachers
+    (both: ``ROOT/TASK-stackK-teacher=NAME``), so the datasets can sit side by side."""
+    name = f"{task}-stack{frame_stack}" if frame_stack > 1 else task
+    return Path(root) / (f"{name}-teacher={teacher}" if teacher is not None else name)
 
 
 def episode_filename(seed: int) -> str:

@@ -69,6 +69,19 @@ class TaskSpec:
         return self.family == "grid"
 
     @property
+    def teachers(self) -> tuple[str, ...]:
+        """The values of the task's ``teacher`` env option, its default first (``Task.teachers``;
+        empty where there is no such option)."""
+        task_class = getattr(load_env_creator(self.entry_point), "task_class", None)
+        return tuple(getattr(task_class, "teachers", ()))
+
+    @property
+    def auxiliary_mirrors(self) -> tuple[tuple[int, ...], ...]:
+        """What each auxiliary target's classes become in the mirror image (``Task.auxiliary_mirrors``)."""
+        task_class = getattr(load_env_creator(self.entry_point), "task_class", None)
+        return tuple(getattr(task_class, "auxiliary_mirrors", ()))
+
+    @property
     def auxiliary_classes(self) -> tuple[int, ...]:
         """Class counts of the task's privileged auxiliary targets (``Task.auxiliary_classes``;
         none on the grid), read from its definition, so a remote env's collection knows them too."""

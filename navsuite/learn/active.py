@@ -187,6 +187,7 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
     if not card.action_names:
         card = replace(card, action_names=tuple(demos.manifest["action_names"]))
     balance_classes = bool(state.get("config", {}).get("balance_classes", False))
+    mirror = bool(state.get("config", {}).get("mirror", False))
     if resume is not None:
         run_dir = Path(resume)
         read_config(run_dir)
@@ -211,7 +212,7 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
         union = load_splits([data / "train", *(run_dir / f"round_{k}" / "samples" for k in range(1, round_index + 1))])
         bc = BCConfig(task=config.task, net=card.net, epochs=config.epochs, lr=config.lr, seed=config.seed,
                       algo="active", init_checkpoint=checkpoint, env_kwargs=config.env_kwargs, threads=config.threads,
-                      balance_classes=balance_classes, action_names=card.action_names)
+                      balance_classes=balance_classes, mirror=mirror, action_names=card.action_names)
         train_dir = train_bc(bc, Split.from_arrays(union.frames, union.actions), test_split,
                              run_dir=round_dir / "train", progress=True)
         checkpoint = str(train_dir / "checkpoints" / "last.pt")

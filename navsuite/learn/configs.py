@@ -64,6 +64,13 @@ class BCConfig:
     by a head used only in training. 0 (default) trains on the teacher's actions alone."""
     auxiliary_targets: tuple[int, ...] = ()
     """Which of the task's auxiliary targets the head learns, by index (empty: all of them)."""
+    mirror: bool = False
+    """Train on a random half of every batch mirrored left to right, with TURN_LEFT and
+    TURN_RIGHT swapped (and auxiliary targets mirrored, ``Task.auxiliary_mirrors``): the teachers'
+    rules are symmetric, so the mirror of a demonstration is one too. Why: 20 000 frames of follow
+    the line under MASH's motion are 15 episodes, and a student learns the corners it saw turn one
+    way more often than the other (``experiments/results/follow_line_failures.md``). Needs actions
+    named TURN_LEFT and TURN_RIGHT (not the grid's, whose digits do not mirror)."""
 
     def __post_init__(self) -> None:
         if self.net not in NETS:

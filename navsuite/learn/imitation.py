@@ -20,6 +20,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from navsuite.data import Demos, load_dataset
+from navsuite.envs.registration import task_spec
 from navsuite.learn.configs import BCConfig
 from navsuite.learn.nets import AuxiliaryHead, PolicyNet
 from navsuite.learn.runs import (MetricsLog, PolicyCard, checkpoint_to_resume, load_checkpoint, new_run_dir,
@@ -107,24 +108,70 @@ def _auxiliary_loss(head: AuxiliaryHead, hidden: torch.Tensor, targets: torch.Te
                start=torch.zeros(()))
 
 
+def mirrored_actions(action_names: tuple[str, ...]) -> torch.Tensor:
+    """For each action index, the index of its left-right mirror: TURN_LEFT and TURN_RIGHT swap,
+    the others stay. ``ValueError`` for actions without both turns (the grid's)."""
+    names = list(action_names)
+    if "TURN_LEFT" not in names or "TURN_RIGHT" not in names:
+        raise ValueError(f"mirror=True needs actions named TURN_LEFT and TURN_RIGHT, got {names or 'no names'}")
+    swap = {"TURN_LEFT": "TURN_RIGHT", "TURN_RIGHT": "TURN_LEFT"}
+    return torch.tensor([names.index(swap.get(name, name)) for name in names])
+
+
+@dataclass(frozen=True)
+class Mirror:
+    """What a demonstration's labels become in its left-right mirror image (``BCConfig.mirror``):
+    each action's index, and each auxiliary target's class."""
+
+    actions: torch.Tensor
+    auxiliary: tuple[torch.Tensor, ...] = ()
+
+    @classmethod
+    def of(cls, config: BCConfig) -> "Mirror":
+        """From the config's action names and its task's auxiliary targets (those it learns)."""
+        spec = task_spec(config.task)
+        mirrors = spec.auxiliary_mirrors if config.auxiliary_weight > 0 else ()
+        if config.auxiliary_weight > 0 and len(mirrors) != len(spec.auxiliary_classes):
+            raise ValueError(f"mirror=True with auxiliary targets: {config.task} does not say what its targets "
+                             "become in a mirror image (Task.auxiliary_mirrors)")
+        chosen = config.auxiliary_targets or range(len(mirrors))
+        return cls(mirrored_actions(config.action_names), tuple(torch.tensor(mirrors[i]) for i in chosen))
+
+    def half(self, frames: torch.Tensor, actions: torch.Tensor, auxiliary: torch.Tensor | None,
+             generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """A batch (N, H, W, C) with a random half of its frames flipped left to right, and their
+        actions and auxiliary targets (N, K) mirrored with them."""
+        flip = torch.rand(len(actions), generator=generator) < 0.5
+        frames = torch.where(flip[:, None, None, None], frames.flip(2), frames)
+        if auxiliary is not None:
+            mirrored = torch.stack([table[auxiliary[:, i]] for i, table in enumerate(self.auxiliary)], dim=1)
+            auxiliary = torch.where(flip[:, None], mirrored, auxiliary)
+        return frames, torch.where(flip, self.actions[actions], actions), auxiliary
+
+
 def train_epoch(
     net: PolicyNet, optimizer: torch.optim.Optimizer, split: Split, batch_size: int, generator: torch.Generator,
     weights: torch.Tensor | None = None, auxiliary: AuxiliaryHead | None = None, auxiliary_weight: float = 0.0,
+    mirror: Mirror | None = None,
 ) -> tuple[float, float, float]:
     """One pass in a random order; returns (mean loss, training error, samples/s). With an
-    ``auxiliary`` head, the loss adds ``auxiliary_weight`` times its targets' cross-entropy."""
+    ``auxiliary`` head, the loss adds ``auxiliary_weight`` times its targets' cross-entropy; with
+    a ``mirror``, a random half of each batch is mirrored."""
     net.train()
     order = torch.randperm(len(split), generator=generator)
     total_loss, wrong, start_time = 0.0, 0, time.perf_counter()
     for start in range(0, len(split), batch_size):
         index = order[start : start + batch_size]
-        hidden = net.hidden(split.frames[index])
+        frames, targets = split.frames[index], split.actions[index]
+        facts = split.auxiliary[index] if auxiliary is not None and split.auxiliary is not None else None
+        if mirror is not None:
+            frames, targets, facts = mirror.half(frames, targets, facts, generator)
+        hidden = net.hidden(frames)
         logits = net.outputs(hidden)
-        targets = split.actions[index]
         loss = F.cross_entropy(logits, targets, weight=weights)
         if auxiliary is not None:
-            assert split.auxiliary is not None
-            loss = loss + auxiliary_weight * _auxiliary_loss(auxiliary, hidden, split.auxiliary[index])
+            assert facts is not None
+            loss = loss + auxiliary_weight * _auxiliary_loss(auxiliary, hidden, facts)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -202,6 +249,7 @@ def train_bc(
     obs_shape = tuple(train.frames.shape[1:])
     n_actions = max(len(config.action_names), int(train.actions.max()) + 1)
     weights = class_weights(train.actions, n_actions) if config.balance_classes else None
+    mirror = Mirror.of(config) if config.mirror else None
     torch.manual_seed(config.seed)
     net = PolicyNet(config.net, obs_shape, n_actions)
     auxiliary = _auxiliary_head(config, net, train, test)
@@ -247,7 +295,7 @@ def train_bc(
     for epoch in bar:
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
         loss, train_error, speed = train_epoch(net, optimizer, train, config.batch_size, generator, weights,
-                                               auxiliary, config.auxiliary_weight)
+                                               auxiliary, config.auxiliary_weight, mirror)
         test_error = classification_error(net, test)
         metrics = {"train_loss": loss, "train_error": train_error, "test_error": test_error, "samples_per_s": speed}
         if auxiliary is not None:

@@ -146,10 +146,19 @@ class Task(abc.ABC):
         """Task-specific entries for the step ``info`` dict."""
         return {}
 
+    teachers: ClassVar[tuple[str, ...]] = ()
+    """The names the task's ``teacher`` option takes, its default first; empty when the task has
+    one teacher and no such option."""
+
     auxiliary_classes: ClassVar[tuple[int, ...]] = ()
     """Class counts of the task's privileged auxiliary targets, one per target (none by default).
     A learner may predict them from the frame during training, so that its features learn what the
     frame shows of the privileged state (on reach the correct object: where each object stands)."""
+
+    auxiliary_mirrors: ClassVar[tuple[tuple[int, ...], ...]] = ()
+    """For each auxiliary target, the class each of its classes becomes in the left-right mirror
+    image of the state (a bearing's slice swaps sides), so that a learner that trains on mirrored
+    frames (``BCConfig.mirror``) mirrors their targets too. One tuple per target."""
 
     def auxiliary_targets(self, data: mujoco.MjData) -> tuple[int, ...]:
         """The auxiliary targets of the current state, target ``i`` in ``[0, auxiliary_classes[i])``."""

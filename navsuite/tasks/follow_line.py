@@ -16,6 +16,15 @@ so the teacher can label any state a student reaches (active learning, DAgger).
   fixed point ``CHORD_AIM`` metres down the next leg: it turns in place when the window opens,
   then drives straight along the chord.
 
+``teacher="mash"``: MASH's waypoint teacher (``TeacherFollowTheLineLineRoom``), as a function of
+the current state: it steers at the point ``WAYPOINT_BEFORE`` metres before the first corner on
+the first leg's centre line, then at the same point before the second corner on the second leg
+(the straight line between them cuts the first corner inside the band), then at the flag. Where
+MASH switches when the robot's cell touches a waypoint, this teacher switches once the robot's
+progress along the centre line is within ``WAYPOINT_REACHED`` of it, so a student that passes a
+waypoint off to one side is still labelled. Its labels are long runs: straight ahead at a far
+point, one turn in place at each waypoint.
+
 Pure pursuit around the corner (the previous teacher) interleaved single turns with forward steps
 at a rate set by the exact bearing, which a memoryless student cannot read off the image; its
 cloned student never turned (measured while the band was still drawn wrongly, see docs/tasks.md).
@@ -55,15 +64,25 @@ CHORD_AIM = 3.5
 CHORD_END = 2.0
 """The chord aims CHORD_AIM past the corner and hands back to the leg rule CHORD_END past it,
 before the fixed aim point is so near that its bearing swings."""
+WAYPOINT_BEFORE = 2.4
+"""MASH's waypoints sit 12 cells (2.4 m) before each corner on the centre line (``teacher="mash"``)."""
+WAYPOINT_REACHED = 0.2
+"""The MASH teacher moves on to the next waypoint this far before reaching one (MASH: within one cell)."""
+TEACHERS = ("lookahead", "mash")
+"""``lookahead``: the centre-line pursuit with a chord at each corner (the default); ``mash``: MASH's waypoints."""
 FLAG_COLOURS = {"red": (0.83, 0.39, 0.29, 1.0), "blue": (0.35, 0.42, 0.62, 1.0)}
 BAND_HEIGHT = 0.003
 
 
 class FollowLineTask(Task):
     arena = "follow_line"
+    teachers = TEACHERS
 
-    def __init__(self, model: mujoco.MjModel, robot, view) -> None:
+    def __init__(self, model: mujoco.MjModel, robot, view, teacher: str = "lookahead") -> None:
         super().__init__(model, robot, view)
+        if teacher not in TEACHERS:
+            raise ValueError(f"unknown teacher {teacher!r} for follow_line; choose from {TEACHERS}")
+        self.teacher = teacher
         self._flag_mocap = int(model.body("flag").mocapid[0])
         self._cloth = model.geom("flag_cloth").id
         self._band_geoms = [model.geom(f"band_{i}").id for i in range(3)]
@@ -150,6 +169,11 @@ class FollowLineTask(Task):
     def teacher_aim(self, pose: Pose) -> tuple[float, float]:
         """The point the teacher steers at from ``pose`` (see the module docstring)."""
         arc = self.progress(pose)
+        if self.teacher == "mash":
+            for corner in self._corners:
+                if arc < corner - WAYPOINT_BEFORE - WAYPOINT_REACHED:
+                    return self.point_at(corner - WAYPOINT_BEFORE)
+            return self.point_at(math.inf)
         for corner in self._corners:
             if corner - PIVOT_BEFORE <= arc < corner + CHORD_END:
                 return self.point_at(corner + CHORD_AIM)

@@ -57,6 +57,7 @@ AUXILIARY_NAMES = ("trophy's bearing", "distractor's bearing", f"which is within
 
 
 class ReachCorrectObjectTask(Task):
+    teachers = TEACHERS
     arena = "reach_correct_object"
 
     def __init__(self, model: mujoco.MjModel, robot, view, teacher: str = "avoid") -> None:
@@ -150,6 +151,7 @@ class ReachCorrectObjectTask(Task):
         return wrap_angle(bearing(pose, self.distractor) + side * offset)
 
     auxiliary_classes = (BEARING_BINS + 1, BEARING_BINS + 1, 3)
+    auxiliary_mirrors = ((0, *range(BEARING_BINS, 0, -1)),) * 2 + ((0, 1, 2),)
 
     def auxiliary_targets(self, data: mujoco.MjData) -> tuple[int, ...]:
         """Where the trophy and where the distractor stand in the frame (:data:`BEARING_BINS`),
