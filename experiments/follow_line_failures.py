@@ -21,6 +21,7 @@ from __future__ import annotations
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
 
 import argparse
+import json
 import multiprocessing as mp
 from collections import Counter
 from pathlib import Path
@@ -95,23 +96,23 @@ def episode(env: gymnasium.Env, policy: NetPolicy, seed: int) -> dict:
 _player: tuple[gymnasium.Env, NetPolicy] | None = None
 
 
-def _start_player(checkpoint: str) -> None:
+def _start_player(checkpoint: str, env_kwargs: dict) -> None:
     global _player
     policy = NetPolicy.from_checkpoint(checkpoint)
-    _player = (EnvFactory(policy.card.task, policy.card.env_kwargs).make(privileged=True), policy)
+    _player = (EnvFactory(policy.card.task, {**policy.card.env_kwargs, **env_kwargs}).make(privileged=True), policy)
 
 
 def _play(seed: int) -> dict:
     return episode(*_player, seed)
 
 
-def play_all(checkpoint: str, seeds: range, workers: int) -> list[dict]:
+def play_all(checkpoint: str, seeds: range, workers: int, env_kwargs: dict | None = None) -> list[dict]:
     """:func:`episode` for every seed, in seed order, over ``workers`` processes (GL contexts and
-    policies are built in each)."""
+    policies are built in each), in the checkpoint's env with ``env_kwargs`` over its options."""
     if workers == 1:
-        _start_player(checkpoint)
+        _start_player(checkpoint, env_kwargs or {})
         return [_play(seed) for seed in seeds]
-    with mp.get_context("spawn").Pool(workers, _start_player, (checkpoint,)) as pool:
+    with mp.get_context("spawn").Pool(workers, _start_player, (checkpoint, env_kwargs or {})) as pool:
         return pool.map(_play, seeds, chunksize=1)
 
 
@@ -170,6 +171,9 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
     parser.add_argument("--workers", type=int, default=2, help="processes playing episodes")
+    parser.add_argument("--env-kwargs", type=json.loads, default={},
+                        help='JSON env options over the checkpoint\'s, e.g. \'{"mirror_layout": true}\': each seed\'s layout '
+                             "reflected across the room's diagonal")
     parser.add_argument("--out", default="experiments/results/follow_line_failures")
     args = parser.parse_args()
     out = Path(args.out)
@@ -182,7 +186,8 @@ def main() -> int:
         if task not in TASKS:
             raise SystemExit(f"{checkpoint} was trained on {task}, not on one of {TASKS}")
         seeds = range(args.seed, args.seed + args.episodes)
-        row = timed(summarise, name, task, checkpoint, play_all(checkpoint, seeds, args.workers))
+        row = timed(lambda: summarise(name, task, checkpoint, play_all(checkpoint, seeds, args.workers, args.env_kwargs)))
+        row["env_kwargs"] = args.env_kwargs
         table.upsert(row)
         write_markdown(table.save(), out.with_suffix(".md"))
         print(f"{name}: {row['success_rate']:.0%} success; failures {row['failures']}; "

@@ -78,7 +78,7 @@ class NavEnv(gym.Env):
     **Arguments** — ``render_mode`` (``None`` or ``"rgb_array"``: egocentric and top-down views
     side by side, 360 px high), ``observation``, ``width``, ``height``, ``backward``, ``profile``,
     ``step_length``, ``turn_angle``, ``control_period``, ``action_repeat``, ``privileged`` and task
-    options (``teacher`` for reach_correct_object). Time limits are set at registration (``max_episode_steps``).
+    options (``teacher`` for follow_line and reach_correct_object, ``mirror_layout`` for follow_line). Time limits are set at registration (``max_episode_steps``).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}

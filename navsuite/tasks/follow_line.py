@@ -78,11 +78,18 @@ class FollowLineTask(Task):
     arena = "follow_line"
     teachers = TEACHERS
 
-    def __init__(self, model: mujoco.MjModel, robot, view, teacher: str = "lookahead") -> None:
+    def __init__(self, model: mujoco.MjModel, robot, view, teacher: str = "lookahead",
+                 mirror_layout: bool = False) -> None:
         super().__init__(model, robot, view)
         if teacher not in TEACHERS:
             raise ValueError(f"unknown teacher {teacher!r} for follow_line; choose from {TEACHERS}")
+        if not isinstance(mirror_layout, bool):
+            raise ValueError(f"mirror_layout must be True or False, got {mirror_layout!r}")
         self.teacher = teacher
+        self.mirror_layout = mirror_layout
+        """Reflect each seed's layout across the room's diagonal (x and y swap): the same draw seen
+        in a mirror, whose first corner turns the other way. A diagnostic: the world's only parts
+        that do not reflect with it are the band's world-fixed stripes and the renderer's pixels."""
         self._flag_mocap = int(model.body("flag").mocapid[0])
         self._cloth = model.geom("flag_cloth").id
         self._band_geoms = [model.geom(f"band_{i}").id for i in range(3)]
@@ -106,6 +113,11 @@ class FollowLineTask(Task):
         corner1 = start + (np.array([first, 0.0]) if along_x else np.array([0.0, first]))
         corner2 = np.array([corner1[0], end[1]]) if along_x else np.array([end[0], corner1[1]])
         self.path = np.array([start, corner1, corner2, end])
+        if self.mirror_layout:
+            width, height = height, width
+            self.set_room(data, width, height)
+            self.path = self.path[:, ::-1].copy()
+            start, corner1, end = self.path[0], self.path[1], self.path[3]
         self.rects = self._band_rectangles(self.path)
         self._rect_list = [tuple(map(float, rect)) for rect in self.rects]
         points = [tuple(map(float, point)) for point in self.path]
@@ -117,7 +129,8 @@ class FollowLineTask(Task):
         self.flag_colour = "red" if rng.random() < 0.5 else "blue"
         self.model.geom_rgba[self._cloth] = FLAG_COLOURS[self.flag_colour]
         data.mocap_pos[self._flag_mocap] = (*end, 0.0)
-        data.mocap_quat[self._flag_mocap] = self.yaw_quat(rng.uniform(-math.pi, math.pi))
+        flag_yaw = rng.uniform(-math.pi, math.pi)
+        data.mocap_quat[self._flag_mocap] = self.yaw_quat(math.pi / 2 - flag_yaw if self.mirror_layout else flag_yaw)
         heading = corner1 - start
         self.place_robot(data, start, math.atan2(heading[1], heading[0]))
 
