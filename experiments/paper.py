@@ -81,6 +81,10 @@ class Budget:
     workers: int
     """Evaluation processes (one per core)."""
     grid_tasks: tuple[str, ...] = GRID_TASKS
+    mash_teacher_tasks: tuple[str, ...] = ("follow_line_mash",)
+    """Tasks whose imitation and active learning run again with MASH's own teacher and mirrored
+    frames (``--teacher mash --mirror``): the paper's teacher, under which the student of follow
+    the line on the mash profile learns (issue #19)."""
 
     def measured(self, tasks: tuple[str, ...], stage: str) -> tuple[str, ...]:
         """Those of ``tasks`` that this budget's ``imitation`` or ``rl`` stage runs."""
@@ -89,6 +93,8 @@ class Budget:
 
 
 RL_TASKS = MUJOCO_TASKS + ("reach_flag_mash", "follow_line_mash")
+MASH_TEACHER_VARIANTS = "entropy:0.1,random:0.1,dagger:0.1"
+"""The query rules compared at 10 % with MASH's teacher (the goal: at most 10 % extra labels)."""
 MASH_TEACHER_ROWS = ("reach_correct_object/mash", "reach_correct_object_mash/mash")
 
 BUDGETS: dict[str, Budget] = {
@@ -163,6 +169,20 @@ def stages(budget: Budget, paths: Paths) -> list[Stage]:
                     "--data-root", data,
                     "--runs", runs / "active", "--out", out / "active", needs=("imitation",), axes=("--tasks",))
               for seed in budget.active_seeds]
+    if budget.mash_teacher_tasks:
+        mash_teacher = ("--teacher", "mash", "--mirror")
+        chain.append(stage("imitation-mash-teacher", "imitation", "--tasks", *budget.mash_teacher_tasks, "--nets", "fast",
+                           *mash_teacher, "--samples", budget.samples, "--epochs", budget.bc_epochs,
+                           "--episodes", budget.episodes, "--threads", threads, "--workers", workers,
+                           "--data-root", data, "--runs", runs / "imitation", "--out", out / "imitation",
+                           needs=("imitation",), axes=("--tasks",)))
+        chain += [stage(f"active-mash-teacher-seed{seed}", "active", "--tasks", *budget.mash_teacher_tasks,
+                        *mash_teacher, "--variants", MASH_TEACHER_VARIANTS, "--epochs", budget.active_epochs,
+                        "--episodes", budget.episodes, "--seed", seed, "--threads", threads, "--workers", workers,
+                        "--imitation", out / "imitation.json", "--data-root", data, "--runs", runs / "active",
+                        "--out", out / "active", needs=("imitation-mash-teacher", f"active-seed{seed}"),
+                        axes=("--tasks",))
+                  for seed in budget.active_seeds]
     chain += [
         stage("rl", "mash_rl", "--tasks", *budget.rl_tasks, "--algos", "dqn", "a3c", "random",
               "--steps", budget.rl_frames, "--epoch-steps", budget.rl_epoch_frames,
@@ -279,9 +299,16 @@ def evaluated(what: str, row: dict[str, Any] | None, exact: bool, result: str, t
     return Line(what, cell(row[result], task), paper, row, exact, budget(row), seeds(row), str(row["episodes"]))
 
 
+def plain(row: dict[str, Any]) -> bool:
+    """A row of the tasks' own teacher on single frames, with the plain loss: what Tables 3/4 and
+    Fig. 14 compare (the variants have lines of their own)."""
+    return (not row.get("balanced") and row.get("frame_stack", 1) == 1 and not row.get("teacher_option")
+            and not row.get("mirror"))
+
+
 def imitation_lines(report: Report, tasks: tuple[str, ...]) -> list[Line]:
     b = report.budget
-    rows = [r for r in report.rows("imitation") if not r.get("balanced") and r.get("frame_stack", 1) == 1]
+    rows = [r for r in report.rows("imitation") if plain(r)]
     lines = []
     for task in tasks:
         for net in b.nets:
@@ -332,13 +359,32 @@ def teacher_lines(report: Report) -> list[Line]:
     return lines
 
 
-def active_lines(report: Report) -> list[Line]:
+def mash_teacher_lines(report: Report) -> list[Line]:
+    """Direct imitation and each query rule with MASH's teacher and mirrored frames."""
     b = report.budget
-    rows = report.rows("active")
+    rows = [r for r in report.rows("imitation") if r.get("teacher_option") == "mash" and r.get("mirror")]
     lines = []
-    for task in b.active_tasks:
-        for variant in b.active_variants.split(","):
-            query, budget = variant.split(":")[:2]
+    for task in b.mash_teacher_tasks:
+        row, exact = pick(rows, lambda r: (r["samples"], r["epochs"], r["episodes"]) == (b.samples, b.bc_epochs,
+                          b.episodes), lambda r: (r["episodes"], r["samples"]), task=task, net="fast")
+        lines.append(Line(f"{task}: direct imitation, MASH teacher, mirrored", cell(row["policy"]["1.0"] if row else None, task),
+                          f"{paper_figures(task)['imitation']} %", row, exact,
+                          f"{row['samples']} frames, {row['epochs']} epochs" if row else "",
+                          "train 0+, test 1000000+, eval 2000000+", str(row["episodes"]) if row else ""))
+    return lines + active_lines(report, MASH_TEACHER_VARIANTS, b.mash_teacher_tasks, teacher_option="mash", mirror=True)
+
+
+def active_lines(report: Report, variants: str | None = None, tasks: tuple[str, ...] | None = None,
+                 **variant: Any) -> list[Line]:
+    """Each query rule's final policy per task and seed; ``variant`` (``teacher_option``,
+    ``mirror``) picks the rows of a variant instead of the plain ones."""
+    b = report.budget
+    rows = [r for r in report.rows("active") if (all(r.get(k) == v for k, v in variant.items()) if variant
+                                                  else plain(r))]
+    lines = []
+    for task in tasks or b.active_tasks:
+        for variant_text in (variants or b.active_variants).split(","):
+            query, budget = variant_text.split(":")[:2]
             for seed in b.active_seeds:
                 row, exact = pick(rows, lambda r: r["episodes"] == b.episodes, lambda r: r["episodes"], task=task,
                                   query=query, budget=float(budget), seed=seed, net="fast")
@@ -419,6 +465,7 @@ def write_report(budget_name: str, paths: Paths) -> Report:
     for task in budget.active_tasks:
         report.figure(f"Fig. 14: active learning on {task}", f"active_{task}.png")
     report.table("Fig. 14: active learning, final policies", active_lines(report))
+    report.table("Fig. 14 with MASH's teacher and mirrored frames (`--teacher mash --mirror`)", mash_teacher_lines(report))
     report.figure("Fig. 15: demonstrations plus experience on reach the flag", "demos_plus_rl_reach_flag.png")
     report.table("Fig. 15: final policies", combo_lines(report))
     report.lines += ["## Not at this budget yet", ""] + ([f"- {item}" for item in report.missing] or ["- nothing"])
