@@ -64,8 +64,10 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
     kwargs: dict[str, Any] = {}
     if getattr(args, "teacher", None) is not None:
-        if args.task != "reach_correct_object":
-            raise UsageError("--teacher applies to reach_correct_object only")
+        teachers = task_spec(args.task).teachers
+        if args.teacher not in teachers:
+            raise UsageError(f"--teacher {args.teacher}: {args.task} has "
+                             + (f"the teachers {', '.join(teachers)}" if teachers else "one teacher and no --teacher"))
         kwargs["teacher"] = args.teacher
     return {**kwargs, **frame_stack_kwargs(getattr(args, "frame_stack", 1))}
 
@@ -287,7 +289,8 @@ def build_parser(algo: str = "bc") -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
     on_task = argparse.ArgumentParser(add_help=False)
     on_task.add_argument("--task", type=_task, required=True)
-    on_task.add_argument("--teacher", choices=("avoid", "mash", "reveal"), help="reach_correct_object's teacher")
+    on_task.add_argument("--teacher", help="another of the task's teachers: reach_correct_object avoid|mash|reveal, "
+                         "follow_line lookahead|mash (docs/tasks.md)")
     on_task.add_argument("--remote", type=_address, help="run the envs on `navsuite serve` at HOST:PORT")
 
     on_cluster = argparse.ArgumentParser(add_help=False)

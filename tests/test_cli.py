@@ -42,6 +42,19 @@ def test_unknown_task_lists_the_valid_ones():
     assert "unknown task 'reach_the_moon'" in result.stderr and "follow_line" in result.stderr
 
 
+def test_teacher_option_names_the_tasks_teachers(tmp_path, capsys):
+    """``--teacher`` reaches the env of any task that has several teachers, and is refused, with
+    the valid names, where it does not apply."""
+    out = tmp_path / "teacher.json"
+    assert main(["teacher", "--task", "follow_line", "--teacher", "mash", "--episodes", "1", "--workers", "1",
+                 "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["teacher"] == "mash"
+    assert main(["teacher", "--task", "follow_line", "--teacher", "reveal", "--episodes", "1", "--workers", "1"]) == 2
+    assert "follow_line has the teachers lookahead, mash" in capsys.readouterr().err
+    assert main(["teacher", "--task", "reach_flag", "--teacher", "mash", "--episodes", "1", "--workers", "1"]) == 2
+    assert "reach_flag has one teacher and no --teacher" in capsys.readouterr().err
+
+
 def test_video_command_writes_mp4(tmp_path):
     out = tmp_path / "episode.mp4"
     assert main(["video", "--task", "reach_flag", "--policy", "teacher", "--seed", "2000001", "--out", str(out)]) == 0
