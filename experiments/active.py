@@ -21,7 +21,7 @@ from typing import Any
 from navsuite.data import dataset_dir
 from navsuite.envs.registration import MUJOCO_TASKS, task_spec
 from navsuite.experiment import (EXPERIMENT_TASKS, counts_disks, final_evaluation, imitation_row, imitation_table, last_checkpoint,
-                                 outcome, pyplot, render_score, score)
+                                 outcome, pyplot, render_score, score, variant_label, VARIANT_DEFAULTS)
 from navsuite.learn.active import ActiveConfig, train_active
 from navsuite.learn.runs import load_card, load_checkpoint, new_run_dir, write_config
 from navsuite.results import ResultTable, Row, read_results, timed
@@ -34,8 +34,7 @@ KEY = ("task", "net", "frame_stack", "query", "budget", "active_rounds", "episod
 """A row's variant, its evaluation length and the active-learning seed (0 on direct imitation's
 rows); ``teacher_option`` is the task's teacher when another than its default labels the data,
 ``mirror`` whether the imitation row it refines (and so its fine-tuning) trains on mirrored frames."""
-DEFAULTS = {"frame_stack": 1, "active_rounds": 1, "seed": 0, "epochs": ActiveConfig.epochs, "teacher_option": None,
-            "mirror": False}
+DEFAULTS = {**VARIANT_DEFAULTS, "active_rounds": 1, "seed": 0, "epochs": ActiveConfig.epochs}
 """What rows written before these fields existed mean."""
 
 
@@ -189,7 +188,7 @@ def write_markdown(record: dict, path: Path) -> None:
              "| task | net | method | labels (of training set) | seed | test error | success (95 % CI) or disks | evaluation rounds |",
              "|---|---|---|---|---|---|---|---|"]
     for row in record["rows"]:
-        lines.append(f"| {row['task']} | {net_label(row)} | {method_label(row)} | {labels(row):.0%} | {value(row, 'seed')} | "
+        lines.append(f"| {row['task']} | {variant_label(row)} | {method_label(row)} | {labels(row):.0%} | {value(row, 'seed')} | "
                      f"{row['test_error']:.2%} | {outcome(row['result'], row['task'])} | {row['episodes']} |")
     lines += seed_summary(record["rows"])
     lines += ["", "Paper (follow the line): 40.7 % by direct imitation, rising with the active-set size (Fig. 14).", "",
@@ -203,12 +202,6 @@ def write_markdown(record: dict, path: Path) -> None:
 def observation(row: Row) -> tuple:
     """Task, net, frame stack, teacher and mirror: the imitation row a row refines, and its plot line."""
     return row["task"], row["net"], value(row, "frame_stack"), value(row, "teacher_option"), value(row, "mirror")
-
-
-def net_label(row: Row) -> str:
-    frames, teacher = value(row, "frame_stack"), value(row, "teacher_option")
-    return (row["net"] + (f", {frames} frames" if frames > 1 else "") + (f", teacher {teacher}" if teacher else "")
-            + (", mirrored" if value(row, "mirror") else ""))
 
 
 def method_label(row: Row) -> str:
@@ -248,7 +241,7 @@ def seed_summary(rows: list[Row]) -> list[str]:
         scores = [score(r["result"], task) for r in group]
         mean, low, high = (render_score(v, task) for v in (sum(scores) / len(scores), min(scores), max(scores)))
         row = group[0]
-        lines.append(f"| {task} | {net_label(row)} | {method_label(row)} | {labels(row):.0%} | {row['episodes']} | "
+        lines.append(f"| {task} | {variant_label(row)} | {method_label(row)} | {labels(row):.0%} | {row['episodes']} | "
                      f"{', '.join(str(value(r, 'seed')) for r in group)} | {mean} | {low} – {high} |")
     return lines
 
@@ -276,7 +269,7 @@ def plot(record: dict, directory: Path, task: str) -> None:
                 continue
             groups = base + groups
             sizes = [100 * labels(group[0]) for group in groups]
-            label = f"{query}, {net_label(groups[0][0])}"
+            label = f"{query}, {variant_label(groups[0][0])}"
             for axis, values in ((left, [[score(r["result"], task) * scale for r in group] for group in groups]),
                                  (right, [[100 * r["test_error"] for r in group] for group in groups])):
                 means = [sum(v) / len(v) for v in values]

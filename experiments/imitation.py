@@ -29,6 +29,7 @@ from navsuite.experiment import (
     last_checkpoint,
     outcome,
     paper_figures,
+    variant_label,
     pyplot,
 )
 from navsuite.learn.imitation import BCConfig, train_bc_on_dataset
@@ -108,18 +109,11 @@ def write_markdown(record: dict, path: Path) -> None:
             result = f"{outcome(policy, row['task'])} ({paper['imitation']} %)"
             teacher_cell = f"{teacher['success_rate']:.1%}"
         paper_error = f"{paper['test_error']:.2f} %"
-        lines.append(f"| {row['task']} | {_net(row)} | {row['samples']} | {row['epochs']} | "
+        lines.append(f"| {row['task']} | {variant_label(row)} | {row['samples']} | {row['epochs']} | "
                      f"{row['test_error']:.2%} ({paper_error}) | {result} | {teacher_cell} | {row['episodes']} |")
     lines += ["", f"Time-limit sweep on {SWEEP_TASK} (Fig. 11): `imitation_time_limits.png`.", "", "Rows:", ""]
-    lines += [f"- {row['task']} / {_net(row)}: `{row['command']}` ({row['date']})" for row in record["rows"]]
+    lines += [f"- {row['task']} / {variant_label(row)}: `{row['command']}` ({row['date']})" for row in record["rows"]]
     path.write_text("\n".join(lines) + "\n")
-
-
-def _net(row: dict) -> str:
-    label = row["net"] + (f", {row['frame_stack']} frames" if row.get("frame_stack", 1) > 1 else "")
-    label += f", teacher {row['teacher_option']}" if row.get("teacher_option") else ""
-    label += ", mirrored" if row.get("mirror") else ""
-    return f"{label}, balanced loss" if row.get("balanced") else label
 
 
 def plot_sweep(record: dict, path: Path) -> None:
@@ -131,7 +125,7 @@ def plot_sweep(record: dict, path: Path) -> None:
     for row in rows:
         scales = sorted(float(s) for s in row["policy"])
         ax.plot([100 * s for s in scales], [100 * row["policy"][str(s)]["success_rate"] for s in scales],
-                marker="o", label=f"imitation ({_net(row)})")
+                marker="o", label=f"imitation ({variant_label(row)})")
         ax.plot([100 * s for s in scales], [100 * row["teacher"][str(s)]["success_rate"] for s in scales],
                 marker="s", linestyle="--", label="teacher" if "teacher" not in ax.get_legend_handles_labels()[1] else None)
     ax.set_xlabel("time limit (% of the registered limit)")

@@ -33,7 +33,7 @@ from typing import Any
 
 from navsuite.cluster import RAY_VARIABLE, address_flag, use_ray
 from navsuite.envs.registration import GRID_TASKS, MUJOCO_TASKS
-from navsuite.experiment import EXPERIMENT_TASKS, counts_disks, outcome, paper_figures
+from navsuite.experiment import EXPERIMENT_TASKS, counts_disks, is_plain, outcome, paper_figures
 from navsuite.results import code_fingerprint, command_line, library_versions, read_results, replace_text
 from navsuite.stages import Stage, read_state, run_stages
 
@@ -299,16 +299,9 @@ def evaluated(what: str, row: dict[str, Any] | None, exact: bool, result: str, t
     return Line(what, cell(row[result], task), paper, row, exact, budget(row), seeds(row), str(row["episodes"]))
 
 
-def plain(row: dict[str, Any]) -> bool:
-    """A row of the tasks' own teacher on single frames, with the plain loss: what Tables 3/4 and
-    Fig. 14 compare (the variants have lines of their own)."""
-    return (not row.get("balanced") and row.get("frame_stack", 1) == 1 and not row.get("teacher_option")
-            and not row.get("mirror"))
-
-
 def imitation_lines(report: Report, tasks: tuple[str, ...]) -> list[Line]:
     b = report.budget
-    rows = [r for r in report.rows("imitation") if plain(r)]
+    rows = [r for r in report.rows("imitation") if is_plain(r)]
     lines = []
     for task in tasks:
         for net in b.nets:
@@ -380,7 +373,7 @@ def active_lines(report: Report, variants: str | None = None, tasks: tuple[str, 
     ``mirror``) picks the rows of a variant instead of the plain ones."""
     b = report.budget
     rows = [r for r in report.rows("active") if (all(r.get(k) == v for k, v in variant.items()) if variant
-                                                  else plain(r))]
+                                                  else is_plain(r))]
     lines = []
     for task in tasks or b.active_tasks:
         for variant_text in (variants or b.active_variants).split(","):

@@ -141,14 +141,31 @@ def grid_imitation(task: str, data_dir: Path, seed: int, runs: str,
     return run_dir, samples
 
 
+VARIANT_DEFAULTS: dict[str, Any] = {"balanced": False, "frame_stack": 1, "teacher_option": None, "mirror": False}
+"""The fields that make an imitation row (and the active-learning rows refining it) a variant,
+with the values of the plain rows the paper's tables compare (rows that predate a field mean its
+default)."""
+
+
+def is_plain(row: Row) -> bool:
+    """A row of the task's own teacher on single frames, plain loss, no mirroring."""
+    return all(row.get(name, default) == default for name, default in VARIANT_DEFAULTS.items())
+
+
+def variant_label(row: Row) -> str:
+    """``row``'s network and what makes it a variant, e.g. ``fast, teacher mash, mirrored``."""
+    frames, teacher = row.get("frame_stack", 1), row.get("teacher_option")
+    return (row["net"] + (f", {frames} frames" if frames > 1 else "") + (f", teacher {teacher}" if teacher else "")
+            + (", mirrored" if row.get("mirror") else "") + (", balanced loss" if row.get("balanced") else ""))
+
+
 def imitation_table(path: str | Path) -> ResultTable:
     """``experiments/imitation.py``'s rows, one per task, network, loss and frame stack (the first
     rows predate the loss and the stack). Active learning refines them and the RL experiments
     start from them, so those read them through here too."""
     from navsuite.learn.nets import NETS
 
-    return ResultTable(path, ("task", "net", "balanced", "frame_stack", "teacher_option", "mirror"),
-                       defaults={"balanced": False, "frame_stack": 1, "teacher_option": None, "mirror": False},
+    return ResultTable(path, ("task", "net", *VARIANT_DEFAULTS), defaults=VARIANT_DEFAULTS,
                        order=lambda r: (EXPERIMENT_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
                                         r.get("frame_stack", 1), r.get("teacher_option") or "", r.get("mirror", False)))
 
@@ -159,9 +176,8 @@ def imitation_row(table: ResultTable, task: str, net: str, frame_stack: int = 1,
     task's default teacher) and ``mirror``; stops the driver with what to run when there is none."""
     row = table.find(task=task, net=net, balanced=False, frame_stack=frame_stack, teacher_option=teacher, mirror=mirror)
     if row is None:
-        options = (f"{frame_stack} frames" + (f", teacher {teacher}" if teacher else "")
-                   + (", mirrored" if mirror else ""))
-        raise SystemExit(f"no {net} imitation row for {task} ({options}) in {table.path}; "
+        wanted = variant_label({"net": net, "frame_stack": frame_stack, "teacher_option": teacher, "mirror": mirror})
+        raise SystemExit(f"no imitation row for {task} ({wanted}) in {table.path}; "
                          "run experiments/imitation.py")
     return row
 

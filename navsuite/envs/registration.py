@@ -68,25 +68,26 @@ class TaskSpec:
     def is_grid(self) -> bool:
         return self.family == "grid"
 
+    def _task_fact(self, name: str) -> tuple:
+        """A class attribute of the task's definition (``Task``; the grid has none), read without
+        building an env, so a remote env's collection knows it too."""
+        return tuple(getattr(getattr(load_env_creator(self.entry_point), "task_class", None), name, ()))
+
     @property
     def teachers(self) -> tuple[str, ...]:
         """The values of the task's ``teacher`` env option, its default first (``Task.teachers``;
         empty where there is no such option)."""
-        task_class = getattr(load_env_creator(self.entry_point), "task_class", None)
-        return tuple(getattr(task_class, "teachers", ()))
+        return self._task_fact("teachers")
 
     @property
     def auxiliary_mirrors(self) -> tuple[tuple[int, ...], ...]:
         """What each auxiliary target's classes become in the mirror image (``Task.auxiliary_mirrors``)."""
-        task_class = getattr(load_env_creator(self.entry_point), "task_class", None)
-        return tuple(getattr(task_class, "auxiliary_mirrors", ()))
+        return self._task_fact("auxiliary_mirrors")
 
     @property
     def auxiliary_classes(self) -> tuple[int, ...]:
-        """Class counts of the task's privileged auxiliary targets (``Task.auxiliary_classes``;
-        none on the grid), read from its definition, so a remote env's collection knows them too."""
-        task_class = getattr(load_env_creator(self.entry_point), "task_class", None)
-        return tuple(getattr(task_class, "auxiliary_classes", ()))
+        """Class counts of the task's privileged auxiliary targets (``Task.auxiliary_classes``)."""
+        return self._task_fact("auxiliary_classes")
 
 
 _MUJOCO = "navsuite.envs.nav_env:"

@@ -66,11 +66,11 @@ class BCConfig:
     """Which of the task's auxiliary targets the head learns, by index (empty: all of them)."""
     mirror: bool = False
     """Train on a random half of every batch mirrored left to right, with TURN_LEFT and
-    TURN_RIGHT swapped (and auxiliary targets mirrored, ``Task.auxiliary_mirrors``): the teachers'
-    rules are symmetric, so the mirror of a demonstration is one too. Why: 20 000 frames of follow
-    the line under MASH's motion are 15 episodes, and a student learns the corners it saw turn one
-    way more often than the other (``experiments/results/follow_line_failures.md``). Needs actions
-    named TURN_LEFT and TURN_RIGHT (not the grid's, whose digits do not mirror)."""
+    TURN_RIGHT swapped (and auxiliary targets mirrored, ``Task.auxiliary_mirrors``): the physics
+    and the teachers are mirror-symmetric (tested), so the mirror of a demonstration is one too,
+    and 20 000 frames of follow the line under MASH's motion are only 15 episodes. It helps with
+    some teachers and hurts with others (``experiments/results/imitation.md``, rows ``mirrored``).
+    Needs actions named TURN_LEFT and TURN_RIGHT (not the grid's, whose digits do not mirror)."""
 
     def __post_init__(self) -> None:
         if self.net not in NETS:

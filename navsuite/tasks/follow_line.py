@@ -105,7 +105,6 @@ class FollowLineTask(Task):
         along_x = bool(rng.integers(2))
         long_side, short_side = rng.uniform(*LONG_SIDE), rng.uniform(*SHORT_SIDE)
         width, height = (long_side, short_side) if along_x else (short_side, long_side)
-        self.set_room(data, width, height)
         start = np.array([-width / 2 + END_INSET, -height / 2 + END_INSET])
         end = -start
         span = (end - start)[0 if along_x else 1]
@@ -115,9 +114,9 @@ class FollowLineTask(Task):
         self.path = np.array([start, corner1, corner2, end])
         if self.mirror_layout:
             width, height = height, width
-            self.set_room(data, width, height)
             self.path = self.path[:, ::-1].copy()
             start, corner1, end = self.path[0], self.path[1], self.path[3]
+        self.set_room(data, width, height)
         self.rects = self._band_rectangles(self.path)
         self._rect_list = [tuple(map(float, rect)) for rect in self.rects]
         points = [tuple(map(float, point)) for point in self.path]
