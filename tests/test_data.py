@@ -152,6 +152,23 @@ def test_resume_after_interruption(reference: Path, tmp_path: Path, monkeypatch)
     assert_same_demos(directory, reference)
 
 
+def test_a_split_rendered_from_other_arena_files_is_not_reopened(split_copy: Path, monkeypatch) -> None:
+    """Frames of an older scene (before a rendering fix) must not be resumed into, or reused as,
+    a split of the current one; nor a split written before the scene was recorded."""
+    import navsuite.data.demos as demos
+
+    monkeypatch.setattr(demos, "scene_digest", lambda: "another-scene")
+    with pytest.raises(DatasetError, match="scene: stored '[0-9a-f]{16}', requested 'another-scene'"):
+        collect_split(TASK, split_copy, samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+    monkeypatch.undo()
+    manifest_path = split_copy / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    del manifest["scene"]
+    manifest_path.write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match="scene: stored None"):
+        collect_split(TASK, split_copy, samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+
+
 def test_resume_rerecords_a_missing_episode_file(split_copy: Path, reference: Path, caplog) -> None:
     episode_path(split_copy, 1).unlink()
     (split_copy / ".tmp-leftover.npz").write_bytes(b"half a write")

@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 
 from navsuite.tasks.eat_all_disks import EAT_REWARD, RESPAWN_GAP
+from navsuite.sim.camera import LazyRenderer, top_down_camera, top_down_option
 from tests.conftest import small_env
 
 
@@ -74,18 +75,51 @@ def test_follow_line_flag_and_leaving_the_band():
 
 
 def test_follow_line_band_geometry_follows_the_layout():
+    """The centre line lies on the band, and the covers hide the striped floor exactly outside it:
+    every point of the room is either on the band or under one cover."""
     env = small_env("follow_line")
+    model = env.unwrapped.model
     for seed in range(5):
         env.reset(seed=seed)
         task = env.unwrapped.task
         for a, b in zip(task.path[:-1], task.path[1:]):  # every centre-line point is on the band
             for t in np.linspace(0, 1, 20):
                 assert task.on_band(a + t * (b - a))
-        model = env.unwrapped.model
-        for i, (x0, x1, y0, y1) in enumerate(task.rects):  # the drawn planes are the rectangles
-            geom = model.geom(f"band_{i}")
-            np.testing.assert_allclose(geom.pos[:2], ((x0 + x1) / 2, (y0 + y1) / 2))
-            np.testing.assert_allclose(geom.size[:2], ((x1 - x0) / 2, (y1 - y0) / 2))
+        shown = [model.geom(i) for i in range(model.ngeom)
+                 if model.geom(i).name.startswith("cover_") and model.geom(i).pos[2] > 0]
+        covers = [(g.pos[0] - g.size[0], g.pos[0] + g.size[0], g.pos[1] - g.size[1], g.pos[1] + g.size[1]) for g in shown]
+        width, height = task.room
+        for x in np.linspace(-width / 2 + 0.01, width / 2 - 0.01, 61):
+            for y in np.linspace(-height / 2 + 0.01, height / 2 - 0.01, 61):
+                under = sum(x0 < x < x1 and y0 < y < y1 for x0, x1, y0, y1 in covers)
+                assert under == (0 if task.on_band((x, y)) else 1), (seed, x, y)
+
+
+def test_follow_line_stripes_are_fixed_in_the_world():
+    """Seen from above, a point of the band looks the same in every layout that covers it: the
+    stripes belong to the floor, not to a leg (a leg's own texture was anchored at its corner, so
+    every layout whose first leg ran along y showed the same stripes at its first corner)."""
+    env = small_env("follow_line")
+    unwrapped = env.unwrapped
+    renderer = LazyRenderer(unwrapped.model, 24, 24)
+    views: dict[tuple[float, float], list[np.ndarray]] = {}
+    for seed in range(12):
+        env.reset(seed=seed)
+        task = unwrapped.task
+        for x in np.arange(-12.0, 12.1, 1.5):
+            for y in np.arange(-12.0, 12.1, 1.5):
+                inside = all(task.on_band((x + dx, y + dy)) for dx in (-1.3, 1.3) for dy in (-1.3, 1.3))
+                clear = min(np.hypot(*(task.path[[0, -1]] - (x, y)).T)) > 2.5  # of the robot and the flag
+                if inside and clear:
+                    views.setdefault((x, y), []).append(renderer.render(unwrapped.data, top_down_camera((x, y), 2.5),
+                                                                        top_down_option()))
+    shared = {point: seen for point, seen in views.items() if len(seen) > 1}
+    assert len(shared) >= 10
+    assert all(seen[0].std() > 20 for seen in shared.values())  # both colours in view: a shift would show
+    for point, seen in shared.items():
+        for other in seen[1:]:
+            assert np.abs(other.astype(int) - seen[0].astype(int)).max() <= 8, point
+    renderer.close()
 
 
 def test_correct_and_wrong_object():

@@ -144,26 +144,28 @@ def test_mash_follow_line_teacher_steers_at_the_waypoint_before_each_corner_then
 @pytest.mark.parametrize("teacher", ["lookahead", "mash"])
 def test_follow_line_teachers_label_a_mirrored_layout_with_the_mirrored_actions(teacher):
     """``mirror_layout`` reflects a seed's layout across the room's diagonal. Driven by mirrored
-    actions, the robot's state stays the mirror image of the original's, and both teachers label
-    it with the mirrored action at every step: the premise of training on mirrored frames
-    (BCConfig.mirror)."""
+    actions, the robot's state stays the mirror image of the original's, every frame is the
+    original's flipped left to right (the stripes run across the diagonal, so the reflection maps
+    them onto themselves), and both teachers label it with the mirrored action at every step: the
+    premise of training on mirrored frames (BCConfig.mirror)."""
     import numpy as np
 
     swap = {0: 0, 1: 2, 2: 1}
     env, mirror = small_env("follow_line", teacher=teacher), small_env("follow_line", teacher=teacher, mirror_layout=True)
-    _, info = env.reset(seed=EVAL_SEED_BASE)
-    _, mirrored = mirror.reset(seed=EVAL_SEED_BASE)
+    frame, info = env.reset(seed=EVAL_SEED_BASE)
+    mirror_frame, mirrored = mirror.reset(seed=EVAL_SEED_BASE)
     np.testing.assert_allclose(mirror.unwrapped.task.path, env.unwrapped.task.path[:, ::-1])
     rng = np.random.default_rng(0)
     for step in range(120):
         assert mirrored["teacher_action"] == swap[info["teacher_action"]], step
+        assert np.abs(mirror_frame[:, ::-1].astype(int) - frame.astype(int)).mean() < 0.5, step
         x, y, yaw = env.unwrapped.robot.pose(env.unwrapped.data)
         mx, my, myaw = mirror.unwrapped.robot.pose(mirror.unwrapped.data)
         assert (mx, my) == pytest.approx((y, x), abs=1e-6)
         assert math.remainder(myaw - (math.pi / 2 - yaw), math.tau) == pytest.approx(0.0, abs=1e-6)
         action = int(info["teacher_action"]) if rng.random() < 0.7 else int(rng.integers(3))
-        _, _, done, _, info = env.step(action)
-        _, _, mirror_done, _, mirrored = mirror.step(swap[action])
+        frame, _, done, _, info = env.step(action)
+        mirror_frame, _, mirror_done, _, mirrored = mirror.step(swap[action])
         assert done == mirror_done
         if done:
             break

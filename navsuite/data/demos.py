@@ -37,6 +37,7 @@ import navsuite
 from navsuite.envs.registration import task_spec
 from navsuite.rollout import EnvFactory, Episode, TeacherPolicy, episode_stream
 from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
+from navsuite.sim.model import scene_digest
 
 logger = logging.getLogger(__name__)
 
@@ -51,10 +52,15 @@ AUXILIARY_KEY = "auxiliary"
 """Optional ``(T, K)`` int64: the task's privileged auxiliary targets of each frame, in splits of
 tasks that define them (the manifest's ``auxiliary_classes`` gives each target's class count)."""
 _TEMP_PREFIX = ".tmp-"
-_IDENTITY = ("task", "env_id", "split", "seed_base", "image_shape", "action_names", "env_kwargs", "auxiliary_classes")
+_IDENTITY = ("task", "env_id", "split", "seed_base", "image_shape", "action_names", "env_kwargs", "auxiliary_classes",
+             "scene")
 """Manifest fields that define what a split contains; a writer reopening a split must agree on all
 (``auxiliary_classes`` is absent, meaning none, from splits of tasks without auxiliary targets and
-from splits written before they were stored)."""
+from splits written before they were stored; ``scene``, the digest of the arena files the frames
+were rendered from, is absent from splits written before it was stored, which are therefore
+refused: their scene is unknown)."""
+_ABSENT = {"auxiliary_classes": [], "scene": None}
+"""What an identity field absent from a stored manifest means."""
 
 class Demonstration(NamedTuple):
     """One teacher episode's samples, aligned: sample ``i`` is a frame, the teacher's action there
@@ -171,6 +177,7 @@ class SplitWriter:
             "action_names": [str(name) for name in action_names],
             "env_kwargs": _json_normalised("env_kwargs", env_kwargs),
             "auxiliary_classes": [int(n) for n in auxiliary_classes],
+            "scene": scene_digest(),
         }
         if self.path.exists():
             self._manifest = self._reopen(identity, target_samples)
@@ -259,7 +266,7 @@ class SplitWriter:
     # -- internals --------------------------------------------------------------------------
     def _reopen(self, identity: dict[str, Any], target_samples: int) -> dict[str, Any]:
         manifest = _read_manifest(self.path)
-        stored = {key: manifest.get(key, []) if key == "auxiliary_classes" else manifest[key] for key in _IDENTITY}
+        stored = {key: manifest[key] if key in manifest or key not in _ABSENT else _ABSENT[key] for key in _IDENTITY}
         differing = [key for key in _IDENTITY if stored[key] != identity[key]]
         if differing:
             details = "; ".join(
@@ -358,6 +365,7 @@ def _new_manifest(identity: dict[str, Any], target_samples: int) -> dict[str, An
         "action_names": identity["action_names"],
         "env_kwargs": identity["env_kwargs"],
         **({"auxiliary_classes": identity["auxiliary_classes"]} if identity["auxiliary_classes"] else {}),
+        "scene": identity["scene"],
         "extra": {},
         "episodes": [],
     }
