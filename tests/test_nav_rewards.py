@@ -8,7 +8,6 @@ import mujoco
 import numpy as np
 
 from navsuite.tasks.eat_all_disks import EAT_REWARD, RESPAWN_GAP
-from navsuite.sim.camera import LazyRenderer, top_down_camera, top_down_option
 from tests.conftest import small_env
 
 
@@ -75,51 +74,43 @@ def test_follow_line_flag_and_leaving_the_band():
 
 
 def test_follow_line_band_geometry_follows_the_layout():
-    """The centre line lies on the band, and the covers hide the striped floor exactly outside it:
-    every point of the room is either on the band or under one cover."""
+    """The centre line lies on the band, and each leg's box covers its rectangle with its x axis
+    along the leg, toward the flag (which lays the chevrons along the leg)."""
     env = small_env("follow_line")
-    model = env.unwrapped.model
+    model, data = env.unwrapped.model, env.unwrapped.data
     for seed in range(5):
         env.reset(seed=seed)
         task = env.unwrapped.task
         for a, b in zip(task.path[:-1], task.path[1:]):  # every centre-line point is on the band
             for t in np.linspace(0, 1, 20):
                 assert task.on_band(a + t * (b - a))
-        shown = [model.geom(i) for i in range(model.ngeom)
-                 if model.geom(i).name.startswith("cover_") and model.geom(i).pos[2] > 0]
-        covers = [(g.pos[0] - g.size[0], g.pos[0] + g.size[0], g.pos[1] - g.size[1], g.pos[1] + g.size[1]) for g in shown]
-        width, height = task.room
-        for x in np.linspace(-width / 2 + 0.01, width / 2 - 0.01, 61):
-            for y in np.linspace(-height / 2 + 0.01, height / 2 - 0.01, 61):
-                under = sum(x0 < x < x1 and y0 < y < y1 for x0, x1, y0, y1 in covers)
-                assert under == (0 if task.on_band((x, y)) else 1), (seed, x, y)
+        for i, (x0, x1, y0, y1) in enumerate(task.rects):
+            geom = model.geom(f"band_{i}").id
+            np.testing.assert_allclose(data.geom_xpos[geom, :2], ((x0 + x1) / 2, (y0 + y1) / 2))
+            axes = data.geom_xmat[geom].reshape(3, 3)
+            leg = (task.path[i + 1] - task.path[i]) / np.linalg.norm(task.path[i + 1] - task.path[i])
+            np.testing.assert_allclose(axes[:2, 0], leg, atol=1e-9)  # the box's x axis, in world
+            half = np.abs(axes[:2, :2]) @ model.geom_size[geom, :2]  # its world half extents
+            np.testing.assert_allclose(half, ((x1 - x0) / 2, (y1 - y0) / 2))
 
 
-def test_follow_line_stripes_are_fixed_in_the_world():
-    """Seen from above, a point of the band looks the same in every layout that covers it: the
-    stripes belong to the floor, not to a leg (a leg's own texture was anchored at its corner, so
-    every layout whose first leg ran along y showed the same stripes at its first corner)."""
+def test_follow_line_chevrons_start_where_the_leg_starts():
+    """Every layout starts the robot 0.4 m into its first leg, facing along it, and the chevrons
+    are laid from the leg's start: the floor in front of the robot looks the same in every
+    layout, whichever way its first leg runs. (Stripes anchored at a fixed corner of each leg's
+    box were the same only on the layouts whose first leg runs along x; those whose first leg
+    runs along y saw one and the same stripes at their first corner instead.)"""
     env = small_env("follow_line")
-    unwrapped = env.unwrapped
-    renderer = LazyRenderer(unwrapped.model, 24, 24)
-    views: dict[tuple[float, float], list[np.ndarray]] = {}
-    for seed in range(12):
-        env.reset(seed=seed)
-        task = unwrapped.task
-        for x in np.arange(-12.0, 12.1, 1.5):
-            for y in np.arange(-12.0, 12.1, 1.5):
-                inside = all(task.on_band((x + dx, y + dy)) for dx in (-1.3, 1.3) for dy in (-1.3, 1.3))
-                clear = min(np.hypot(*(task.path[[0, -1]] - (x, y)).T)) > 2.5  # of the robot and the flag
-                if inside and clear:
-                    views.setdefault((x, y), []).append(renderer.render(unwrapped.data, top_down_camera((x, y), 2.5),
-                                                                        top_down_option()))
-    shared = {point: seen for point, seen in views.items() if len(seen) > 1}
-    assert len(shared) >= 10
-    assert all(seen[0].std() > 20 for seen in shared.values())  # both colours in view: a shift would show
-    for point, seen in shared.items():
-        for other in seen[1:]:
-            assert np.abs(other.astype(int) - seen[0].astype(int)).max() <= 8, point
-    renderer.close()
+    floors, sides = [], set()
+    for seed in range(8):
+        frame, _ = env.reset(seed=seed)
+        path = env.unwrapped.task.path
+        sides.add(bool(path[1][0] != path[0][0]))
+        floors.append(frame[-frame.shape[0] // 4:].astype(int))
+    assert sides == {True, False}
+    assert floors[0].std() > 20  # both colours in view: a shift of the chevrons would show
+    for floor in floors[1:]:
+        assert np.abs(floor - floors[0]).max() <= 2
 
 
 def test_correct_and_wrong_object():

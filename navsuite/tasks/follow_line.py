@@ -1,10 +1,10 @@
 """Follow the line (MASH ``follow_the_line`` in ``Line``).
 
-A large room (30-40 m by 22-32 m) with a yellow/black striped band, 5.8 m wide, of three straight
-legs: along the room's long axis, across it, and along it again, with a new first-leg length every
-episode (MASH's ``createSimpleLine``). The stripes are the floor's texture, fixed in the world;
-floor-coloured covers hide them outside the band (``assets/xml/follow_line.xml`` says why). The
-robot starts at the band's dead end facing along the first leg; a flag (red or blue) stands at the far end. +10 and success at the flag; -10 and failure
+A large room (30-40 m by 22-32 m) with a band of yellow/black chevrons, 5.8 m wide, of three
+straight legs: along the room's long axis, across it, and along it again, with a new first-leg
+length every episode (MASH's ``createSimpleLine``). The chevrons lie along each leg, centred on it
+and pointing toward the flag, in the same place relative to the leg's start in every layout. The robot starts at the band's dead end facing along the
+first leg; a flag (red or blue) stands at the far end. +10 and success at the flag; -10 and failure
 as soon as the robot's centre leaves the band; -1 per new wall contact.
 
 Teacher: MASH's shape (drive along a leg, pivot before the corner, cut it along a chord), but
@@ -41,7 +41,7 @@ import mujoco
 import numpy as np
 
 from navsuite.sim.robot import Action
-from navsuite.tasks.base import WALL_HALF_THICKNESS, GoalOutcome, Task
+from navsuite.tasks.base import GoalOutcome, Task
 from navsuite.tasks.steering import Pose, bearing, distance, steer
 
 LONG_SIDE = (30.0, 40.0)
@@ -72,26 +72,7 @@ WAYPOINT_REACHED = 0.2
 TEACHERS = ("lookahead", "mash")
 """``lookahead``: the centre-line pursuit with a chord at each corner (the default); ``mash``: MASH's waypoints."""
 FLAG_COLOURS = {"red": (0.83, 0.39, 0.29, 1.0), "blue": (0.35, 0.42, 0.62, 1.0)}
-COVER_HEIGHT = 0.003
-"""The covers' top, above the floor (far enough for the depth buffer at 12 m, see common.xml)."""
-
-
-def uncovered(area: tuple[float, float, float, float], rects: list[tuple[float, ...]]) -> list[tuple[float, ...]]:
-    """The part of ``area`` outside the union of ``rects`` (all ``(x0, x1, y0, y1)``), as disjoint
-    rectangles: one horizontal strip between every two consecutive rectangle edges in y, cut
-    where the rectangles crossing the strip cover it."""
-    x_lo, x_hi, y_lo, y_hi = area
-    edges = sorted({y_lo, y_hi, *(min(max(y, y_lo), y_hi) for rect in rects for y in rect[2:])})
-    pieces = []
-    for low, high in zip(edges[:-1], edges[1:]):
-        middle, cursor = (low + high) / 2, x_lo
-        for x0, x1 in sorted((x0, x1) for x0, x1, y0, y1 in rects if y0 < middle < y1):
-            if x0 > cursor:
-                pieces.append((cursor, x0, low, high))
-            cursor = max(cursor, x1)
-        if cursor < x_hi:
-            pieces.append((cursor, x_hi, low, high))
-    return pieces
+BAND_HEIGHT = 0.003
 
 
 class FollowLineTask(Task):
@@ -108,13 +89,13 @@ class FollowLineTask(Task):
         self.teacher = teacher
         self.mirror_layout = mirror_layout
         """Reflect each seed's layout across the room's diagonal (x and y swap): the same draw seen
-        in a mirror, whose first corner turns the other way. A diagnostic: the stripes run across
-        the diagonal (x + y constant), so the reflection maps each onto itself, and every frame is
-        the original's flipped left to right (tested)."""
+        in a mirror, whose first corner turns the other way. A diagnostic: the chevrons are
+        symmetric about each leg's centre line, so every frame is the original's flipped left to
+        right (tested)."""
         self._flag_mocap = int(model.body("flag").mocapid[0])
         self._cloth = model.geom("flag_cloth").id
-        self._covers = [geom for geom in range(model.ngeom) if model.geom(geom).name.startswith("cover_")]
-        model.geom_matid[model.geom("floor").id] = model.material("hazard").id
+        self._band_geoms = [model.geom(f"band_{i}").id for i in range(3)]
+        self._band_mocap = [int(model.body(f"band_{i}").mocapid[0]) for i in range(3)]
         self.path = np.zeros((4, 2))
         self.rects = np.zeros((3, 4))
         self._rect_list: list[tuple[float, ...]] = []
@@ -144,7 +125,7 @@ class FollowLineTask(Task):
         points = [tuple(map(float, point)) for point in self.path]
         self._legs = [(a, b, math.dist(a, b)) for a, b in zip(points[:-1], points[1:])]
         self._corners = [self._legs[0][2], self._legs[0][2] + self._legs[1][2]]
-        self._cover_floor(width, height)
+        self._lay_band(data)
         self.flag_colour = "red" if rng.random() < 0.5 else "blue"
         self.model.geom_rgba[self._cloth] = FLAG_COLOURS[self.flag_colour]
         data.mocap_pos[self._flag_mocap] = (*end, 0.0)
@@ -153,17 +134,17 @@ class FollowLineTask(Task):
         heading = corner1 - start
         self.place_robot(data, start, math.atan2(heading[1], heading[0]))
 
-    def _cover_floor(self, width: float, height: float) -> None:
-        """Move the covers over the floor outside the band, up to the walls' far faces."""
-        edge = WALL_HALF_THICKNESS * 2
-        outside = uncovered((-width / 2 - edge, width / 2 + edge, -height / 2 - edge, height / 2 + edge), self._rect_list)
-        if len(outside) > len(self._covers):
-            raise RuntimeError(f"the band leaves {len(outside)} floor rectangles, the arena has {len(self._covers)} covers")
-        for geom in self._covers[len(outside):]:  # out of sight below the floor
-            self.model.geom_pos[geom] = (0.0, 0.0, -1.0)
-        for geom, (x0, x1, y0, y1) in zip(self._covers, outside):
-            self.model.geom_pos[geom] = ((x0 + x1) / 2, (y0 + y1) / 2, COVER_HEIGHT - self.model.geom_size[geom, 2])
-            self.model.geom_size[geom, :2] = ((x1 - x0) / 2, (y1 - y0) / 2)
+    def _lay_band(self, data: mujoco.MjData) -> None:
+        """Turn each leg's box so that its x axis runs along the leg, toward the flag: its texture,
+        anchored to the box, then lays the chevrons along the leg and centred on it, as MASH's
+        decals do, the same way on every leg and in every layout."""
+        for index, (geom, mocap, (x0, x1, y0, y1)) in enumerate(zip(self._band_geoms, self._band_mocap, self.rects)):
+            (ax, ay), (bx, by) = self.path[index], self.path[index + 1]
+            data.mocap_pos[mocap] = ((x0 + x1) / 2, (y0 + y1) / 2, BAND_HEIGHT)
+            data.mocap_quat[mocap] = self.yaw_quat(math.atan2(by - ay, bx - ax))
+            along_x = abs(bx - ax) > abs(by - ay)
+            half_x, half_y = (x1 - x0) / 2, (y1 - y0) / 2
+            self.model.geom_size[geom, :2] = (half_x, half_y) if along_x else (half_y, half_x)
 
     @staticmethod
     def _band_rectangles(path: np.ndarray) -> np.ndarray:
