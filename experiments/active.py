@@ -30,10 +30,13 @@ from navsuite.seeds import EVAL_SEED_BASE
 VARIANTS = (("entropy", 0.05), ("entropy", 0.10), ("random", 0.10), ("dagger", 0.10))
 QUERIES = ("none", "entropy", "random", "dagger")
 """Query rules in table order; ``none`` is direct imitation, the row every rule starts from."""
-KEY = ("task", "net", "frame_stack", "query", "budget", "active_rounds", "episodes", "seed", "teacher_option", "mirror")
+KEY = ("task", "net", "frame_stack", "query", "budget", "active_rounds", "episodes", "seed", "teacher_option", "mirror",
+       "demo_noise")
 """A row's variant, its evaluation length and the active-learning seed (0 on direct imitation's
 rows); ``teacher_option`` is the task's teacher when another than its default labels the data,
-``mirror`` whether the imitation row it refines (and so its fine-tuning) trains on mirrored frames."""
+``mirror`` whether the imitation row it refines (and so its fine-tuning) trains on mirrored frames,
+``demo_noise`` the share of random actions in that row's demonstrations (its dataset is the one
+fine-tuning adds the queried labels to)."""
 DEFAULTS = {**VARIANT_DEFAULTS, "active_rounds": 1, "seed": 0, "epochs": ActiveConfig.epochs}
 """What rows written before these fields existed mean."""
 
@@ -63,7 +66,7 @@ def stored(table: ResultTable, args: argparse.Namespace, task: str, query: str, 
     change, makes every row of its task stale)."""
     row = table.find_current(task=task, net=args.net, frame_stack=args.frame_stack, query=query, budget=budget,
                              active_rounds=rounds, episodes=args.episodes, seed=args.seed if query != "none" else 0,
-                             teacher_option=args.teacher, mirror=args.mirror)
+                             teacher_option=args.teacher, mirror=args.mirror, demo_noise=args.demo_noise)
     return row is not None and row["init_run_dir"] == base["run_dir"]
 
 
@@ -79,7 +82,7 @@ def shorter_run(table: ResultTable, task: str, args: argparse.Namespace, query: 
 
     candidates = table.select(resumable, task=task, net=args.net, frame_stack=args.frame_stack, query=query,
                               budget=budget, init_run_dir=init_run_dir, epochs=args.epochs, seed=args.seed,
-                              teacher_option=args.teacher, mirror=args.mirror)
+                              teacher_option=args.teacher, mirror=args.mirror, demo_noise=args.demo_noise)
     return max(candidates, key=lambda r: value(r, "active_rounds"))["run_dir"] if candidates else None
 
 
@@ -89,7 +92,7 @@ def imitation_baseline(task: str, base: Row, args: argparse.Namespace) -> Row:
     result = base["policy"]["1.0"] if base["episodes"] == args.episodes else final_evaluation(
         task, last_checkpoint(base["run_dir"]), args.episodes, args.workers)
     return {"task": task, "net": args.net, "frame_stack": args.frame_stack, "teacher_option": args.teacher,
-            "mirror": args.mirror, "query": "none", "budget": 0.0,
+            "mirror": args.mirror, "demo_noise": args.demo_noise, "query": "none", "budget": 0.0,
             "episodes": args.episodes, "test_error": base["test_error"], "result": result,
             "run_dir": base["run_dir"], "init_run_dir": base["run_dir"]}
 
@@ -99,7 +102,7 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
     """Refine ``base`` with ``rounds`` rounds of ``query`` at ``budget`` each and evaluate the result."""
     init = last_checkpoint(base["run_dir"])
     config = ActiveConfig(task=task, init_checkpoint=str(init),
-                          data_dir=str(dataset_dir(args.data_root, task, args.frame_stack, args.teacher)), budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
+                          data_dir=str(dataset_dir(args.data_root, task, args.frame_stack, args.teacher, args.demo_noise)), budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
                           threads=args.threads, workers=args.workers, run_root=args.runs, env_kwargs=load_card(init).env_kwargs)
     shorter = shorter_run(table, task, args, query, budget, rounds, base["run_dir"])
     if shorter is None:
@@ -111,7 +114,7 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
         run_dir = train_active(config, resume=run_dir)
     checkpoint = last_checkpoint(run_dir)
     return {"task": task, "net": args.net, "frame_stack": args.frame_stack, "teacher_option": args.teacher,
-            "mirror": args.mirror, "query": query, "budget": budget,
+            "mirror": args.mirror, "demo_noise": args.demo_noise, "query": query, "budget": budget,
             "active_rounds": rounds, "episodes": args.episodes, "epochs": args.epochs, "seed": args.seed,
             "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
             "result": final_evaluation(task, checkpoint, args.episodes, args.workers), "run_dir": str(run_dir),
@@ -152,6 +155,9 @@ def parse_args() -> argparse.Namespace:
                         "--teacher); it labels the active samples too")
     parser.add_argument("--mirror", action="store_true", help="refine the imitation row trained on mirrored frames "
                         "(experiments/imitation.py --mirror); its fine-tuning mirrors too")
+    parser.add_argument("--demo-noise", type=float, default=0.0, metavar="P",
+                        help="refine the imitation row whose demonstrations had this share of random actions "
+                        "(experiments/imitation.py --demo-noise)")
     parser.add_argument("--runs", default="runs/experiments/active")
     parser.add_argument("--out", default="experiments/results/active")
     parser.add_argument("--variants", default=",".join(f"{q}:{b}" for q, b in VARIANTS),
@@ -167,7 +173,7 @@ def main() -> int:
     out = Path(args.out)
     table = results_table(out.with_suffix(".json"))
     for task in args.tasks:
-        base = imitation_row(imitation, task, args.net, args.frame_stack, args.teacher, args.mirror)
+        base = imitation_row(imitation, task, args.net, args.frame_stack, args.teacher, args.mirror, args.demo_noise)
         if not stored(table, args, task, "none", 0.0, 1, base):
             save(table, timed(imitation_baseline, task, base, args), out)
         for query, budget, rounds in variants:
@@ -200,8 +206,10 @@ def write_markdown(record: dict, path: Path) -> None:
 
 
 def observation(row: Row) -> tuple:
-    """Task, net, frame stack, teacher and mirror: the imitation row a row refines, and its plot line."""
-    return row["task"], row["net"], value(row, "frame_stack"), value(row, "teacher_option"), value(row, "mirror")
+    """Task, net, frame stack, teacher, mirror and demonstration noise: the imitation row a row
+    refines, and its plot line."""
+    return (row["task"], row["net"], value(row, "frame_stack"), value(row, "teacher_option"), value(row, "mirror"),
+            value(row, "demo_noise"))
 
 
 def method_label(row: Row) -> str:
@@ -259,7 +267,7 @@ def plot(record: dict, directory: Path, task: str) -> None:
     rows = [r for r in rows if r["episodes"] == rounds]
     scale = 1 if counts_disks(task) else 100
     fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.5))
-    for seen in sorted({observation(r) for r in rows}, key=lambda o: (o[1], o[2], o[3] or "", o[4])):
+    for seen in sorted({observation(r) for r in rows}, key=lambda o: (o[1], o[2], o[3] or "", o[4], o[5])):
         base = [[r] for r in rows if r["query"] == "none" and observation(r) == seen]
         for query in QUERIES[1:]:
             groups = sorted((group for group in seed_groups(rows).values()

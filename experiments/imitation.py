@@ -65,10 +65,10 @@ def env_options(args: argparse.Namespace) -> dict:
 
 
 def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -> Row:
-    data = dataset_dir(args.data_root, task, args.frame_stack, args.teacher)
+    data = dataset_dir(args.data_root, task, args.frame_stack, args.teacher, args.demo_noise)
     env_kwargs = env_options(args)
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
-                  test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers)
+                  test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers, noise=args.demo_noise)
     config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, threads=args.threads, run_root=args.runs,
                       balance_classes=args.balance_classes, mirror=args.mirror)
     run_dir = train_bc_on_dataset(config, data, env_kwargs)
@@ -82,7 +82,7 @@ def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -
     return {
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
         "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack,
-        "teacher_option": args.teacher, "mirror": args.mirror, "run_dir": str(run_dir),
+        "teacher_option": args.teacher, "mirror": args.mirror, "demo_noise": args.demo_noise, "run_dir": str(run_dir),
         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
         "policy": policy["results"], "teacher": teacher,
     }
@@ -158,6 +158,10 @@ def main() -> int:
     parser.add_argument("--frame-stack", type=int, default=1,
                         help="observations of the last K frames (navsuite.envs.wrappers); its own rows and dataset")
     parser.add_argument("--mirror", action="store_true", help="train on mirrored frames too (BCConfig.mirror)")
+    parser.add_argument("--demo-noise", type=float, default=0.0, metavar="P",
+                        help="drive the training demonstrations with a random action instead of the teacher's with "
+                        "probability P, every frame still labelled by the teacher (DART; navsuite.data.collect_demos); "
+                        "its own rows and dataset")
     parser.add_argument("--teacher", help="another of the tasks' teachers (e.g. mash on follow_line_mash, "
                         "docs/tasks.md); its own rows and dataset")
     args = parser.parse_args()
@@ -174,7 +178,7 @@ def main() -> int:
                                                samples=args.samples, epochs=args.epochs,
                                                episodes=args.episodes, seed=args.seed, balanced=args.balance_classes,
                                                frame_stack=args.frame_stack, teacher_option=args.teacher,
-                                               mirror=args.mirror):
+                                               mirror=args.mirror, demo_noise=args.demo_noise):
                 continue
             table.upsert(timed(run_row, task, net, args, table))
             write_markdown(table.save(), out.with_suffix(".md"))

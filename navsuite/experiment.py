@@ -141,14 +141,15 @@ def grid_imitation(task: str, data_dir: Path, seed: int, runs: str,
     return run_dir, samples
 
 
-VARIANT_DEFAULTS: dict[str, Any] = {"balanced": False, "frame_stack": 1, "teacher_option": None, "mirror": False}
+VARIANT_DEFAULTS: dict[str, Any] = {"balanced": False, "frame_stack": 1, "teacher_option": None, "mirror": False,
+                                    "demo_noise": 0.0}
 """The fields that make an imitation row (and the active-learning rows refining it) a variant,
 with the values of the plain rows the paper's tables compare (rows that predate a field mean its
 default)."""
 
 
 def is_plain(row: Row) -> bool:
-    """A row of the task's own teacher on single frames, plain loss, no mirroring."""
+    """A row of the task's own teacher on single frames, plain loss, no mirroring, noiseless demonstrations."""
     return all(row.get(name, default) == default for name, default in VARIANT_DEFAULTS.items())
 
 
@@ -156,7 +157,8 @@ def variant_label(row: Row) -> str:
     """``row``'s network and what makes it a variant, e.g. ``fast, teacher mash, mirrored``."""
     frames, teacher = row.get("frame_stack", 1), row.get("teacher_option")
     return (row["net"] + (f", {frames} frames" if frames > 1 else "") + (f", teacher {teacher}" if teacher else "")
-            + (", mirrored" if row.get("mirror") else "") + (", balanced loss" if row.get("balanced") else ""))
+            + (", mirrored" if row.get("mirror") else "") + (", balanced loss" if row.get("balanced") else "")
+            + (f", demos with {row['demo_noise']:.0%} random actions" if row.get("demo_noise") else ""))
 
 
 def imitation_table(path: str | Path) -> ResultTable:
@@ -167,16 +169,20 @@ def imitation_table(path: str | Path) -> ResultTable:
 
     return ResultTable(path, ("task", "net", *VARIANT_DEFAULTS), defaults=VARIANT_DEFAULTS,
                        order=lambda r: (EXPERIMENT_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
-                                        r.get("frame_stack", 1), r.get("teacher_option") or "", r.get("mirror", False)))
+                                        r.get("frame_stack", 1), r.get("teacher_option") or "", r.get("mirror", False),
+                                        r.get("demo_noise", 0.0)))
 
 
 def imitation_row(table: ResultTable, task: str, net: str, frame_stack: int = 1, teacher: str | None = None,
-                  mirror: bool = False) -> Row:
+                  mirror: bool = False, demo_noise: float = 0.0) -> Row:
     """The unbalanced imitation row of ``task``, ``net``, ``frame_stack``, ``teacher`` (None: the
-    task's default teacher) and ``mirror``; stops the driver with what to run when there is none."""
-    row = table.find(task=task, net=net, balanced=False, frame_stack=frame_stack, teacher_option=teacher, mirror=mirror)
+    task's default teacher), ``mirror`` and ``demo_noise``; stops the driver with what to run when
+    there is none."""
+    row = table.find(task=task, net=net, balanced=False, frame_stack=frame_stack, teacher_option=teacher, mirror=mirror,
+                     demo_noise=demo_noise)
     if row is None:
-        wanted = variant_label({"net": net, "frame_stack": frame_stack, "teacher_option": teacher, "mirror": mirror})
+        wanted = variant_label({"net": net, "frame_stack": frame_stack, "teacher_option": teacher, "mirror": mirror,
+                                "demo_noise": demo_noise})
         raise SystemExit(f"no imitation row for {task} ({wanted}) in {table.path}; "
                          "run experiments/imitation.py")
     return row

@@ -169,6 +169,27 @@ def test_a_split_rendered_from_other_arena_files_is_not_reopened(split_copy: Pat
         collect_split(TASK, split_copy, samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
 
 
+def test_noisy_demonstrations_are_their_own_dataset(tmp_path: Path) -> None:
+    """Training demonstrations driven with random actions (``noise``) differ from the teacher's
+    own, are reproducible whatever the number of workers, and a split of another noise is not
+    reopened (that their labels are the teacher's is tested in test_rollout.py)."""
+    noisy = collect_split(TASK, tmp_path / "noisy", samples=SAMPLES, seed=0, workers=2, env_kwargs=SMALL,
+                          progress=False, noise=0.3)
+    assert noisy["noise"] == 0.3
+    again = collect_split(TASK, tmp_path / "again", samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL,
+                          progress=False, noise=0.3)
+    assert_same_demos(tmp_path / "again", tmp_path / "noisy")
+    assert again["episodes"] == noisy["episodes"]
+    clean = collect_split(TASK, tmp_path / "clean", samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+    assert clean["noise"] == 0.0
+    assert not np.array_equal(load_split(tmp_path / "clean").frames[:200], load_split(tmp_path / "noisy").frames[:200])
+    with pytest.raises(DatasetError, match="noise: stored 0.3, requested 0.0"):
+        collect_split(TASK, tmp_path / "noisy", samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+    with pytest.raises(ValueError, match="noise must be a probability"):
+        collect_split(TASK, tmp_path / "bad", samples=SAMPLES, seed=0, env_kwargs=SMALL, progress=False, noise=1.0)
+    assert dataset_dir("data", "follow_line_mash", teacher="mash", noise=0.25) == Path("data/follow_line_mash-teacher=mash-noise=0.25")
+
+
 def test_resume_rerecords_a_missing_episode_file(split_copy: Path, reference: Path, caplog) -> None:
     episode_path(split_copy, 1).unlink()
     (split_copy / ".tmp-leftover.npz").write_bytes(b"half a write")

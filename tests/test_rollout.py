@@ -12,6 +12,7 @@ import pytest
 
 from navsuite.rollout import (
     EnvFactory,
+    NoisyTeacherPolicy,
     PolicyBase,
     RandomPolicy,
     TeacherPolicy,
@@ -134,3 +135,20 @@ class _Broken(PolicyBase):
 def test_a_worker_error_reaches_the_consumer():
     with pytest.raises(RuntimeError, match="policy exploded"):
         list(episode_stream(EnvFactory("grid5"), _Broken, range(4), workers=2))
+
+
+def test_a_noisy_teacher_takes_a_share_of_random_actions_and_records_the_teachers_labels():
+    """DART-style demonstrations: about ``noise`` of the steps take a uniformly random action (two
+    thirds of those differ from the teacher's), every frame keeps the teacher's label, and the
+    episode depends on its seed only."""
+    env = EnvFactory("follow_line", SMALL).make()
+    noisy = partial(NoisyTeacherPolicy, 3, 0.3)
+    episode = run_episode(env, noisy(), SEEDS[0], record=True)
+    again = run_episode(env, noisy(), SEEDS[0], record=True)
+    np.testing.assert_array_equal(episode.actions, again.actions)
+    clean = run_episode(env, TeacherPolicy(), SEEDS[0], record=True)
+    assert (clean.actions == clean.teacher_actions[:-1]).all()
+    off = (episode.actions != episode.teacher_actions[:-1]).mean()
+    assert 0.1 < off < 0.3, off  # 0.3 x 2/3 = 0.2 expected
+    with pytest.raises(ValueError, match="noise must be a probability"):
+        NoisyTeacherPolicy(3, 1.5)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import functools
 import hashlib
 import io
 import itertools
@@ -35,7 +36,7 @@ from tqdm.auto import tqdm
 
 import navsuite
 from navsuite.envs.registration import task_spec
-from navsuite.rollout import EnvFactory, Episode, TeacherPolicy, episode_stream
+from navsuite.rollout import EnvFactory, Episode, NoisyTeacherPolicy, TeacherPolicy, action_count, episode_stream
 from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
 from navsuite.sim.model import scene_digest
 
@@ -53,13 +54,14 @@ AUXILIARY_KEY = "auxiliary"
 tasks that define them (the manifest's ``auxiliary_classes`` gives each target's class count)."""
 _TEMP_PREFIX = ".tmp-"
 _IDENTITY = ("task", "env_id", "split", "seed_base", "image_shape", "action_names", "env_kwargs", "auxiliary_classes",
-             "scene")
+             "scene", "noise")
 """Manifest fields that define what a split contains; a writer reopening a split must agree on all
 (``auxiliary_classes`` is absent, meaning none, from splits of tasks without auxiliary targets and
 from splits written before they were stored; ``scene``, the digest of the arena files the frames
 were rendered from, is absent from splits written before it was stored, which are therefore
-refused: their scene is unknown)."""
-_ABSENT = {"auxiliary_classes": [], "scene": None}
+refused: their scene is unknown; ``noise``, the share of random actions the teacher's episodes
+took, is absent, meaning none, from splits written before it was stored)."""
+_ABSENT = {"auxiliary_classes": [], "scene": None, "noise": 0.0}
 """What an identity field absent from a stored manifest means."""
 
 class Demonstration(NamedTuple):
@@ -87,12 +89,16 @@ class DatasetError(ValueError):
     names the offending file."""
 
 
-def dataset_dir(root: str | Path, task: str, frame_stack: int = 1, teacher: str | None = None) -> Path:
+def dataset_dir(root: str | Path, task: str, frame_stack: int = 1, teacher: str | None = None,
+                noise: float = 0.0) -> Path:
     """Where a task's demonstrations live by default: ``ROOT/TASK``, ``ROOT/TASK-stackK`` for
-    observations of K frames and ``ROOT/TASK-teacher=NAME`` for another of the task's teachers
-    (both: ``ROOT/TASK-stackK-teacher=NAME``), so the datasets can sit side by side."""
+    observations of K frames, ``ROOT/TASK-teacher=NAME`` for another of the task's teachers and
+    ``ROOT/TASK-noise=P`` for training demonstrations with noise ``P`` (:func:`collect_demos`), in
+    that order when combined (``ROOT/TASK-stackK-teacher=NAME-noise=P``), so the datasets can sit
+    side by side."""
     name = f"{task}-stack{frame_stack}" if frame_stack > 1 else task
-    return Path(root) / (f"{name}-teacher={teacher}" if teacher is not None else name)
+    name = f"{name}-teacher={teacher}" if teacher is not None else name
+    return Path(root) / (f"{name}-noise={noise:g}" if noise else name)
 
 
 def episode_filename(seed: int) -> str:
@@ -147,6 +153,8 @@ class SplitWriter:
     ``extra`` is free-form JSON stored under ``manifest["extra"]`` (e.g. an active-learning
     round); when given it replaces the stored one. ``auxiliary_classes`` (the task's
     :attr:`~navsuite.tasks.base.Task.auxiliary_classes`) lets episodes carry auxiliary targets.
+    ``noise`` records the share of random actions the episodes were driven with (labels stay the
+    teacher's).
     """
 
     def __init__(
@@ -162,6 +170,7 @@ class SplitWriter:
         action_names: Sequence[str],
         extra: dict[str, Any] | None = None,
         auxiliary_classes: Sequence[int] = (),
+        noise: float = 0.0,
     ) -> None:
         _check_count("target_samples", target_samples)
         spec = task_spec(task)
@@ -178,6 +187,7 @@ class SplitWriter:
             "env_kwargs": _json_normalised("env_kwargs", env_kwargs),
             "auxiliary_classes": [int(n) for n in auxiliary_classes],
             "scene": scene_digest(),
+            "noise": float(noise),
         }
         if self.path.exists():
             self._manifest = self._reopen(identity, target_samples)
@@ -366,6 +376,7 @@ def _new_manifest(identity: dict[str, Any], target_samples: int) -> dict[str, An
         "env_kwargs": identity["env_kwargs"],
         **({"auxiliary_classes": identity["auxiliary_classes"]} if identity["auxiliary_classes"] else {}),
         "scene": identity["scene"],
+        "noise": identity["noise"],
         "extra": {},
         "episodes": [],
     }
@@ -466,10 +477,13 @@ def demonstration(episode: Episode) -> Demonstration:
                          truncated[valid], auxiliary)
 
 
-def teacher_episodes(factory: EnvFactory, first_seed: int, workers: int) -> Iterator[Demonstration]:
+def teacher_episodes(factory: EnvFactory, first_seed: int, workers: int, noise: float = 0.0) -> Iterator[Demonstration]:
     """Teacher demonstrations with seeds ``first_seed, first_seed+1, …`` in seed order, endlessly
-    (:func:`navsuite.rollout.episode_stream`; closing the iterator stops its workers)."""
-    stream = episode_stream(factory, TeacherPolicy, itertools.count(first_seed), workers=workers, record=True)
+    (:func:`navsuite.rollout.episode_stream`; closing the iterator stops its workers). With
+    ``noise``, the robot takes a random action instead of the teacher's with that probability
+    (:class:`~navsuite.rollout.NoisyTeacherPolicy`); every frame is still labelled by the teacher."""
+    policy = functools.partial(NoisyTeacherPolicy, action_count(factory), noise) if noise else TeacherPolicy
+    stream = episode_stream(factory, policy, itertools.count(first_seed), workers=workers, record=True)
     try:
         yield from map(demonstration, stream)
     finally:
@@ -487,17 +501,21 @@ def collect_split(
     split: str | None = None,
     remote: str | None = None,
     progress: bool = True,
+    noise: float = 0.0,
 ) -> dict[str, Any]:
     """Record ``samples`` teacher demonstrations of ``task`` into ``directory``; returns the manifest.
 
     Episodes use seeds ``seed, seed+1, …``; the last is cut so the split holds exactly ``samples``.
     An existing split is resumed after its last stored episode (and grown if ``samples`` is
     larger than before); a complete one with the same target is returned as is. ``split`` names
-    the split in the manifest (default: the directory's name).
+    the split in the manifest (default: the directory's name). ``noise`` drives the episodes with
+    that share of random actions (:func:`teacher_episodes`), labelled by the teacher all the same.
     """
     _check_count("samples", samples)
     _check_count("workers", workers)
     _check_seed("seed", seed)
+    if not 0.0 <= noise < 1.0:
+        raise ValueError(f"noise must be a probability in [0, 1), got {noise!r}")
     env_kwargs = _json_normalised("env_kwargs", env_kwargs or {})
     spec = task_spec(task)
     factory = EnvFactory(spec.slug, env_kwargs, remote=remote)
@@ -512,6 +530,7 @@ def collect_split(
         image_shape=image_shape,
         action_names=action_names,
         auxiliary_classes=spec.auxiliary_classes,
+        noise=noise,
     )
     if writer.complete:
         logger.info("%s is complete (%d samples)", writer.path, writer.samples)
@@ -522,11 +541,12 @@ def collect_split(
             writer.truncate(len(episodes) - 1)
             episodes.pop()
         first_seed = episodes[-1]["seed"] + 1 if episodes else int(seed)
-        _fill(writer, factory, first_seed, workers, progress)
+        _fill(writer, factory, first_seed, workers, progress, noise)
     return writer.finish()
 
 
-def _fill(writer: SplitWriter, factory: EnvFactory, first_seed: int, workers: int, progress: bool) -> None:
+def _fill(writer: SplitWriter, factory: EnvFactory, first_seed: int, workers: int, progress: bool,
+          noise: float = 0.0) -> None:
     """Add teacher episodes from ``first_seed`` on until the writer holds its target."""
     logger.info(
         "collecting %s into %s: %d/%d samples stored, next seed %d, %d worker(s)",
@@ -537,7 +557,7 @@ def _fill(writer: SplitWriter, factory: EnvFactory, first_seed: int, workers: in
         total=writer.target_samples, initial=writer.samples, unit="sample",
         desc=f"{factory.task}/{writer.directory.name}", disable=not progress,
     )
-    with bar, contextlib.closing(teacher_episodes(factory, first_seed, workers)) as stream:
+    with bar, contextlib.closing(teacher_episodes(factory, first_seed, workers, noise)) as stream:
         for demo in stream:
             keep = min(len(demo.actions), writer.target_samples - writer.samples)
             outcomes = {"rewards": demo.rewards[:keep], "terminated": demo.terminated[:keep], "truncated": demo.truncated[:keep]}
@@ -574,12 +594,15 @@ def collect_demos(
     env_kwargs: dict[str, Any] | None = None,
     remote: str | None = None,
     progress: bool = True,
+    noise: float = 0.0,
 ) -> dict[str, dict[str, Any]]:
     """Collect ``out_dir/train`` and the held-out ``out_dir/test`` (paper §5.2: 20 000 each).
 
     Every episode gives at least one sample, so a split of ``n`` samples uses at most ``n``
     seeds; the two seed ranges ``[seed, seed+samples)`` and ``[test_seed, test_seed+test_samples)``
-    must be disjoint, so that no test episode replays a training one.
+    must be disjoint, so that no test episode replays a training one. ``noise`` applies to the
+    training split only (:func:`collect_split`): the test split stays the teacher's own episodes,
+    so test errors compare across training sets.
     """
     _check_count("samples", samples)
     _check_count("test_samples", test_samples)
@@ -593,7 +616,7 @@ def collect_demos(
     out = Path(out_dir)
     common = {"workers": workers, "env_kwargs": env_kwargs, "remote": remote, "progress": progress}
     return {
-        "train": collect_split(task, out / "train", samples=samples, seed=seed, **common),
+        "train": collect_split(task, out / "train", samples=samples, seed=seed, noise=noise, **common),
         "test": collect_split(task, out / "test", samples=test_samples, seed=test_seed, **common),
     }
 
