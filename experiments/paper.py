@@ -33,7 +33,7 @@ from typing import Any
 
 from navsuite.cluster import RAY_VARIABLE, address_flag, use_ray
 from navsuite.envs.registration import GRID_TASKS, MUJOCO_TASKS
-from navsuite.experiment import EXPERIMENT_TASKS, counts_disks, is_plain, outcome, paper_figures
+from navsuite.experiment import EXPERIMENT_TASKS, counts_disks, is_plain, is_variant, outcome, paper_figures
 from navsuite.results import code_fingerprint, command_line, library_versions, read_results, replace_text
 from navsuite.stages import Stage, read_state, run_stages
 
@@ -355,7 +355,7 @@ def teacher_lines(report: Report) -> list[Line]:
 def mash_teacher_lines(report: Report) -> list[Line]:
     """Direct imitation and each query rule with MASH's teacher and mirrored frames."""
     b = report.budget
-    rows = [r for r in report.rows("imitation") if r.get("teacher_option") == "mash" and r.get("mirror")]
+    rows = [r for r in report.rows("imitation") if is_variant(r, teacher_option="mash", mirror=True)]
     lines = []
     for task in b.mash_teacher_tasks:
         row, exact = pick(rows, lambda r: (r["samples"], r["epochs"], r["episodes"]) == (b.samples, b.bc_epochs,
@@ -369,11 +369,11 @@ def mash_teacher_lines(report: Report) -> list[Line]:
 
 def active_lines(report: Report, variants: str | None = None, tasks: tuple[str, ...] | None = None,
                  **variant: Any) -> list[Line]:
-    """Each query rule's final policy per task and seed; ``variant`` (``teacher_option``,
-    ``mirror``) picks the rows of a variant instead of the plain ones."""
+    """Each query rule's final policy per task and seed; ``variant`` (fields of
+    ``navsuite.experiment.VARIANT_DEFAULTS``) picks the rows of exactly that variant instead of
+    the plain ones."""
     b = report.budget
-    rows = [r for r in report.rows("active") if (all(r.get(k) == v for k, v in variant.items()) if variant
-                                                  else is_plain(r))]
+    rows = [r for r in report.rows("active") if is_variant(r, **variant)]
     lines = []
     for task in tasks or b.active_tasks:
         for variant_text in (variants or b.active_variants).split(","):

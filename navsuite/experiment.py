@@ -148,9 +148,16 @@ with the values of the plain rows the paper's tables compare (rows that predate 
 default)."""
 
 
+def is_variant(row: Row, **fields: Any) -> bool:
+    """Whether ``row`` is exactly the variant ``fields`` (e.g. ``teacher_option="mash",
+    mirror=True``), every other variant field at its default."""
+    wanted = {**VARIANT_DEFAULTS, **fields}
+    return all(row.get(name, VARIANT_DEFAULTS[name]) == value for name, value in wanted.items())
+
+
 def is_plain(row: Row) -> bool:
     """A row of the task's own teacher on single frames, plain loss, no mirroring, noiseless demonstrations."""
-    return all(row.get(name, default) == default for name, default in VARIANT_DEFAULTS.items())
+    return is_variant(row)
 
 
 def variant_label(row: Row) -> str:
