@@ -187,3 +187,12 @@ def test_a_driver_takes_up_a_killed_run_from_its_checkpoint_and_reuses_a_finishe
     assert earlier_run(A3CConfig(**{**a3c, "seed": 1}, steps=300)) == (None, False), "another config is another run"
     dqn = train("dqn", steps=100, learning_starts=50, **common)  # DQN stores its resolved config
     assert earlier_run(DQNConfig(**common, steps=100, learning_starts=50)) == (dqn, True)
+
+
+def test_label_recall_names_each_frame_by_the_run_of_teacher_labels_it_sits_in() -> None:
+    kinds = driver("label_recall").frame_kinds
+    forward, left, right = 0, 1, 2
+    labels = np.array([forward] * 3 + [left] + [forward] * 2 + [right] * 8 + [forward] + [left, left])
+    assert kinds(labels, forward) == (["forward"] * 3 + ["correction"] + ["forward"] * 2
+                                      + ["turn start"] * 3 + ["turn middle"] * 2 + ["turn end"] * 3
+                                      + ["forward"] + ["correction"] * 2)
