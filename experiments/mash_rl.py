@@ -78,7 +78,7 @@ def write_markdown(record: dict, path: Path) -> None:
             cell = f"{100 * result['success_rate']:.1f} % ({100 * low:.1f}–{100 * high:.1f})"
             cell += f" ({paper} %)" if paper is not None else ""
         wall = f"{row['wall_s'] / 60:.0f} min" if "wall_s" in row else "not recorded"
-        command = f"`{row['command']}`" if "command" in row else f"`{record['command']}` (file header)"
+        command = f"`{row['command']}`" if "command" in row else "not recorded (the row predates recorded commands)"
         lines.append(f"| {row['task']} | {row['algo']} | {row['env_steps']} | {len(row.get('curve', []))} | "
                      f"{result['episodes']} | {cell} | {result['mean_score']:.2f} | {result['mean_steps']:.0f} | "
                      f"{wall} | {command} |")
