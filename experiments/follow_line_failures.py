@@ -29,6 +29,7 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 
+from navsuite.experiment import checkpoint_row_sources, named_checkpoints
 from navsuite.learn.policy import NetPolicy
 from navsuite.results import ResultTable, Row, timed
 from navsuite.rollout import EnvFactory, run_episode
@@ -160,8 +161,7 @@ def write_markdown(record: dict, path: Path) -> None:
         agreement = f"{row['agreement']:.0%}" if "agreement" in row else "—"
         lines.append(f"| {row['name']} | {row.get('task', 'follow_line')} | {row['episodes']} | {row['success_rate']:.0%} "
                      f"| {by_turn} | {row['mean_turn_reversals']:.1f} | {agreement} | {cells} |")
-    lines += ["", "Rows:", ""] + [f"- {row['name']}: `{row['command']}` ({row['date']}), `{row['checkpoint']}`"
-                                  for row in record["rows"]]
+    lines += checkpoint_row_sources(record["rows"])
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -178,10 +178,7 @@ def main() -> int:
     args = parser.parse_args()
     out = Path(args.out)
     table = results_table(out.with_suffix(".json"))
-    for item in args.checkpoints:
-        name, _, checkpoint = item.partition("=")
-        if not checkpoint:
-            raise SystemExit(f"expected NAME=PATH, got {item!r}")
+    for name, checkpoint in named_checkpoints(args.checkpoints):
         task = NetPolicy.from_checkpoint(checkpoint).card.task
         if task not in TASKS:
             raise SystemExit(f"{checkpoint} was trained on {task}, not on one of {TASKS}")

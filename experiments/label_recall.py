@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from navsuite.data.demos import split_episodes
+from navsuite.experiment import checkpoint_row_sources, named_checkpoints
 from navsuite.learn.policy import NetPolicy
 from navsuite.results import ResultTable, Row, timed
 
@@ -82,8 +83,7 @@ def write_markdown(record: dict, path: Path) -> None:
     for row in record["rows"]:
         cells = " | ".join(f"{hit / total:.0%} ({total})" if total else "—" for hit, total in (row["recall"][k] for k in KINDS))
         lines.append(f"| {row['name']} | `{row['split']}` | {cells} |")
-    lines += ["", "Rows:", ""] + [f"- {row['name']}: `{row['command']}` ({row['date']}), `{row['checkpoint']}`"
-                                  for row in record["rows"]]
+    lines += checkpoint_row_sources(record["rows"])
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -97,10 +97,7 @@ def main() -> int:
     out = Path(args.out)
     table = ResultTable(out.with_suffix(".json"), ("name",))
     split = Path(args.data) / "test"
-    for item in args.checkpoints:
-        name, _, checkpoint = item.partition("=")
-        if not checkpoint:
-            raise SystemExit(f"expected NAME=PATH, got {item!r}")
+    for name, checkpoint in named_checkpoints(args.checkpoints):
         row: Row = timed(lambda: {"name": name, "checkpoint": checkpoint, "split": str(split),
                                   "recall": recall(NetPolicy.from_checkpoint(checkpoint), split)})
         table.upsert(row)

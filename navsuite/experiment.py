@@ -148,6 +148,24 @@ with the values of the plain rows the paper's tables compare (rows that predate 
 default)."""
 
 
+def named_checkpoints(items: list[str]) -> list[tuple[str, str]]:
+    """``NAME=PATH`` arguments of the drivers that measure given checkpoints, as (name, path);
+    stops the driver on one without ``=PATH``."""
+    pairs = []
+    for item in items:
+        name, _, checkpoint = item.partition("=")
+        if not checkpoint:
+            raise SystemExit(f"expected NAME=PATH, got {item!r}")
+        pairs.append((name, checkpoint))
+    return pairs
+
+
+def checkpoint_row_sources(rows: list[Row]) -> list[str]:
+    """The Markdown list under a table of named checkpoints: each row's command, date and checkpoint."""
+    return ["", "Rows:", ""] + [f"- {row['name']}: `{row['command']}` ({row['date']}), `{row['checkpoint']}`"
+                                for row in rows]
+
+
 def is_variant(row: Row, **fields: Any) -> bool:
     """Whether ``row`` is exactly the variant ``fields`` (e.g. ``teacher_option="mash",
     mirror=True``), every other variant field at its default."""

@@ -123,35 +123,6 @@ class TeacherPolicy(PolicyBase):
         return np.array([info["teacher_action"] for info in infos], dtype=np.int64)
 
 
-class NoisyTeacherPolicy(PolicyBase):
-    """The teacher, but with probability ``noise`` at each step a uniformly random action instead
-    (DART, Laskey et al. 2017): demonstrations that also visit the states a student drifts into,
-    each still labelled with the teacher's action for it (the env's ``info["teacher_action"]``, which
-    :class:`Episode` records apart from the action taken). The draws come from a generator seeded by
-    (``seed``, episode seed), so an episode does not depend on the worker or batch it ran in."""
-
-    privileged = True
-
-    def __init__(self, n_actions: int, noise: float, seed: int = 0) -> None:
-        if not 0.0 <= noise <= 1.0:
-            raise ValueError(f"noise must be a probability in [0, 1], got {noise!r}")
-        self.n_actions = int(n_actions)
-        self.noise = float(noise)
-        self.seed = int(seed)
-        self._rngs: dict[int, np.random.Generator] = {}
-
-    def begin_episode(self, slot: int, seed: int) -> None:
-        self._rngs[slot] = np.random.default_rng([self.seed, seed])
-
-    def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
-        actions = []
-        for info, slot in zip(infos, slots):
-            rng = self._rngs[slot]
-            random_action = int(rng.integers(self.n_actions))  # drawn every step: the stream is fixed
-            actions.append(random_action if rng.random() < self.noise else int(info["teacher_action"]))
-        return np.array(actions, dtype=np.int64)
-
-
 class RandomPolicy(PolicyBase):
     """Uniform random actions, drawn from a generator seeded by (``seed``, episode seed): an
     episode's actions do not depend on which worker or batch it ran in."""
@@ -166,6 +137,31 @@ class RandomPolicy(PolicyBase):
 
     def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
         return np.array([self._rngs[slot].integers(self.n_actions) for slot in slots], dtype=np.int64)
+
+
+class NoisyTeacherPolicy(RandomPolicy):
+    """The teacher, but with probability ``noise`` at each step a uniformly random action instead
+    (DART, Laskey et al. 2017): demonstrations that also visit the states a student drifts into,
+    each still labelled with the teacher's action for it (the env's ``info["teacher_action"]``, which
+    :class:`Episode` records apart from the action taken). The draws come from
+    :class:`RandomPolicy`'s generator of the episode, so an episode does not depend on the worker
+    or batch it ran in."""
+
+    privileged = True
+
+    def __init__(self, n_actions: int, noise: float, seed: int = 0) -> None:
+        if not 0.0 <= noise <= 1.0:
+            raise ValueError(f"noise must be a probability in [0, 1], got {noise!r}")
+        super().__init__(n_actions, seed)
+        self.noise = float(noise)
+
+    def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
+        actions = []
+        for info, slot in zip(infos, slots):
+            rng = self._rngs[slot]
+            random_action = int(rng.integers(self.n_actions))  # drawn every step: the stream is fixed
+            actions.append(random_action if rng.random() < self.noise else int(info["teacher_action"]))
+        return np.array(actions, dtype=np.int64)
 
 
 PolicyFactory = Callable[[], Policy]

@@ -186,7 +186,7 @@ def test_noisy_demonstrations_are_their_own_dataset(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match="noise: stored 0.3, requested 0.0"):
         collect_split(TASK, tmp_path / "noisy", samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
     with pytest.raises(ValueError, match="noise must be a probability"):
-        collect_split(TASK, tmp_path / "bad", samples=SAMPLES, seed=0, env_kwargs=SMALL, progress=False, noise=1.0)
+        collect_split(TASK, tmp_path / "bad", samples=SAMPLES, seed=0, env_kwargs=SMALL, progress=False, noise=1.5)
     assert dataset_dir("data", "follow_line_mash", teacher="mash", noise=0.25) == Path("data/follow_line_mash-teacher=mash-noise=0.25")
 
 

@@ -514,8 +514,8 @@ def collect_split(
     _check_count("samples", samples)
     _check_count("workers", workers)
     _check_seed("seed", seed)
-    if not 0.0 <= noise < 1.0:
-        raise ValueError(f"noise must be a probability in [0, 1), got {noise!r}")
+    if not 0.0 <= noise <= 1.0:  # checked here too: the policy is built in the workers
+        raise ValueError(f"noise must be a probability in [0, 1], got {noise!r}")
     env_kwargs = _json_normalised("env_kwargs", env_kwargs or {})
     spec = task_spec(task)
     factory = EnvFactory(spec.slug, env_kwargs, remote=remote)
