@@ -22,17 +22,18 @@ import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is import
 
 import argparse
 import json
-import multiprocessing as mp
 from collections import Counter
+from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
+from typing import Any
 
-import gymnasium
 import numpy as np
 
 from navsuite.experiment import checkpoint_row_sources, named_checkpoints
 from navsuite.learn.policy import NetPolicy
 from navsuite.results import ResultTable, Row, timed
-from navsuite.rollout import EnvFactory, run_episode
+from navsuite.rollout import EnvFactory, Episode, PolicyBase, episode_stream
 from navsuite.seeds import EVAL_SEED_BASE
 from navsuite.sim.robot import Action
 
@@ -80,41 +81,58 @@ def activity(tail: np.ndarray) -> str:
     return "turning" if len(set(tail.tolist())) == 1 else "cycling"
 
 
-def episode(env: gymnasium.Env, policy: NetPolicy, seed: int) -> dict:
-    """One recorded episode, read off its actions and the robot's final place on the line (the
-    env still holds the last state after the episode ends)."""
-    played = run_episode(env, policy, seed, record=True)
-    task = env.unwrapped.task
-    arc = task.progress(task.robot.pose(env.unwrapped.data))
-    length = sum(leg_length for *_, leg_length in task._legs)
-    actions, teacher = played.actions, played.teacher_actions[:-1]
-    return {"seed": seed, "first_turn": first_turn(task.path), "outcome": OUTCOMES[played.end],
-            "where": stretch(arc, task._corners, length), "steps": played.steps,
+class Probe(PolicyBase):
+    """A checkpoint's policy acting as usual, recording its actions and the teacher's label of
+    every state it acted in (asked, never obeyed), which :func:`episode` reads off."""
+
+    privileged = True
+
+    def __init__(self, checkpoint: str) -> None:
+        self.policy = NetPolicy.from_checkpoint(checkpoint)
+        self.actions: dict[int, list[int]] = {}
+        self.labels: dict[int, list[int]] = {}
+
+    def begin_episode(self, slot: int, seed: int) -> None:
+        self.actions[slot], self.labels[slot] = [], []
+
+    def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
+        actions = self.policy.act(observations, infos, slots)
+        for slot, action, info in zip(slots, actions.tolist(), infos):
+            self.actions[slot].append(action)
+            self.labels[slot].append(info["teacher_action"])
+        return actions
+
+    def end_episode(self, slot: int) -> dict[str, Any]:
+        return {"actions": np.array(self.actions.pop(slot), np.int64),
+                "teacher": np.array(self.labels.pop(slot), np.int64)}
+
+
+def episode(played: Episode, path: np.ndarray) -> dict:
+    """One episode's summary, read off its actions and where on the line it ended (the final
+    step's ``progress``); ``path`` is its layout's centre line."""
+    legs = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    corners = np.cumsum(legs)[:2].tolist()
+    actions, teacher = played.extras["actions"], played.extras["teacher"]
+    return {"seed": played.seed, "first_turn": first_turn(path), "outcome": OUTCOMES[played.end],
+            "where": stretch(played.final_info["progress"], corners, float(legs.sum())), "steps": played.steps,
             "turn_reversals": turn_reversals(actions), "doing": activity(actions[-TAIL:]),
             "agreement": float((actions == teacher).mean()) if len(actions) else 1.0}
 
 
-_player: tuple[gymnasium.Env, NetPolicy] | None = None
-
-
-def _start_player(checkpoint: str, env_kwargs: dict) -> None:
-    global _player
-    policy = NetPolicy.from_checkpoint(checkpoint)
-    _player = (EnvFactory(policy.card.task, {**policy.card.env_kwargs, **env_kwargs}).make(privileged=True), policy)
-
-
-def _play(seed: int) -> dict:
-    return episode(*_player, seed)
-
-
 def play_all(checkpoint: str, seeds: range, workers: int, env_kwargs: dict | None = None) -> list[dict]:
-    """:func:`episode` for every seed, in seed order, over ``workers`` processes (GL contexts and
-    policies are built in each), in the checkpoint's env with ``env_kwargs`` over its options."""
-    if workers == 1:
-        _start_player(checkpoint, env_kwargs or {})
-        return [_play(seed) for seed in seeds]
-    with mp.get_context("spawn").Pool(workers, _start_player, (checkpoint, env_kwargs or {})) as pool:
-        return pool.map(_play, seeds, chunksize=1)
+    """:func:`episode` for every seed, in seed order, over ``workers`` processes
+    (:func:`navsuite.rollout.episode_stream`), in the checkpoint's env with ``env_kwargs`` over its
+    options. The layouts come from an env of the same options here: a layout depends on its seed only."""
+    card = NetPolicy.from_checkpoint(checkpoint).card
+    factory = EnvFactory(card.task, {**card.env_kwargs, **(env_kwargs or {})})
+    env = factory.make(privileged=False)
+    paths = {}
+    for seed in seeds:
+        env.reset(seed=seed)
+        paths[seed] = np.array(env.unwrapped.task.path)
+    env.close()
+    played = episode_stream(factory, partial(Probe, checkpoint), seeds, workers=workers)
+    return [episode(e, paths[e.seed]) for e in played]
 
 
 def failure_kind(episode: dict) -> str:

@@ -58,10 +58,14 @@ def stored_teacher(task: str, args: argparse.Namespace, scales: tuple[float, ...
     return rows[0]["teacher"] if rows else None
 
 
+def teacher_options(args: argparse.Namespace) -> dict:
+    """The env option that picks the row's teacher, when one is given."""
+    return {"teacher": args.teacher} if args.teacher else {}
+
+
 def env_options(args: argparse.Namespace) -> dict:
-    """The env options of a row's demonstrations, student and teacher: the frame stack and, when
-    given, the teacher."""
-    return {**frame_stack_kwargs(args.frame_stack), **({"teacher": args.teacher} if args.teacher else {})}
+    """The env options of a row's demonstrations and student: the frame stack and the teacher."""
+    return {**frame_stack_kwargs(args.frame_stack), **teacher_options(args)}
 
 
 def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -> Row:
@@ -78,7 +82,7 @@ def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -
                       workers=args.workers)
     teacher = stored_teacher(task, args, scales, table) or evaluate(
         task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales,
-        workers=args.workers, env_kwargs={"teacher": args.teacher} if args.teacher else None)["results"]
+        workers=args.workers, env_kwargs=teacher_options(args) or None)["results"]
     return {
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
         "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack,

@@ -200,6 +200,9 @@ class Episode:
     the task's auxiliary targets for each observation (``info["auxiliary_targets"]``)."""
     extras: dict[str, Any] = field(default_factory=dict)
     """What the policy's ``end_episode`` reported."""
+    final_info: dict[str, Any] = field(default_factory=dict)
+    """The ``info`` of the episode's last step (Gymnasium's vector envs call it the same): what
+    the env said of the state the episode ended in, which no policy call sees."""
 
     @property
     def success(self) -> bool:
@@ -281,6 +284,7 @@ def run_batch(envs: Sequence[gymnasium.Env], policy: Policy, seeds: Sequence[int
             if terminated:
                 episode.end = "success" if info["is_success"] else "failure"
             if terminated or truncated:
+                episode.final_info = info
                 continue
             observations[slot], infos[slot] = observation, info
             still_live.append(slot)

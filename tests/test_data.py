@@ -16,7 +16,7 @@ import pytest
 from navsuite.data import DatasetError, SplitWriter, collect_demos, collect_split, dataset_dir, load_split, load_splits
 from navsuite.data import demos as demos_module
 from navsuite.envs.grid import NO_ACTION
-from navsuite.envs.registration import make_env
+from navsuite.envs.registration import make_env, task_spec
 from navsuite.seeds import TEST_SEED_BASE, seed_range_of
 
 SMALL = {"width": 40, "height": 30}
@@ -157,7 +157,7 @@ def test_a_split_rendered_from_other_arena_files_is_not_reopened(split_copy: Pat
     a split of the current one; nor a split written before the scene was recorded."""
     import navsuite.data.demos as demos
 
-    monkeypatch.setattr(demos, "scene_digest", lambda: "another-scene")
+    monkeypatch.setattr(demos, "scene_digest", lambda arena: "another-scene")
     with pytest.raises(DatasetError, match="scene: stored '[0-9a-f]{16}', requested 'another-scene'"):
         collect_split(TASK, split_copy, samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
     monkeypatch.undo()
@@ -167,6 +167,23 @@ def test_a_split_rendered_from_other_arena_files_is_not_reopened(split_copy: Pat
     manifest_path.write_text(json.dumps(manifest))
     with pytest.raises(DatasetError, match="scene: stored None"):
         collect_split(TASK, split_copy, samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+
+
+def test_a_scene_is_the_files_its_arena_is_built_from() -> None:
+    """A split records the digest of its own arena's files only: the band's texture and light
+    belong to follow the line, so changing them leaves the other tasks' datasets valid."""
+    from navsuite.sim.model import ASSETS_DIR, arena_files, scene_digest
+
+    def names(arena: str) -> set[str]:
+        return {str(path.relative_to(ASSETS_DIR)) for path in arena_files(arena)}
+
+    shared = {"common.xml", "robot.xml"}
+    assert names("follow_line") == {"follow_line.xml", *shared, "flag.xml", "textures/hazard_stripes.png"}
+    assert names("reach_flag") == {"reach_flag.xml", *shared, "flag.xml"}
+    assert names("eat_all_disks") == {"eat_all_disks.xml", *shared}
+    digests = {arena: scene_digest(arena) for arena in ("reach_flag", "follow_line", "reach_correct_object")}
+    assert len(set(digests.values())) == 3 and all(len(d) == 16 for d in digests.values())
+    assert task_spec("follow_line_mash").arena == "follow_line" and task_spec("grid5").arena is None
 
 
 def test_noisy_demonstrations_are_their_own_dataset(tmp_path: Path) -> None:

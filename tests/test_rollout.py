@@ -127,6 +127,18 @@ def test_batch_runs_envs_side_by_side_with_per_env_hooks():
         run_batch(envs[:2], _Counting(), [1, 2, 3])
 
 
+def test_an_episode_keeps_the_info_of_its_last_step():
+    """``final_info`` says what the env said of the state the episode ended in, which no policy
+    call sees: the teacher's follow-the-line episode ends on the flag, at the line's end."""
+    factory = EnvFactory("follow_line", SMALL)
+    [played] = run_batch([factory.make()], TeacherPolicy(), [3])
+    env = factory.make()
+    env.reset(seed=3)
+    length = float(np.linalg.norm(np.diff(np.array(env.unwrapped.task.path), axis=0), axis=1).sum())
+    assert played.success and played.final_info["is_success"]
+    assert length - 1.0 < played.final_info["progress"] <= length
+
+
 class _Broken(PolicyBase):
     def act(self, observations, infos, slots):
         raise RuntimeError("policy exploded")

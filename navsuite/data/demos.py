@@ -58,9 +58,10 @@ _IDENTITY = ("task", "env_id", "split", "seed_base", "image_shape", "action_name
 """Manifest fields that define what a split contains; a writer reopening a split must agree on all
 (``auxiliary_classes`` is absent, meaning none, from splits of tasks without auxiliary targets and
 from splits written before they were stored; ``scene``, the digest of the arena files the frames
-were rendered from, is absent from splits written before it was stored, which are therefore
-refused: their scene is unknown; ``noise``, the share of random actions the teacher's episodes
-took, is absent, meaning none, from splits written before it was stored)."""
+were rendered from (None for the grid, which has no arena), is absent from splits written before
+it was stored, which are therefore refused: their scene is unknown; ``noise``, the share of
+random actions the teacher's episodes took, is absent, meaning none, from splits written before
+it was stored)."""
 _ABSENT = {"auxiliary_classes": [], "scene": None, "noise": 0.0}
 """What an identity field absent from a stored manifest means."""
 
@@ -186,7 +187,7 @@ class SplitWriter:
             "action_names": [str(name) for name in action_names],
             "env_kwargs": _json_normalised("env_kwargs", env_kwargs),
             "auxiliary_classes": [int(n) for n in auxiliary_classes],
-            "scene": scene_digest(),
+            "scene": None if spec.arena is None else scene_digest(spec.arena),
             "noise": float(noise),
         }
         if self.path.exists():

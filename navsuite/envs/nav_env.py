@@ -61,7 +61,7 @@ class NavEnv(gym.Env):
     ``teacher_action`` (the teacher's action for the returned state; only with ``privileged=True``),
     ``auxiliary_targets`` (the task's privileged training targets, :attr:`Task.auxiliary_classes`;
     likewise only with ``privileged=True``, and only on tasks that define them) and task extras
-    (``disks_eaten``). The privileged state (robot pose and the layout) comes from
+    (``disks_eaten``; ``progress``, metres along follow-the-line's centre line). The privileged state (robot pose and the layout) comes from
     :meth:`privileged_state`.
 
     **Action repeat** — ``action_repeat=k`` performs the chosen action for ``k`` frames (control
@@ -200,7 +200,7 @@ class NavEnv(gym.Env):
         return luminance(rgb) if self.observation_kind == "luminance" else rgb
 
     def _info(self, success: bool, terms: dict[str, float], frames: int) -> dict[str, Any]:
-        info = {"is_success": success, "reward_terms": terms, "frames": frames, **self.task.info()}
+        info = {"is_success": success, "reward_terms": terms, "frames": frames, **self.task.info(self.data)}
         if self.privileged:
             info["teacher_action"] = self.teacher_action()
             if self.task.auxiliary_classes:

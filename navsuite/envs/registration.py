@@ -80,6 +80,11 @@ class TaskSpec:
         return self._task_fact("teachers")
 
     @property
+    def arena(self) -> str | None:
+        """The ``assets/xml`` arena the task is drawn in (``Task.arena``; None for the grid)."""
+        return getattr(getattr(load_env_creator(self.entry_point), "task_class", None), "arena", None)
+
+    @property
     def auxiliary_mirrors(self) -> tuple[tuple[int, ...], ...]:
         """What each auxiliary target's classes become in the mirror image (``Task.auxiliary_mirrors``)."""
         return self._task_fact("auxiliary_mirrors")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 from functools import cache
 from pathlib import Path
+from xml.etree import ElementTree
 
 import mujoco
 
@@ -24,13 +25,32 @@ def load_model(name: str) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(str(arena_path(name)))
 
 
+def arena_files(name: str) -> list[Path]:
+    """Every file the arena ``name`` is built from: its MJCF, the files it includes (recursively)
+    and the textures they load, each once, in a fixed order."""
+    files: list[Path] = []
+    pending = [arena_path(name)]
+    while pending:
+        path = pending.pop(0)
+        if path in files:
+            continue
+        files.append(path)
+        if path.suffix != ".xml":
+            continue
+        for element in ElementTree.parse(path).iter():
+            if element.tag in ("include", "texture") and element.get("file"):
+                pending.append(ASSETS_DIR / element.get("file"))
+    return files
+
+
 @cache
-def scene_digest() -> str:
-    """A digest of every arena file (MJCF and textures): what the frames of a dataset were
-    rendered from. A dataset records it, so that frames of an older scene are never mixed with,
-    or mistaken for, frames of the current one."""
+def scene_digest(name: str) -> str:
+    """A digest of the files the arena ``name`` is built from (:func:`arena_files`): what the
+    frames of a dataset were rendered from. A dataset records it, so that frames of an older scene
+    are never mixed with, or mistaken for, frames of the current one; a change to one task's arena
+    leaves the other tasks' datasets valid."""
     digest = hashlib.sha256()
-    for path in sorted(p for p in ASSETS_DIR.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
+    for path in arena_files(name):
         digest.update(f"{path.relative_to(ASSETS_DIR)}\0".encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]

@@ -142,8 +142,8 @@ class Task(abc.ABC):
         """The privileged description of the episode's layout (JSON-friendly)."""
         return {"room": list(self.room)}
 
-    def info(self) -> dict[str, Any]:
-        """Task-specific entries for the step ``info`` dict."""
+    def info(self, data: mujoco.MjData) -> dict[str, Any]:
+        """Task-specific entries for the step ``info`` dict, of the state in ``data``."""
         return {}
 
     teachers: ClassVar[tuple[str, ...]] = ()

@@ -94,5 +94,5 @@ class EatAllDisksTask(Task):
     def layout(self) -> dict[str, Any]:
         return {**super().layout(), "disks": self.disks.tolist()}
 
-    def info(self) -> dict[str, Any]:
+    def info(self, data: mujoco.MjData) -> dict[str, Any]:
         return {"disks_eaten": self.eaten}

@@ -13,11 +13,9 @@
     <map znear="0.005" zfar="12"/>
   </visual>
   <asset>
-    <texture name="hazard" type="2d" file="textures/hazard_stripes.png"/>
     <material name="floor" rgba="0.62 0.61 0.60 1" specular="0" shininess="0"/>
     <material name="wall" rgba="0.80 0.80 0.82 1" specular="0" shininess="0"/>
     <material name="ceiling" rgba="0.60 0.60 0.60 1" specular="0"/>
-    <material name="hazard" texture="hazard" texuniform="true" texrepeat="0.3448 0.3448" specular="0"/>
     <material name="gold" rgba="0.85 0.64 0.10 1" specular="0.6" shininess="0.6"/>
     <material name="white" rgba="0.93 0.93 0.93 1" specular="0.1"/>
     <material name="pole" rgba="0.55 0.55 0.58 1" specular="0.2"/>

@@ -11,6 +11,11 @@
   <include file="common.xml"/>
   <include file="robot.xml"/>
   <include file="flag.xml"/>
+  <asset>
+    <!-- texrepeat: texuniform repeats per 2 m, so 0.3448 spans one 64-pixel tile over 5.8 m. -->
+    <texture name="hazard" type="2d" file="textures/hazard_stripes.png"/>
+    <material name="hazard" texture="hazard" texuniform="true" texrepeat="0.3448 0.3448" specular="0"/>
+  </asset>
   <worldbody>
     <body name="band_0" mocap="true" pos="0 0 0.003">
       <geom name="band_0" type="box" size="1 1 0.001" material="hazard" class="visual"/>
