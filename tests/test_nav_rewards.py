@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 
 from navsuite.tasks.eat_all_disks import EAT_REWARD, RESPAWN_GAP
+from navsuite.envs.registration import make_env
 from tests.conftest import small_env
 
 
@@ -111,6 +112,24 @@ def test_follow_line_chevrons_start_where_the_leg_starts():
     assert floors[0].std() > 20  # both colours in view: a shift of the chevrons would show
     for floor in floors[1:]:
         assert np.abs(floor - floors[0]).max() <= 2
+
+
+def test_follow_line_band_stands_off_the_floor_in_luminance():
+    """Under MASH's level camera a headlight alone grazes the floor, and the band's yellow came
+    out 19 levels lighter than the floor (black 48 darker): the band's edge half vanished. The
+    arena's overhead light must keep both colours well apart from the floor, in the frame the
+    student sees (compared pixel by pixel with the same frame drawn without the band)."""
+    env = make_env("follow_line_mash")
+    unwrapped = env.unwrapped
+    with_band, _ = env.reset(seed=3)
+    for i in range(3):
+        unwrapped.data.mocap_pos[unwrapped.model.body(f"band_{i}").mocapid[0], 2] = -5.0
+    mujoco.mj_forward(unwrapped.model, unwrapped.data)
+    floor = unwrapped._observation()
+    difference = with_band.astype(int) - floor.astype(int)
+    assert np.all(difference[floor == with_band] == 0) and np.count_nonzero(difference) > 500
+    assert np.median(difference[difference > 3]) >= 30
+    assert np.median(difference[difference < -3]) <= -80
 
 
 def test_correct_and_wrong_object():
