@@ -17,13 +17,6 @@
     <material name="hazard" texture="hazard" texuniform="true" texrepeat="0.3448 0.3448" specular="0"/>
   </asset>
   <worldbody>
-    <!-- MASH lights its rooms from the ceiling. Our headlight alone grazes the floor seen by a level
-         camera: in luminance the band's yellow came out 19 levels above the floor and its black 48
-         below, so half the band's edge vanished; with this light, 43 and 106
-         (tests/test_nav_rewards.py). It shines straight down, so walls keep their look, and only
-         this arena has it, so the other tasks' scenes are unchanged. -->
-    <light name="overhead" directional="true" pos="0 0 3" dir="0 0 -1" diffuse="0.5 0.5 0.5" specular="0 0 0"
-           castshadow="false"/>
     <body name="band_0" mocap="true" pos="0 0 0.003">
       <geom name="band_0" type="box" size="1 1 0.001" material="hazard" class="visual"/>
     </body>
