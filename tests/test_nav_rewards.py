@@ -6,9 +6,10 @@ import math
 
 import mujoco
 import numpy as np
+import pytest
 
 from navsuite.tasks.eat_all_disks import EAT_REWARD, RESPAWN_GAP
-from navsuite.envs.registration import make_env
+from navsuite.envs.registration import make_env, task_spec
 from tests.conftest import small_env
 
 
@@ -187,6 +188,23 @@ def test_eating_a_disk_respawns_it_far_away():
     np.testing.assert_allclose(env.unwrapped.data.xpos[body, :2], task.disks[0])
     _, reward, *_ = stay(env)
     assert reward == 0.0
+
+
+def test_mash_eating_reaches_along_each_axis():
+    """``eating="mash"`` (the rule of eat_all_disks_mash) eats a disk once the robot is within
+    3.33 m of its centre along both world axes, a square; the overlap rule needs 1.75 m."""
+    for eating, offsets in (("mash", {(3.2, 0.0): 1, (3.2, 3.2): 1, (3.45, 0.0): 0, (0.0, -3.45): 0}),
+                            ("overlap", {(1.6, 0.0): 1, (1.3, 1.3): 0, (3.2, 0.0): 0})):
+        env = small_env("eat_all_disks", eating=eating)
+        for (dx, dy), eats in offsets.items():
+            env.reset(seed=5)
+            disk = env.unwrapped.task.disks[0].copy()
+            teleport(env, disk[0] + dx, disk[1] + dy)
+            _, reward, *_ = stay(env)
+            assert reward == EAT_REWARD * eats, (eating, dx, dy)
+    with pytest.raises(ValueError, match="eating must be one of"):
+        small_env("eat_all_disks", eating="touch")
+    assert task_spec("eat_all_disks_mash").kwargs == {"profile": "mash", "eating": "mash"}
 
 
 def test_start_poses_are_valid(mujoco_task):

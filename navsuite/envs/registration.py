@@ -117,21 +117,28 @@ REMOTE_ENV_ID = "navsuite/Remote-v0"
 server's env carries the time limit, so this id has none."""
 
 
-def profile_spec(base: TaskSpec, profile: str, max_episode_steps: int) -> TaskSpec:
+def profile_spec(base: TaskSpec, profile: str, max_episode_steps: int, options: dict[str, Any] | None = None) -> TaskSpec:
     """``base`` under agent ``profile`` (:mod:`navsuite.sim.profiles`) as a task of its own:
-    slug ``<slug>_<profile>``, id ``navsuite/<Name>-<profile>-v0``, the profile fixed in its
-    kwargs and its own time limit in frames, since the profile changes how far an action goes."""
+    slug ``<slug>_<profile>``, id ``navsuite/<Name>-<profile>-v0``, the profile and ``options``
+    (task options that go with it) fixed in its kwargs, and its own time limit in frames, since
+    the profile changes how far an action goes."""
     namespace, name = base.env_id.removesuffix("-v0").split("/")
     return TaskSpec(f"{base.slug}_{profile}", f"{namespace}/{name}-{profile}-v0", base.entry_point,
-                    max_episode_steps, base.family, base.scoring, {**base.kwargs, "profile": profile})
+                    max_episode_steps, base.family, base.scoring, {**base.kwargs, "profile": profile, **(options or {})})
 
 
 MASH_LIMITS = {"reach_flag": 1500, "follow_line": 3500, "reach_correct_object": 1500, "eat_all_disks": 1000}
 """Frames per episode under ``profile="mash"``: 2.2-2.9x the teacher's longest of 200 episodes
 (520, 1608 and 610 frames: ``experiments/results/teachers.md``), as the default profile's limits
 are about 2x; eat_all_disks has no end, and takes the MASH experiment server's 1000 actions."""
+MASH_OPTIONS = {"eat_all_disks": {"eating": "mash"}}
+"""Task rules the MASH ids take from MASH where ours differ because of the camera: MASH eats a
+disk from 3.33 m along each axis, and under its level camera a disk leaves the frame 2.7 m away,
+so our overlap rule (1.75 m) would make the last metre of every approach blind
+(:mod:`navsuite.tasks.eat_all_disks`)."""
 PROFILE_TASKS: dict[str, TaskSpec] = {
-    spec.slug: spec for spec in (profile_spec(TASKS[task], "mash", limit) for task, limit in MASH_LIMITS.items())
+    spec.slug: spec for spec in (profile_spec(TASKS[task], "mash", limit, MASH_OPTIONS.get(task))
+                                 for task, limit in MASH_LIMITS.items())
 }
 """The MuJoCo tasks under the non-default agent profiles (``reach_flag_mash`` …). They are tasks
 like any other (a slug for datasets, runs and the CLI, a Gymnasium id), so they join TASKS; they

@@ -2,7 +2,10 @@
 
 A 30-40 m room with always three black disks (1.5 m radius) on the floor. Driving onto a disk
 (centre within ``EAT_RADIUS``) eats it: +10, and the same disk respawns more than ``RESPAWN_GAP``
-from the other disks and the robot. No terminal state: episodes end at the time limit and the score
+from the other disks and the robot. ``eating="mash"`` takes MASH's rule instead, which eats from
+3.33 m along each axis: under MASH's level camera a disk leaves the bottom of the frame 2.7 m
+away, so with the overlap rule the last metre of every approach is blind, and the registered
+``eat_all_disks_mash`` takes MASH's rule with MASH's camera. No terminal state: episodes end at the time limit and the score
 is the number of disks eaten. -1 per new wall contact.
 
 Teacher: steer at the nearest disk whose centre is in the field of view; with none in view,
@@ -28,7 +31,13 @@ START_MARGIN = 1.8
 DISK_COUNT = 3
 DISK_RADIUS = 1.5
 EAT_RADIUS = DISK_RADIUS + 0.25
-"""Robot centre to disk centre when the robot's body overlaps the disk (MASH: about 3.3 m, square)."""
+"""``eating="overlap"``: robot centre to disk centre when the robot's body overlaps the disk."""
+MASH_EAT_HALF_SIDE = 3.33
+"""``eating="mash"``: MASH eats a disk when the robot's bounding box overlaps the box of the disk's
+trigger, a cylinder of 3.0 m radius: both centres closer than this along each world axis
+(``shared/reference/mash-tasks.md`` §1.3)."""
+EATING = ("overlap", "mash")
+"""Values of the ``eating`` option, the default first."""
 RESPAWN_GAP = 5.0
 """Distance of a (re)spawned disk from the other disks and the robot (MASH's respawn rule; used at
 the start too, where MASH's 2.24 m lets disks overlap)."""
@@ -39,8 +48,11 @@ EAT_REWARD = 10.0
 class EatAllDisksTask(Task):
     arena = "eat_all_disks"
 
-    def __init__(self, model: mujoco.MjModel, robot, view) -> None:
+    def __init__(self, model: mujoco.MjModel, robot, view, eating: str = "overlap") -> None:
         super().__init__(model, robot, view)
+        if eating not in EATING:
+            raise ValueError(f"eating must be one of {EATING}, got {eating!r}")
+        self.eating = eating
         self._disk_mocap = [int(model.body(f"disk_{i}").mocapid[0]) for i in range(DISK_COUNT)]
         self.disks = np.zeros((DISK_COUNT, 2))
         self.eaten = 0
@@ -74,7 +86,10 @@ class EatAllDisksTask(Task):
 
     def goal(self, data: mujoco.MjData, pose: Pose) -> GoalOutcome:
         robot_xy = np.array(pose[:2])
-        eaten = np.flatnonzero(np.linalg.norm(self.disks - robot_xy, axis=1) < EAT_RADIUS)
+        if self.eating == "mash":
+            eaten = np.flatnonzero(np.abs(self.disks - robot_xy).max(axis=1) < MASH_EAT_HALF_SIDE)
+        else:
+            eaten = np.flatnonzero(np.linalg.norm(self.disks - robot_xy, axis=1) < EAT_RADIUS)
         for index in eaten:
             self._respawn(data, int(index), robot_xy)
         self.eaten += len(eaten)
