@@ -207,6 +207,32 @@ def test_mash_eating_reaches_along_each_axis():
     assert task_spec("eat_all_disks_mash").kwargs == {"profile": "mash", "eating": "mash"}
 
 
+def test_under_mash_eating_the_teachers_disk_stays_in_the_frame():
+    """With MASH's level camera a disk leaves the bottom of the frame 2.7 m away. Under the
+    overlap rule (eaten at 1.75 m) the teacher then steers at a disk the frame does not show, a
+    label no frame can teach; under MASH's rule (eat_all_disks_mash) it never does. A frame
+    shows a disk when it has dark pixels (the disks are the scene's only black); ``pytest -s``
+    prints the counts."""
+    from navsuite.tasks.steering import bearing
+
+    blind = {}
+    for eating in ("overlap", "mash"):
+        env = make_env("eat_all_disks_mash", eating=eating)
+        unwrapped, blind[eating], eaten = env.unwrapped, 0, 0
+        for seed in (3000, 3001):
+            observation, _ = env.reset(seed=seed)
+            for _ in range(1000):
+                task, pose = unwrapped.task, unwrapped.robot.pose(unwrapped.data)
+                steering = any(task.view.sees(bearing(pose, disk)) for disk in task.disks)
+                blind[eating] += steering and np.count_nonzero(observation < 20) < 3
+                observation, _, _, _, info = env.step(unwrapped.teacher_action())
+            eaten += info["disks_eaten"]
+        assert eaten >= 3
+    print(f"teacher frames (of 2000) steering at a disk no frame shows: {blind['overlap']} (overlap), "
+          f"{blind['mash']} (mash)")
+    assert blind["mash"] == 0 and blind["overlap"] > 50
+
+
 def test_start_poses_are_valid(mujoco_task):
     env = small_env(mujoco_task)
     for seed in range(10):

@@ -135,7 +135,7 @@ MASH_OPTIONS = {"eat_all_disks": {"eating": "mash"}}
 """Task rules the MASH ids take from MASH where ours differ because of the camera: MASH eats a
 disk from 3.33 m along each axis, and under its level camera a disk leaves the frame 2.7 m away,
 so our overlap rule (1.75 m) would make the last metre of every approach blind
-(:mod:`navsuite.tasks.eat_all_disks`)."""
+(:mod:`navsuite.tasks.eat_all_disks`; tests/test_nav_rewards.py)."""
 PROFILE_TASKS: dict[str, TaskSpec] = {
     spec.slug: spec for spec in (profile_spec(TASKS[task], "mash", limit, MASH_OPTIONS.get(task))
                                  for task, limit in MASH_LIMITS.items())
