@@ -85,17 +85,22 @@ def write_markdown(record: dict, path: Path) -> None:
     lines = [
         "# Teachers",
         "",
-        f"`{record['command']}` — {record['date']}, seeds {first}..{last} (evaluation range).",
+        f"File last written by `{record['command']}` ({record['date']}); each row's own command is in its last "
+        f"column. Seeds {first}..{last} (evaluation range).",
         "",
-        "| task / teacher | time limit | success (95 % CI) | mean score | mean steps | max steps | disks / episode | paper |",
-        "|---|---|---|---|---|---|---|---|",
+        "| task / teacher | time limit | success (95 % CI) | mean score | mean steps | max steps | disks / episode | paper "
+        "| command (date) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in record["rows"]:
         disks = f"{row['disks_eaten_per_episode']:.2f}" if "disks_eaten_per_episode" in row else "—"
         success = "n/a" if counts_disks(row["task"]) else outcome(row, row["task"])
+        source = (f"`{row['command']}` ({row['date'][:10]})" if "command" in row
+                  else "not recorded (the row predates recorded commands)")
         lines.append(
             f"| {row['row']} | {row['time_limit']} | {success} | "
-            f"{row['mean_score']:.2f} | {row['mean_steps']:.1f} | {row['max_steps']} | {disks} | {PAPER.get(row['row'], '—')} |"
+            f"{row['mean_score']:.2f} | {row['mean_steps']:.1f} | {row['max_steps']} | {disks} | {PAPER.get(row['row'], '—')} "
+            f"| {source} |"
         )
     lines.append("")
     lines.append("eat_all_disks has no success state; its score is the number of disks eaten (+10 each, -1 per new wall contact).")
