@@ -377,13 +377,16 @@ def active_lines(report: Report, variants: str | None = None, tasks: tuple[str, 
     lines = []
     for task in tasks or b.active_tasks:
         for variant_text in (variants or b.active_variants).split(","):
-            query, budget = variant_text.split(":")[:2]
+            query, budget, *more = variant_text.split(":")
+            rounds = int(more[0]) if more else 1
+            of_rounds = [r for r in rows if r.get("active_rounds", 1) == rounds]
+            what = f"{float(budget):.0%} labels" if rounds == 1 else f"{rounds} rounds of {float(budget):.1%} labels"
             for seed in b.active_seeds:
-                row, exact = pick(rows, lambda r: r["episodes"] == b.episodes, lambda r: r["episodes"], task=task,
+                row, exact = pick(of_rounds, lambda r: r["episodes"] == b.episodes, lambda r: r["episodes"], task=task,
                                   query=query, budget=float(budget), seed=seed, net="fast")
-                lines.append(evaluated(f"{task}: {query}, {float(budget):.0%} labels, seed {seed}", row, exact,
+                lines.append(evaluated(f"{task}: {query}, {what}, seed {seed}", row, exact,
                                        "result", task, "Fig. 14 (follow the line)",
-                                       lambda r: f"{r['budget']:.0%} of the training set",
+                                       lambda r: f"{r['budget'] * r.get('active_rounds', 1):.0%} of the training set",
                                        lambda r: f"active {r['seed']}, eval 2000000+"))
     return lines
 
