@@ -33,7 +33,7 @@ import numpy as np
 from navsuite.experiment import checkpoint_row_sources, named_checkpoints
 from navsuite.learn.policy import NetPolicy
 from navsuite.results import ResultTable, Row, timed
-from navsuite.rollout import EnvFactory, Episode, PolicyBase, episode_stream
+from navsuite.rollout import EnvFactory, Episode, Policy, PolicyBase, episode_stream
 from navsuite.seeds import EVAL_SEED_BASE
 from navsuite.sim.robot import Action
 
@@ -82,13 +82,13 @@ def activity(tail: np.ndarray) -> str:
 
 
 class Probe(PolicyBase):
-    """A checkpoint's policy acting as usual, recording its actions and the teacher's label of
-    every state it acted in (asked, never obeyed), which :func:`episode` reads off."""
+    """A policy acting as usual, recording its actions and the teacher's label of every state it
+    acted in (asked, never obeyed), which :func:`episode` reads off."""
 
     privileged = True
 
-    def __init__(self, checkpoint: str) -> None:
-        self.policy = NetPolicy.from_checkpoint(checkpoint)
+    def __init__(self, policy: Policy) -> None:
+        self.policy = policy
         self.actions: dict[int, list[int]] = {}
         self.labels: dict[int, list[int]] = {}
 
@@ -105,6 +105,11 @@ class Probe(PolicyBase):
     def end_episode(self, slot: int) -> dict[str, Any]:
         return {"actions": np.array(self.actions.pop(slot), np.int64),
                 "teacher": np.array(self.labels.pop(slot), np.int64)}
+
+
+def probe(checkpoint: str) -> Probe:
+    """The probed policy of a checkpoint (built in each worker process)."""
+    return Probe(NetPolicy.from_checkpoint(checkpoint))
 
 
 def episode(played: Episode, path: np.ndarray) -> dict:
@@ -131,7 +136,7 @@ def play_all(checkpoint: str, seeds: range, workers: int, env_kwargs: dict | Non
         env.reset(seed=seed)
         paths[seed] = np.array(env.unwrapped.task.path)
     env.close()
-    played = episode_stream(factory, partial(Probe, checkpoint), seeds, workers=workers)
+    played = episode_stream(factory, partial(probe, checkpoint), seeds, workers=workers)
     return [episode(e, paths[e.seed]) for e in played]
 
 

@@ -24,7 +24,7 @@ import pytest
 from navsuite.experiment import imitation_table, run_summary
 from navsuite.learn.runs import PolicyCard, save_checkpoint
 from navsuite.results import ResultTable, read_results, write_results
-from navsuite.rollout import TeacherPolicy
+from navsuite.rollout import TeacherPolicy, run_episode
 from tests.conftest import small_env
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
@@ -150,7 +150,8 @@ def test_active_drops_the_rows_of_an_older_imitation_run(tmp_path: Path) -> None
 def test_follow_line_failures_reads_where_a_played_episode_ended() -> None:
     failures = driver("follow_line_failures")
     env = small_env("follow_line")
-    episode = failures.episode(env, TeacherPolicy(), seed=2_000_000)
+    played = run_episode(env, failures.Probe(TeacherPolicy()), 2_000_000)
+    episode = failures.episode(played, np.array(env.unwrapped.task.path))
     env.close()
     assert episode["outcome"] == "success" and episode["where"] == "the flag" and episode["steps"] > 0
     assert episode["first_turn"] in ("left", "right") and episode["turn_reversals"] >= 0
