@@ -21,7 +21,7 @@ from typing import Any
 from navsuite.data import dataset_dir
 from navsuite.envs.registration import MUJOCO_TASKS, task_spec
 from navsuite.experiment import (EXPERIMENT_TASKS, counts_disks, final_evaluation, imitation_row, imitation_table, last_checkpoint,
-                                 outcome, pyplot, render_score, score, variant_label, VARIANT_DEFAULTS)
+                                 outcome, parse_variant, pyplot, render_score, score, variant_label, VARIANT_DEFAULTS)
 from navsuite.learn.active import ActiveConfig, train_active
 from navsuite.learn.runs import load_card, load_checkpoint, new_run_dir, write_config
 from navsuite.results import ResultTable, Row, read_results, timed
@@ -50,14 +50,6 @@ def results_table(path: Path) -> ResultTable:
     return ResultTable(path, KEY, defaults=DEFAULTS, order=lambda r: (
         EXPERIMENT_TASKS.index(r["task"]), value(r, "frame_stack"), r["budget"] * value(r, "active_rounds"),
         QUERIES.index(r["query"]), r["episodes"], value(r, "seed")))
-
-
-def parse_variant(text: str) -> tuple[str, float, int]:
-    """``QUERY:BUDGET[:ROUNDS]`` -> (query, budget per round, rounds)."""
-    parts = text.split(":")
-    if len(parts) not in (2, 3):
-        raise SystemExit(f"variant {text!r}: expected QUERY:BUDGET or QUERY:BUDGET:ROUNDS")
-    return parts[0], float(parts[1]), int(parts[2]) if len(parts) == 3 else 1
 
 
 def stored(table: ResultTable, args: argparse.Namespace, task: str, query: str, budget: float, rounds: int,

@@ -32,6 +32,7 @@ from navsuite.experiment import (
     outcome,
     paper_figures,
     pyplot,
+    row_command,
     run_summary,
     train,
 )
@@ -78,7 +79,7 @@ def write_markdown(record: dict, path: Path) -> None:
             cell = f"{100 * result['success_rate']:.1f} % ({100 * low:.1f}–{100 * high:.1f})"
             cell += f" ({paper} %)" if paper is not None else ""
         wall = f"{row['wall_s'] / 60:.0f} min" if "wall_s" in row else "not recorded"
-        command = f"`{row['command']}`" if "command" in row else "not recorded (the row predates recorded commands)"
+        command = row_command(row)
         lines.append(f"| {row['task']} | {row['algo']} | {row['env_steps']} | {len(row.get('curve', []))} | "
                      f"{result['episodes']} | {cell} | {result['mean_score']:.2f} | {result['mean_steps']:.0f} | "
                      f"{wall} | {command} |")

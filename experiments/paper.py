@@ -33,7 +33,7 @@ from typing import Any
 
 from navsuite.cluster import RAY_VARIABLE, address_flag, use_ray
 from navsuite.envs.registration import GRID_TASKS, MUJOCO_TASKS
-from navsuite.experiment import EXPERIMENT_TASKS, counts_disks, is_plain, is_variant, outcome, paper_figures
+from navsuite.experiment import EXPERIMENT_TASKS, counts_disks, is_plain, is_variant, outcome, paper_figures, parse_variant
 from navsuite.results import code_fingerprint, command_line, library_versions, read_results, replace_text
 from navsuite.stages import Stage, read_state, run_stages
 
@@ -377,13 +377,12 @@ def active_lines(report: Report, variants: str | None = None, tasks: tuple[str, 
     lines = []
     for task in tasks or b.active_tasks:
         for variant_text in (variants or b.active_variants).split(","):
-            query, budget, *more = variant_text.split(":")
-            rounds = int(more[0]) if more else 1
+            query, budget, rounds = parse_variant(variant_text)
             of_rounds = [r for r in rows if r.get("active_rounds", 1) == rounds]
-            what = f"{float(budget):.0%} labels" if rounds == 1 else f"{rounds} rounds of {float(budget):.1%} labels"
+            what = f"{budget:.0%} labels" if rounds == 1 else f"{rounds} rounds of {budget:.1%} labels"
             for seed in b.active_seeds:
                 row, exact = pick(of_rounds, lambda r: r["episodes"] == b.episodes, lambda r: r["episodes"], task=task,
-                                  query=query, budget=float(budget), seed=seed, net="fast")
+                                  query=query, budget=budget, seed=seed, net="fast")
                 lines.append(evaluated(f"{task}: {query}, {what}, seed {seed}", row, exact,
                                        "result", task, "Fig. 14 (follow the line)",
                                        lambda r: f"{r['budget'] * r.get('active_rounds', 1):.0%} of the training set",

@@ -15,7 +15,7 @@ import argparse
 from pathlib import Path
 
 from navsuite.eval.evaluate import evaluate
-from navsuite.experiment import counts_disks, outcome
+from navsuite.experiment import counts_disks, outcome, row_command
 from navsuite.results import ResultTable, timed
 from navsuite.seeds import EVAL_SEED_BASE
 
@@ -95,8 +95,7 @@ def write_markdown(record: dict, path: Path) -> None:
     for row in record["rows"]:
         disks = f"{row['disks_eaten_per_episode']:.2f}" if "disks_eaten_per_episode" in row else "—"
         success = "n/a" if counts_disks(row["task"]) else outcome(row, row["task"])
-        source = (f"`{row['command']}` ({row['date'][:10]})" if "command" in row
-                  else "not recorded (the row predates recorded commands)")
+        source = row_command(row) + (f" ({row['date'][:10]})" if "command" in row else "")
         lines.append(
             f"| {row['row']} | {row['time_limit']} | {success} | "
             f"{row['mean_score']:.2f} | {row['mean_steps']:.1f} | {row['max_steps']} | {disks} | {PAPER.get(row['row'], '—')} "

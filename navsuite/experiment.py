@@ -148,6 +148,20 @@ with the values of the plain rows the paper's tables compare (rows that predate 
 default)."""
 
 
+def parse_variant(text: str) -> tuple[str, float, int]:
+    """An active-learning variant ``QUERY:BUDGET[:ROUNDS]`` -> (query, budget per round, rounds)."""
+    parts = text.split(":")
+    if len(parts) not in (2, 3):
+        raise SystemExit(f"variant {text!r}: expected QUERY:BUDGET or QUERY:BUDGET:ROUNDS")
+    return parts[0], float(parts[1]), int(parts[2]) if len(parts) == 3 else 1
+
+
+def row_command(row: Row) -> str:
+    """A results row's own command, for a Markdown cell; rows written before commands were
+    recorded say so rather than borrowing the file's last command."""
+    return f"`{row['command']}`" if "command" in row else "not recorded (the row predates recorded commands)"
+
+
 def named_checkpoints(items: list[str]) -> list[tuple[str, str]]:
     """``NAME=PATH`` arguments of the drivers that measure given checkpoints, as (name, path);
     stops the driver on one without ``=PATH``."""

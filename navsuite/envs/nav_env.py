@@ -61,7 +61,8 @@ class NavEnv(gym.Env):
     ``teacher_action`` (the teacher's action for the returned state; only with ``privileged=True``),
     ``auxiliary_targets`` (the task's privileged training targets, :attr:`Task.auxiliary_classes`;
     likewise only with ``privileged=True``, and only on tasks that define them) and task extras
-    (``disks_eaten``; ``progress``, metres along follow-the-line's centre line). The privileged state (robot pose and the layout) comes from
+    (``disks_eaten``; ``progress``, metres along follow-the-line's centre line, only with
+    ``privileged=True``). The privileged state (robot pose and the layout) comes from
     :meth:`privileged_state`.
 
     **Action repeat** — ``action_repeat=k`` performs the chosen action for ``k`` frames (control
@@ -203,6 +204,7 @@ class NavEnv(gym.Env):
         info = {"is_success": success, "reward_terms": terms, "frames": frames, **self.task.info(self.data)}
         if self.privileged:
             info["teacher_action"] = self.teacher_action()
+            info.update(self.task.privileged_info(self.data))
             if self.task.auxiliary_classes:
                 info["auxiliary_targets"] = self.task.auxiliary_targets(self.data)
         return info

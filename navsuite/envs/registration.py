@@ -68,10 +68,13 @@ class TaskSpec:
     def is_grid(self) -> bool:
         return self.family == "grid"
 
+    def _task_attribute(self, name: str, absent: Any) -> Any:
+        """A class attribute of the task's definition (``Task``; the grid has none: ``absent``),
+        read without building an env, so a remote env's collection knows it too."""
+        return getattr(getattr(load_env_creator(self.entry_point), "task_class", None), name, absent)
+
     def _task_fact(self, name: str) -> tuple:
-        """A class attribute of the task's definition (``Task``; the grid has none), read without
-        building an env, so a remote env's collection knows it too."""
-        return tuple(getattr(getattr(load_env_creator(self.entry_point), "task_class", None), name, ()))
+        return tuple(self._task_attribute(name, ()))
 
     @property
     def teachers(self) -> tuple[str, ...]:
@@ -82,7 +85,7 @@ class TaskSpec:
     @property
     def arena(self) -> str | None:
         """The ``assets/xml`` arena the task is drawn in (``Task.arena``; None for the grid)."""
-        return getattr(getattr(load_env_creator(self.entry_point), "task_class", None), "arena", None)
+        return self._task_attribute("arena", None)
 
     @property
     def auxiliary_mirrors(self) -> tuple[tuple[int, ...], ...]:

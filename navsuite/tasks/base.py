@@ -146,6 +146,11 @@ class Task(abc.ABC):
         """Task-specific entries for the step ``info`` dict, of the state in ``data``."""
         return {}
 
+    def privileged_info(self, data: mujoco.MjData) -> dict[str, Any]:
+        """Task-specific entries that read privileged state, added to ``info`` only in privileged
+        envs (as the teacher's action is), so RL and evaluation steps do not compute them."""
+        return {}
+
     teachers: ClassVar[tuple[str, ...]] = ()
     """The names the task's ``teacher`` option takes, its default first; empty when the task has
     one teacher and no such option."""

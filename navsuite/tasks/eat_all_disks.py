@@ -5,8 +5,8 @@ A 30-40 m room with always three black disks (1.5 m radius) on the floor. Drivin
 from the other disks and the robot. ``eating="mash"`` takes MASH's rule instead, which eats from
 3.33 m along each axis: under MASH's level camera a disk leaves the bottom of the frame 2.7 m
 away, so with the overlap rule the last metre of every approach is blind, and the registered
-``eat_all_disks_mash`` takes MASH's rule with MASH's camera. No terminal state: episodes end at the time limit and the score
-is the number of disks eaten. -1 per new wall contact.
+``eat_all_disks_mash`` takes MASH's rule with MASH's camera. No terminal state: episodes end at
+the time limit and the score is the number of disks eaten. -1 per new wall contact.
 
 Teacher: steer at the nearest disk whose centre is in the field of view; with none in view,
 TURN_LEFT (search). MASH's teacher keeps its target until something is eaten; choosing the nearest
@@ -36,8 +36,9 @@ MASH_EAT_HALF_SIDE = 3.33
 """``eating="mash"``: MASH eats a disk when the robot's bounding box overlaps the box of the disk's
 trigger, a cylinder of 3.0 m radius: both centres closer than this along each world axis
 (``shared/reference/mash-tasks.md`` §1.3)."""
-EATING = ("overlap", "mash")
-"""Values of the ``eating`` option, the default first."""
+EATING = {"overlap": (2, EAT_RADIUS), "mash": (np.inf, MASH_EAT_HALF_SIDE)}
+"""Values of the ``eating`` option, the default first: the norm of the robot-to-disk offset and
+the distance under which it eats (Euclidean, or MASH's square: the largest of the two axes)."""
 RESPAWN_GAP = 5.0
 """Distance of a (re)spawned disk from the other disks and the robot (MASH's respawn rule; used at
 the start too, where MASH's 2.24 m lets disks overlap)."""
@@ -51,8 +52,9 @@ class EatAllDisksTask(Task):
     def __init__(self, model: mujoco.MjModel, robot, view, eating: str = "overlap") -> None:
         super().__init__(model, robot, view)
         if eating not in EATING:
-            raise ValueError(f"eating must be one of {EATING}, got {eating!r}")
+            raise ValueError(f"eating must be one of {tuple(EATING)}, got {eating!r}")
         self.eating = eating
+        self._eat_norm, self._eat_reach = EATING[eating]
         self._disk_mocap = [int(model.body(f"disk_{i}").mocapid[0]) for i in range(DISK_COUNT)]
         self.disks = np.zeros((DISK_COUNT, 2))
         self.eaten = 0
@@ -86,10 +88,8 @@ class EatAllDisksTask(Task):
 
     def goal(self, data: mujoco.MjData, pose: Pose) -> GoalOutcome:
         robot_xy = np.array(pose[:2])
-        if self.eating == "mash":
-            eaten = np.flatnonzero(np.abs(self.disks - robot_xy).max(axis=1) < MASH_EAT_HALF_SIDE)
-        else:
-            eaten = np.flatnonzero(np.linalg.norm(self.disks - robot_xy, axis=1) < EAT_RADIUS)
+        offsets = self.disks - robot_xy
+        eaten = np.flatnonzero(np.linalg.norm(offsets, ord=self._eat_norm, axis=1) < self._eat_reach)
         for index in eaten:
             self._respawn(data, int(index), robot_xy)
         self.eaten += len(eaten)

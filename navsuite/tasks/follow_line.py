@@ -211,7 +211,7 @@ class FollowLineTask(Task):
             return Action.TURN_LEFT if angle > 0 else Action.TURN_RIGHT
         return steer(angle, self.view.tolerance)
 
-    def info(self, data: mujoco.MjData) -> dict[str, Any]:
+    def privileged_info(self, data: mujoco.MjData) -> dict[str, Any]:
         """``progress``: how far along the centre line the robot has come (metres, the arc length
         of the centre-line point closest to it), which says where a policy left the band."""
         return {"progress": self.progress(self.robot.pose(data))}
