@@ -21,9 +21,12 @@ them. Layers: sim ← tasks ← envs ← rollout ← learn / eval / data ← cli
 from __future__ import annotations
 
 import itertools
+import logging
 import multiprocessing as mp
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -33,6 +36,8 @@ import numpy as np
 from navsuite import cluster
 from navsuite.envs.registration import make_env, task_spec
 from navsuite.envs.wrappers import stack_frames
+
+logger = logging.getLogger(__name__)
 
 # -- which env ----------------------------------------------------------------------------------
 
@@ -324,16 +329,23 @@ class _Runner:
             env.close()
 
 
+_worker_setup: tuple[EnvFactory, PolicyFactory, int, bool] | None = None
 _runner: _Runner | None = None
 
 
 def _init_worker(factory: EnvFactory, policy_factory: PolicyFactory, envs: int, record: bool) -> None:
-    global _runner
-    _runner = _Runner(factory, policy_factory, envs, record)
+    """Keeps the worker's setup; the runner is built by its first chunk, so an error building it
+    (a bad task, a checkpoint that will not load) reaches the consumer as that chunk's exception
+    instead of breaking the pool."""
+    global _worker_setup
+    _worker_setup = (factory, policy_factory, envs, record)
 
 
 def _run_chunk(seeds: list[int]) -> list[Episode]:
-    assert _runner is not None, "worker not initialised"
+    global _runner
+    if _runner is None:
+        assert _worker_setup is not None, "worker not initialised"
+        _runner = _Runner(*_worker_setup)
     return _runner.run(seeds)
 
 
@@ -379,14 +391,50 @@ def episode_stream(
         finally:
             runner.close()
         return
+    yield from _pool_stream(factory, policy_factory, chunks, workers, envs_per_worker, record)
+
+
+_POOL_RESTARTS = 2
+"""Times a stream replaces its pool after a worker process died (killed, out of memory, a crash in
+native code) before it gives up: the chunks in flight are played again on fresh workers."""
+
+
+def _pool_stream(factory: EnvFactory, policy_factory: PolicyFactory, chunks: Iterator[list[int]], workers: int,
+                 envs_per_worker: int, record: bool) -> Iterator[Episode]:
+    """:func:`episode_stream` on ``workers`` spawn processes: a bounded window of chunks in
+    flight, results taken in chunk order.
+
+    A :class:`~concurrent.futures.ProcessPoolExecutor` rather than :class:`multiprocessing.pool.Pool`:
+    a pool whose worker dies loses that worker's task and waits for it forever, and terminating a
+    pool early (as every stream closed before its seeds run out does) can deadlock on the queue's
+    lock (CPython issues 66587, 73945 and 78178); a CI run hung 600 s that way. The executor
+    reports a dead worker as :class:`~concurrent.futures.process.BrokenProcessPool`; the stream
+    then plays the unfinished chunks again on a fresh pool, so, as on Ray, an episode depends only
+    on its seed and none is lost or doubled."""
+    context = mp.get_context("spawn")
     initargs = (factory, policy_factory, envs_per_worker, record)
-    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=initargs) as pool:
-        window = deque(pool.apply_async(_run_chunk, (chunk,)) for chunk in itertools.islice(chunks, _LOOKAHEAD_PER_WORKER * workers))
-        while window:
-            episodes = window.popleft().get()
-            for chunk in itertools.islice(chunks, 1):
-                window.append(pool.apply_async(_run_chunk, (chunk,)))
-            yield from episodes
+    pending: deque[list[int]] = deque(itertools.islice(chunks, _LOOKAHEAD_PER_WORKER * workers))
+    restarts = 0
+    while pending:
+        executor = ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker, initargs=initargs)
+        try:
+            window = deque(executor.submit(_run_chunk, chunk) for chunk in pending)
+            while window:
+                episodes = window[0].result()
+                window.popleft()
+                pending.popleft()
+                for chunk in itertools.islice(chunks, 1):
+                    pending.append(chunk)
+                    window.append(executor.submit(_run_chunk, chunk))
+                yield from episodes
+        except BrokenProcessPool:
+            restarts += 1
+            if restarts > _POOL_RESTARTS:
+                raise
+            logger.warning("a rollout worker died; playing seeds %s again on a fresh pool (restart %d of %d)",
+                           pending[0][0], restarts, _POOL_RESTARTS)
+        finally:
+            executor.shutdown(wait=True, cancel_futures=True)
 
 
 # -- how: over Ray actors -----------------------------------------------------------------------

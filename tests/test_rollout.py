@@ -4,7 +4,9 @@ only for policies that read it."""
 from __future__ import annotations
 
 import itertools
+import os
 import pickle
+from concurrent.futures.process import BrokenProcessPool
 from functools import partial
 
 import numpy as np
@@ -147,6 +149,40 @@ class _Broken(PolicyBase):
 def test_a_worker_error_reaches_the_consumer():
     with pytest.raises(RuntimeError, match="policy exploded"):
         list(episode_stream(EnvFactory("grid5"), _Broken, range(4), workers=2))
+
+
+class _DiesOnce(TeacherPolicy):
+    """Kills its own worker process at the start of seed 3, the first time any worker plays it
+    (a marker file, shared by the workers, remembers that it happened)."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def begin_episode(self, slot, seed):
+        if seed == 3 and not os.path.exists(self.marker):
+            open(self.marker, "w").close()
+            os._exit(1)
+
+
+class _AlwaysDies(PolicyBase):
+    def begin_episode(self, slot, seed):
+        os._exit(1)
+
+    def act(self, observations, infos, slots):
+        raise AssertionError("unreachable")
+
+
+def test_a_dead_worker_has_its_episodes_played_again_none_lost_none_doubled(tmp_path):
+    factory = EnvFactory("grid5")
+    expected = [outcome(e) for e in episode_stream(factory, TeacherPolicy, range(8))]
+    marker = tmp_path / "died"
+    played = [outcome(e) for e in episode_stream(factory, partial(_DiesOnce, str(marker)), range(8), workers=2)]
+    assert marker.exists() and played == expected
+
+
+def test_a_worker_that_always_dies_ends_the_stream_with_an_error_not_a_hang():
+    with pytest.raises(BrokenProcessPool):
+        list(episode_stream(EnvFactory("grid5"), _AlwaysDies, range(4), workers=2))
 
 
 def test_a_noisy_teacher_takes_a_share_of_random_actions_and_records_the_teachers_labels():
