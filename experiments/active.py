@@ -191,10 +191,17 @@ def write_markdown(record: dict, path: Path) -> None:
     lines += seed_summary(record["rows"])
     lines += ["", "Paper (follow the line): 40.7 % by direct imitation, rising with the active-set size (Fig. 14).", "",
               "Each row's command (older rows did not record theirs):", ""]
-    lines += [f"- {row['task']} / {method_label(row)} {labels(row):.0%}, seed "
-              f"{value(row, 'seed')}, {row['episodes']} rounds: "
-              + (f"`{row['command']}`" if "command" in row else "not recorded") for row in record["rows"]]
+    lines += [f"- {provenance_label(row)}: " + (f"`{row['command']}`" if "command" in row else "not recorded")
+              for row in record["rows"]]
     path.write_text("\n".join(lines) + "\n")
+
+
+def provenance_label(row: Row) -> str:
+    """Names a row in the list of commands as its table line does (net variant included). Direct
+    imitation has no active-learning seed: any seed's run may have evaluated it, on the same seeds."""
+    seed = "" if row["query"] == "none" else f", seed {value(row, 'seed')}"
+    return (f"{row['task']} ({variant_label(row)}) / {method_label(row)} {labels(row):.0%}{seed}, "
+            f"{row['episodes']} rounds")
 
 
 def observation(row: Row) -> tuple:
