@@ -47,14 +47,16 @@ def stored_teacher(task: str, args: argparse.Namespace, scales: tuple[float, ...
     """The teacher's results from a stored row on the same evaluation episodes, unless ``--force``.
 
     The teacher reads the privileged state, never the frames, and is deterministic, so its results
-    depend on the task, the evaluation seeds and the time limits only: a new network's row need not
-    run it again (on eat_all_disks that is 500 000 steps).
+    depend on the task's rules (:attr:`~navsuite.envs.registration.TaskSpec.rules`), the evaluation
+    seeds and the time limits only: a new network's row need not run it again (on eat_all_disks
+    that is 500 000 steps). A row stored under other rules, or before rows recorded them, is not
+    reused: the teacher's figure of eat_all_disks_mash changed with its eating rule.
     """
     if args.force:
         return None
     wanted = {str(scale) for scale in scales}
-    rows = table.select(lambda r: set(r["teacher"]) == wanted, task=task, episodes=args.episodes,
-                        teacher_option=args.teacher)
+    rows = table.select(lambda r: set(r["teacher"]) == wanted and r.get("rules") == task_spec(task).rules,
+                        task=task, episodes=args.episodes, teacher_option=args.teacher)
     return rows[0]["teacher"] if rows else None
 
 
@@ -87,7 +89,7 @@ def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
         "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack,
         "teacher_option": args.teacher, "mirror": args.mirror, "demo_noise": args.demo_noise, "run_dir": str(run_dir),
-        "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
+        "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"], "rules": task_spec(task).rules,
         "policy": policy["results"], "teacher": teacher,
     }
 

@@ -5,6 +5,7 @@ episodes, the last one cut, in about a second.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import shutil
@@ -155,9 +156,9 @@ def test_resume_after_interruption(reference: Path, tmp_path: Path, monkeypatch)
 def test_a_split_rendered_from_other_arena_files_is_not_reopened(split_copy: Path, monkeypatch) -> None:
     """Frames of an older scene (before a rendering fix) must not be resumed into, or reused as,
     a split of the current one; nor a split written before the scene was recorded."""
-    import navsuite.data.demos as demos
+    import navsuite.sim.model as model
 
-    monkeypatch.setattr(demos, "scene_digest", lambda arena: "another-scene")
+    monkeypatch.setattr(model, "scene_digest", lambda arena: "another-scene")
     with pytest.raises(DatasetError, match="scene: stored '[0-9a-f]{16}', requested 'another-scene'"):
         collect_split(TASK, split_copy, samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
     monkeypatch.undo()
@@ -166,6 +167,18 @@ def test_a_split_rendered_from_other_arena_files_is_not_reopened(split_copy: Pat
     del manifest["scene"]
     manifest_path.write_text(json.dumps(manifest))
     with pytest.raises(DatasetError, match="scene: stored None"):
+        collect_split(TASK, split_copy, samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+
+
+def test_a_split_of_an_id_whose_registered_options_changed_is_not_reopened(split_copy: Path, monkeypatch) -> None:
+    """An id keeps its name when the options it fixes change (MASH's eating rule for
+    eat_all_disks_mash): its old frames must not be resumed into the new rules' split."""
+    import navsuite.data.demos as demos
+
+    spec = demos.task_spec(TASK)
+    assert json.loads((split_copy / "manifest.json").read_text())["task_options"] == spec.kwargs == {}
+    monkeypatch.setattr(demos, "task_spec", lambda task: dataclasses.replace(spec, kwargs={"eating": "mash"}))
+    with pytest.raises(DatasetError, match="task_options: stored {}, requested {'eating': 'mash'}"):
         collect_split(TASK, split_copy, samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
 
 

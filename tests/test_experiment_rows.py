@@ -197,3 +197,25 @@ def test_label_recall_names_each_frame_by_the_run_of_teacher_labels_it_sits_in()
     assert kinds(labels, forward) == (["forward"] * 3 + ["correction"] + ["forward"] * 2
                                       + ["turn start"] * 3 + ["turn middle"] * 2 + ["turn end"] * 3
                                       + ["forward"] + ["correction"] * 2)
+
+
+def test_the_teachers_stored_evaluation_is_reused_only_under_the_same_rules(tmp_path):
+    """imitation.py skips re-running the teacher when a row on the same episodes holds it, but only
+    if that row ran under the task's current rules: eat_all_disks_mash's teacher figure changed
+    with its eating rule, and an older row must not stand for the new one."""
+    import argparse
+
+    from navsuite.envs.registration import task_spec
+
+    imitation = driver("imitation")
+    task, rules = "eat_all_disks_mash", task_spec("eat_all_disks_mash").rules
+    assert rules["task_options"] == {"profile": "mash", "eating": "mash"}
+    table = imitation_table(tmp_path / "imitation.json")
+    args = argparse.Namespace(force=False, episodes=20, teacher=None)
+    base = {"task": task, "episodes": 20, "teacher_option": None, "teacher": {"1.0": {"disks_eaten_total": 41}}}
+    for net, row_rules in (("fast", None), ("fine", {**rules, "task_options": {"profile": "mash"}})):
+        table.upsert({**base, "net": net, **({"rules": row_rules} if row_rules else {})})
+    assert imitation.stored_teacher(task, args, (1.0,), table) is None
+    table.upsert({**base, "net": "paper", "rules": rules})
+    assert imitation.stored_teacher(task, args, (1.0,), table) == {"1.0": {"disks_eaten_total": 41}}
+    assert imitation.stored_teacher(task, argparse.Namespace(**{**vars(args), "force": True}), (1.0,), table) is None

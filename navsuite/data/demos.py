@@ -38,7 +38,6 @@ import navsuite
 from navsuite.envs.registration import task_spec
 from navsuite.rollout import EnvFactory, Episode, NoisyTeacherPolicy, TeacherPolicy, action_count, episode_stream
 from navsuite.seeds import TEST_SEED_BASE, TRAIN_SEED_BASE
-from navsuite.sim.model import scene_digest
 
 logger = logging.getLogger(__name__)
 
@@ -53,16 +52,19 @@ AUXILIARY_KEY = "auxiliary"
 """Optional ``(T, K)`` int64: the task's privileged auxiliary targets of each frame, in splits of
 tasks that define them (the manifest's ``auxiliary_classes`` gives each target's class count)."""
 _TEMP_PREFIX = ".tmp-"
-_IDENTITY = ("task", "env_id", "split", "seed_base", "image_shape", "action_names", "env_kwargs", "auxiliary_classes",
-             "scene", "noise")
+_IDENTITY = ("task", "env_id", "task_options", "split", "seed_base", "image_shape", "action_names", "env_kwargs",
+             "auxiliary_classes", "scene", "noise")
 """Manifest fields that define what a split contains; a writer reopening a split must agree on all
 (``auxiliary_classes`` is absent, meaning none, from splits of tasks without auxiliary targets and
 from splits written before they were stored; ``scene``, the digest of the arena files the frames
 were rendered from (None for the grid, which has no arena), is absent from splits written before
 it was stored, which are therefore refused: their scene is unknown; ``noise``, the share of
 random actions the teacher's episodes took, is absent, meaning none, from splits written before
-it was stored)."""
-_ABSENT = {"auxiliary_classes": [], "scene": None, "noise": 0.0}
+it was stored; ``task_options``, the options the registered id fixes (a profile, a rule such as
+``eating="mash"``, the grid's size), so that changing what an id means refuses its old splits, is
+absent, meaning none, from splits written before it was stored: those of ids that fix options are
+therefore refused once)."""
+_ABSENT = {"task_options": {}, "auxiliary_classes": [], "scene": None, "noise": 0.0}
 """What an identity field absent from a stored manifest means."""
 
 class Demonstration(NamedTuple):
@@ -181,13 +183,13 @@ class SplitWriter:
         identity = {
             "task": spec.slug,
             "env_id": spec.env_id,
+            **spec.rules,
             "split": split,
             "seed_base": int(seed_base),
             "image_shape": [int(n) for n in image_shape],
             "action_names": [str(name) for name in action_names],
             "env_kwargs": _json_normalised("env_kwargs", env_kwargs),
             "auxiliary_classes": [int(n) for n in auxiliary_classes],
-            "scene": None if spec.arena is None else scene_digest(spec.arena),
             "noise": float(noise),
         }
         if self.path.exists():
@@ -366,6 +368,7 @@ def _new_manifest(identity: dict[str, Any], target_samples: int) -> dict[str, An
         "format": FORMAT,
         "task": identity["task"],
         "env_id": identity["env_id"],
+        "task_options": identity["task_options"],
         "navsuite_version": navsuite.__version__,
         "split": identity["split"],
         "seed_base": identity["seed_base"],

@@ -17,6 +17,7 @@ This module builds envs in this process only. Envs on a ``navsuite serve`` serve
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -86,6 +87,18 @@ class TaskSpec:
     def arena(self) -> str | None:
         """The ``assets/xml`` arena the task is drawn in (``Task.arena``; None for the grid)."""
         return self._task_attribute("arena", None)
+
+    @property
+    def rules(self) -> dict[str, Any]:
+        """What decides an episode besides its seed and the code, as recorded beside results
+        computed from one: the options the id fixes (a profile, a rule such as ``eating="mash"``,
+        the grid's size) and the digest of its arena's files (None for the grid). A dataset or a
+        stored teacher evaluation whose rules differ is not reused (:mod:`navsuite.data.demos`,
+        ``experiments/imitation.py``). JSON-normalised, so stored and current rules compare equal."""
+        from navsuite.sim.model import scene_digest  # loads MuJoCo, which registration alone does not need
+
+        return {"task_options": json.loads(json.dumps(self.kwargs, sort_keys=True)),
+                "scene": None if self.arena is None else scene_digest(self.arena)}
 
     @property
     def auxiliary_mirrors(self) -> tuple[tuple[int, ...], ...]:
