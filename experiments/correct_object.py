@@ -45,6 +45,9 @@ class Variant:
 
     env_kwargs: dict = field(default_factory=dict)
     auxiliary_weight: float = 0.0
+    task: str = TASK
+    """The registered id it runs on: ``reach_correct_object_mash`` for the mash profile, whose
+    motion and time limit come with the id."""
     auxiliary_targets: tuple[int, ...] = ()
     """Which of the task's auxiliary targets (:data:`AUXILIARY_NAMES`) it learns; empty: all."""
     dagger_rounds: int = 0
@@ -67,6 +70,7 @@ VARIANTS: dict[str, Variant] = {
     "reveal_aux": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, auxiliary_targets=BEARINGS),
     "reveal_aux_close": Variant({"teacher": "reveal"}, auxiliary_weight=1.0),
     "reveal_dagger": Variant({"teacher": "reveal"}, dagger_rounds=1),
+    "mash_reveal_aux_close": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, task=f"{TASK}_mash"),
 }
 """``mash_camera``: MASH's camera (1.75 m high, level) on the default profile's motion (0.15 m,
 10°), which separates what the mash profile's camera and its motion each do for the student.
@@ -75,7 +79,9 @@ VARIANTS: dict[str, Variant] = {
 deployed policy is the same network without that head. ``reveal_aux_close``: and which of them is
 in view within 2.5 m, where the revealing teacher decides. ``reveal_dagger``: the
 ``reveal`` student, then one DAgger round: the revealing teacher labels the states the student
-drives into, where it heads for the distractor, which its demonstrations rarely show."""
+drives into, where it heads for the distractor, which its demonstrations rarely show.
+``mash_reveal_aux_close``: ``reveal_aux_close`` on the mash profile (camera, motion, time limit),
+against that profile's goal."""
 PAPER_SUCCESS = 53.1
 RESULTS = Path(__file__).resolve().parent / "results" / "correct_object.json"
 PROBE = RESULTS.with_name("correct_object_probe.json")
@@ -100,9 +106,15 @@ def levers() -> list[tuple[str, str, dict]]:
                         row["result"]))
     for row in read_results(RESULTS)["rows"]:
         if row["episodes"] == GOAL_ROUNDS:
-            out.append((f"variant {row['variant']}", ", ".join([f"`{row['env_kwargs']}`", f"{row['net']} net",
+            out.append((f"variant {row['variant']}", ", ".join([options(row), f"{row['net']} net",
                                                                  *additions(row)]), row["student"]))
     return out
+
+
+def options(row: Row) -> str:
+    """A variant row's env options, and its id when that is not the default profile's."""
+    task = row.get("task", TASK)
+    return f"`{row['env_kwargs']}`" + (f" on {task}" if task != TASK else "")
 
 
 SITUATIONS = {"trophy only": (True, False), "distractor only": (False, True), "both": (True, True),
@@ -181,9 +193,9 @@ def additions(row: Row, *, errors: bool = False) -> list[str]:
     return parts
 
 
-def distractor_kinds(seeds: range, env_kwargs: dict) -> dict[int, str]:
+def distractor_kinds(task: str, seeds: range, env_kwargs: dict) -> dict[int, str]:
     """The distractor of each episode seed (a reset draws the layout; nothing is stepped)."""
-    env = make_env(TASK, **env_kwargs)
+    env = make_env(task, **env_kwargs)
     try:
         kinds = {}
         for seed in seeds:
@@ -201,25 +213,25 @@ def by_distractor(traces: list[dict], kinds: dict[int, str]) -> dict[str, dict[s
     return {kind: dict(sorted(counter.items())) for kind, counter in sorted(counts.items())}
 
 
-def data_dir(root: Path, env_kwargs: dict) -> Path:
-    """The demonstrations of these env options: ``ROOT/reach_correct_object`` without any, else
-    ``ROOT/reach_correct_object-KEY=VALUE-...``; variants with the same options share them."""
-    return root / "-".join([TASK, *(f"{key}={value}" for key, value in sorted(env_kwargs.items()))])
+def data_dir(root: Path, task: str, env_kwargs: dict) -> Path:
+    """The demonstrations of ``task`` under these env options: ``ROOT/TASK`` without any, else
+    ``ROOT/TASK-KEY=VALUE-...``; variants with the same task and options share them."""
+    return root / "-".join([task, *(f"{key}={value}" for key, value in sorted(env_kwargs.items()))])
 
 
 def run_variant(name: str, args: argparse.Namespace) -> Row:
     start = time.perf_counter()
     variant = VARIANTS[name]
-    env_kwargs = variant.env_kwargs
-    data = data_dir(Path(args.data_root), env_kwargs)
-    collect_demos(TASK, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
+    task, env_kwargs = variant.task, variant.env_kwargs
+    data = data_dir(Path(args.data_root), task, env_kwargs)
+    collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
                   test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers)
-    config = BCConfig(task=TASK, net=args.net, epochs=args.epochs, seed=args.seed, threads=args.threads,
+    config = BCConfig(task=task, net=args.net, epochs=args.epochs, seed=args.seed, threads=args.threads,
                       run_root=args.runs, auxiliary_weight=variant.auxiliary_weight,
                       auxiliary_targets=variant.auxiliary_targets)
     run_dir = train_bc_on_dataset(config, data, env_kwargs)
     if variant.dagger_rounds:
-        dagger = ActiveConfig(task=TASK, init_checkpoint=str(last_checkpoint(run_dir)), data_dir=str(data),
+        dagger = ActiveConfig(task=task, init_checkpoint=str(last_checkpoint(run_dir)), data_dir=str(data),
                               budget=DAGGER_BUDGET, rounds=variant.dagger_rounds, query="dagger", seed=args.seed,
                               workers=args.workers, threads=args.threads, run_root=args.runs, env_kwargs=env_kwargs)
         run_dir = train_active(dagger)
@@ -229,12 +241,12 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
     held_out = load_split(data / "test")
     chosen, predicted = held_out_predictions(checkpoint, held_out)
     seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + args.episodes)
-    kinds = distractor_kinds(seeds, env_kwargs)
-    student = evaluate(TASK, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, workers=args.workers)
-    teacher = evaluate(TASK, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, env_kwargs=env_kwargs,
+    kinds = distractor_kinds(task, seeds, env_kwargs)
+    student = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, workers=args.workers)
+    teacher = evaluate(task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, env_kwargs=env_kwargs,
                        workers=args.workers)
     return {
-        "variant": name, "env_kwargs": env_kwargs, "auxiliary_weight": variant.auxiliary_weight,
+        "variant": name, "task": task, "env_kwargs": env_kwargs, "auxiliary_weight": variant.auxiliary_weight,
         "auxiliary_targets": list(learnt), "net": args.net,
         "dagger": {"rounds": variant.dagger_rounds, "budget": DAGGER_BUDGET} if variant.dagger_rounds else None,
         "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes, "seed": args.seed,
@@ -300,7 +312,7 @@ def write_markdown(record: dict, path: Path) -> None:
         for row in rows:
             student, teacher = row["student"], row["teacher"]
             lines.append(
-                f"| {row['variant']} | `{row['env_kwargs']}` | {row['net']} | {', '.join(additions(row, errors=True)) or '—'} | {row['samples']} | "
+                f"| {row['variant']} | {options(row)} | {row['net']} | {', '.join(additions(row, errors=True)) or '—'} | {row['samples']} | "
                 f"{row['epochs']} | "
                 f"{row['test_error']:.2%} | {student['success_rate']:.1%} ({student['success_rate_ci95'][0]:.1%}–"
                 f"{student['success_rate_ci95'][1]:.1%}) | {student['failure_rate']:.1%} | "
