@@ -369,10 +369,11 @@ def episode_stream(
 
     ``workers`` > 1 spreads chunks of ``envs_per_worker`` consecutive seeds over independent spawn
     processes, each with its own envs and policy, keeping a bounded window of chunks queued (an
-    endless stream is never queued at once). Closing the iterator early terminates the pool,
-    dropping the few episodes in flight; because an episode depends only on its seed, a consumer
-    that stopped resumes by passing the seeds it has not consumed. A worker's exception is raised
-    here.
+    endless stream is never queued at once). Closing the iterator early shuts the pool down once
+    the chunks already running end, dropping their episodes; because an episode depends only on
+    its seed, a consumer that stopped resumes by passing the seeds it has not consumed. A worker's
+    exception is raised here; a worker process that dies has its chunks played again
+    (:func:`_pool_stream`).
 
     With ``NAVSUITE_RAY`` set the chunks go to ``workers`` Ray actors instead, chunked and ordered
     the same way, so the episodes are the same ones (:func:`_ray_stream`)."""
