@@ -255,7 +255,8 @@ def seed_summary(rows: list[Row]) -> list[str]:
 
 def plot(record: dict, directory: Path, task: str) -> None:
     """Fig. 14 for ``task``: success (or disks) and test error against the labels asked for, one
-    line per query rule and observation (each starts at its direct-imitation row). It draws the
+    line per query rule, number of rounds (dashed: several) and observation (each starts at its
+    direct-imitation row). It draws the
     rows with the most evaluation rounds; a variant run with several seeds is drawn at its mean,
     with its range as an error bar."""
     rows = [r for r in record["rows"] if r["task"] == task]
@@ -268,20 +269,21 @@ def plot(record: dict, directory: Path, task: str) -> None:
     fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.5))
     for seen in sorted({observation(r) for r in rows}, key=lambda o: (o[1], o[2], o[3] or "", o[4], o[5])):
         base = [[r] for r in rows if r["query"] == "none" and observation(r) == seen]
-        for query in QUERIES[1:]:
-            groups = sorted((group for group in seed_groups(rows).values()
-                             if group[0]["query"] == query and observation(group[0]) == seen),
-                            key=lambda group: labels(group[0]))
-            if not groups:
-                continue
-            groups = base + groups
+        lines: dict[tuple[str, int], list[list[Row]]] = {}
+        for group in seed_groups(rows).values():
+            if observation(group[0]) == seen:
+                lines.setdefault((group[0]["query"], value(group[0], "active_rounds")), []).append(group)
+        for (query, n_rounds), groups in sorted(lines.items(), key=lambda item: (QUERIES.index(item[0][0]), item[0][1])):
+            groups = base + sorted(groups, key=lambda group: labels(group[0]))
             sizes = [100 * labels(group[0]) for group in groups]
-            label = f"{query}, {variant_label(groups[0][0])}"
+            label = method_label(groups[-1][0]) + f", {variant_label(groups[0][0])}"
+            style = "-" if n_rounds == 1 else "--"
             for axis, values in ((left, [[score(r["result"], task) * scale for r in group] for group in groups]),
                                  (right, [[100 * r["test_error"] for r in group] for group in groups])):
                 means = [sum(v) / len(v) for v in values]
                 spread = [[m - min(v) for m, v in zip(means, values)], [max(v) - m for m, v in zip(means, values)]]
-                axis.errorbar(sizes, means, yerr=spread, marker="o" if axis is left else "s", capsize=3, label=label)
+                axis.errorbar(sizes, means, yerr=spread, marker="o" if axis is left else "s", capsize=3, label=label,
+                              linestyle=style)
     if not left.lines:
         plt.close(fig)
         return
