@@ -54,8 +54,8 @@ def stored_teacher(task: str, args: argparse.Namespace, scales: tuple[float, ...
     """
     if args.force:
         return None
-    wanted = {str(scale) for scale in scales}
-    rows = table.select(lambda r: set(r["teacher"]) == wanted and r.get("rules") == task_spec(task).rules,
+    wanted, rules = {str(scale) for scale in scales}, task_spec(task).rules
+    rows = table.select(lambda r: set(r["teacher"]) == wanted and r.get("rules") == rules,
                         task=task, episodes=args.episodes, teacher_option=args.teacher)
     return rows[0]["teacher"] if rows else None
 
