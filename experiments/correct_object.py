@@ -27,7 +27,7 @@ from navsuite.envs.registration import make_env
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import last_checkpoint
 from navsuite.learn.active import ActiveConfig, train_active
-from navsuite.learn.imitation import BCConfig, auxiliary_head_from_checkpoint, train_bc_on_dataset
+from navsuite.learn.imitation import BCConfig, auxiliary_head_from_checkpoint, imitation_run
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
 from navsuite.results import ResultTable, Row, read_results
@@ -229,7 +229,7 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
     config = BCConfig(task=task, net=args.net, epochs=args.epochs, seed=args.seed, threads=args.threads,
                       run_root=args.runs, auxiliary_weight=variant.auxiliary_weight,
                       auxiliary_targets=variant.auxiliary_targets)
-    run_dir = train_bc_on_dataset(config, data, env_kwargs)
+    run_dir = imitation_run(config, data, env_kwargs)
     if variant.dagger_rounds:
         dagger = ActiveConfig(task=task, init_checkpoint=str(last_checkpoint(run_dir)), data_dir=str(data),
                               budget=DAGGER_BUDGET, rounds=variant.dagger_rounds, query="dagger", seed=args.seed,

@@ -10,7 +10,10 @@ on the same seeds as the reference row, and for reach_flag the time-limit sweep 
 Results: experiments/results/imitation.{json,md} and imitation_time_limits.png. Rows already in
 the JSON (same task, net, samples, epochs, episodes) are kept, so an interrupted run resumes; the
 teacher's reference results are reused from a stored row of the same task and rounds (``--force``
-runs everything again).
+evaluates everything again). A row's network is taken from a stored run of the same configuration
+and demonstrations when there is one (:func:`navsuite.learn.imitation.imitation_run`), so a row
+with more evaluation rounds evaluates the network of the shorter one; remove the run directory to
+train it again.
 """
 from __future__ import annotations
 
@@ -32,7 +35,7 @@ from navsuite.experiment import (
     variant_label,
     pyplot,
 )
-from navsuite.learn.imitation import BCConfig, train_bc_on_dataset
+from navsuite.learn.imitation import BCConfig, imitation_run
 from navsuite.learn.nets import NETS
 from navsuite.learn.runs import load_checkpoint
 from navsuite.results import ResultTable, Row, code_fingerprint, read_results, timed
@@ -71,13 +74,14 @@ def env_options(args: argparse.Namespace) -> dict:
 
 
 def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -> Row:
-    data = dataset_dir(args.data_root, task, args.frame_stack, args.teacher, args.demo_noise)
+    data = dataset_dir(args.data_root, task, args.frame_stack, args.teacher, args.demo_noise, args.demo_stride)
     env_kwargs = env_options(args)
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
-                  test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers, noise=args.demo_noise)
+                  test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers, noise=args.demo_noise,
+                  stride=args.demo_stride)
     config = BCConfig(task=task, net=net, epochs=args.epochs, seed=args.seed, threads=args.threads, run_root=args.runs,
                       balance_classes=args.balance_classes, mirror=args.mirror)
-    run_dir = train_bc_on_dataset(config, data, env_kwargs)
+    run_dir = imitation_run(config, data, env_kwargs)
     checkpoint = last_checkpoint(run_dir)
     scales = SWEEP if task == SWEEP_TASK else (1.0,)
     policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales,
@@ -88,7 +92,8 @@ def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -
     return {
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
         "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack,
-        "teacher_option": args.teacher, "mirror": args.mirror, "demo_noise": args.demo_noise, "run_dir": str(run_dir),
+        "teacher_option": args.teacher, "mirror": args.mirror, "demo_noise": args.demo_noise,
+        "demo_stride": args.demo_stride, "run_dir": str(run_dir),
         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"], "rules": task_spec(task).rules,
         "policy": policy["results"], "teacher": teacher,
     }
@@ -168,6 +173,9 @@ def main() -> int:
                         help="drive the training demonstrations with a random action instead of the teacher's with "
                         "probability P, every frame still labelled by the teacher (DART; navsuite.data.collect_demos); "
                         "its own rows and dataset")
+    parser.add_argument("--demo-stride", type=int, default=1, metavar="K",
+                        help="keep every K-th frame of each training demonstration, so the samples come from K times "
+                        "as many episodes (navsuite.data.collect_demos); its own rows and dataset")
     parser.add_argument("--teacher", help="another of the tasks' teachers (e.g. mash on follow_line_mash, "
                         "docs/tasks.md); its own rows and dataset")
     args = parser.parse_args()
@@ -184,7 +192,8 @@ def main() -> int:
                                                samples=args.samples, epochs=args.epochs,
                                                episodes=args.episodes, seed=args.seed, balanced=args.balance_classes,
                                                frame_stack=args.frame_stack, teacher_option=args.teacher,
-                                               mirror=args.mirror, demo_noise=args.demo_noise):
+                                               mirror=args.mirror, demo_noise=args.demo_noise,
+                                               demo_stride=args.demo_stride):
                 continue
             table.upsert(timed(run_row, task, net, args, table))
             write_markdown(table.save(), out.with_suffix(".md"))

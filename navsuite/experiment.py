@@ -9,14 +9,12 @@ of finding a sibling through the script's folder on ``sys.path``."""
 from __future__ import annotations
 
 import csv
-import json
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from navsuite.envs.registration import DISKS_EATEN, MUJOCO_TASKS, PROFILE_TASKS, task_spec
 from navsuite.learn.algorithms import algorithm
-from navsuite.learn.runs import load_checkpoint, read_config
+from navsuite.learn.runs import earlier_run, load_checkpoint
 from navsuite.results import ResultTable, Row
 from navsuite.seeds import EVAL_SEED_BASE
 
@@ -72,24 +70,6 @@ def train(algo: str, **config: Any) -> Path:
     return trainer(built, resume=earlier) if earlier is not None else trainer(built)
 
 
-def earlier_run(config: Any) -> tuple[Path | None, bool]:
-    """The newest run under ``config.run_root`` whose stored configuration is ``config``'s, and
-    whether its last checkpoint reached ``config.steps``; ``(None, False)`` when there is none."""
-    resolved = config.resolved() if hasattr(config, "resolved") else config  # what the trainer stores
-    stored = json.loads(json.dumps(asdict(resolved), default=str))
-    folder = Path(config.run_root) / config.task / config.algo
-    for run in sorted(folder.glob(f"{config.seed}-*"), key=lambda path: path.stat().st_mtime, reverse=True):
-        try:
-            if read_config(run) != stored:
-                continue
-        except (FileNotFoundError, json.JSONDecodeError):
-            continue
-        checkpoint = last_checkpoint(run)
-        steps = load_checkpoint(checkpoint).get("env_steps", 0) if checkpoint.exists() else 0
-        return run, steps >= config.steps
-    return None, False
-
-
 def read_test_curve(run_dir: Path) -> list[dict[str, float]]:
     """The test phases of a run, in order: step, epoch, test_return, test_success, test_score."""
     with (Path(run_dir) / "metrics.csv").open() as f:
@@ -142,7 +122,7 @@ def grid_imitation(task: str, data_dir: Path, seed: int, runs: str,
 
 
 VARIANT_DEFAULTS: dict[str, Any] = {"balanced": False, "frame_stack": 1, "teacher_option": None, "mirror": False,
-                                    "demo_noise": 0.0}
+                                    "demo_noise": 0.0, "demo_stride": 1}
 """The fields that make an imitation row (and the active-learning rows refining it) a variant,
 with the values of the plain rows the paper's tables compare (rows that predate a field mean its
 default)."""
@@ -197,7 +177,8 @@ def variant_label(row: Row) -> str:
     frames, teacher = row.get("frame_stack", 1), row.get("teacher_option")
     return (row["net"] + (f", {frames} frames" if frames > 1 else "") + (f", teacher {teacher}" if teacher else "")
             + (", mirrored" if row.get("mirror") else "") + (", balanced loss" if row.get("balanced") else "")
-            + (f", demos with {row['demo_noise']:.0%} random actions" if row.get("demo_noise") else ""))
+            + (f", demos with {row['demo_noise']:.0%} random actions" if row.get("demo_noise") else "")
+            + (f", every {row['demo_stride']}th demo frame" if row.get("demo_stride", 1) > 1 else ""))
 
 
 def imitation_table(path: str | Path) -> ResultTable:
@@ -209,19 +190,19 @@ def imitation_table(path: str | Path) -> ResultTable:
     return ResultTable(path, ("task", "net", *VARIANT_DEFAULTS), defaults=VARIANT_DEFAULTS,
                        order=lambda r: (EXPERIMENT_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
                                         r.get("frame_stack", 1), r.get("teacher_option") or "", r.get("mirror", False),
-                                        r.get("demo_noise", 0.0)))
+                                        r.get("demo_noise", 0.0), r.get("demo_stride", 1)))
 
 
 def imitation_row(table: ResultTable, task: str, net: str, frame_stack: int = 1, teacher: str | None = None,
-                  mirror: bool = False, demo_noise: float = 0.0) -> Row:
+                  mirror: bool = False, demo_noise: float = 0.0, demo_stride: int = 1) -> Row:
     """The unbalanced imitation row of ``task``, ``net``, ``frame_stack``, ``teacher`` (None: the
-    task's default teacher), ``mirror`` and ``demo_noise``; stops the driver with what to run when
+    task's default teacher), ``mirror``, ``demo_noise`` and ``demo_stride``; stops the driver with what to run when
     there is none."""
     row = table.find(task=task, net=net, balanced=False, frame_stack=frame_stack, teacher_option=teacher, mirror=mirror,
-                     demo_noise=demo_noise)
+                     demo_noise=demo_noise, demo_stride=demo_stride)
     if row is None:
         wanted = variant_label({"net": net, "frame_stack": frame_stack, "teacher_option": teacher, "mirror": mirror,
-                                "demo_noise": demo_noise})
+                                "demo_noise": demo_noise, "demo_stride": demo_stride})
         raise SystemExit(f"no imitation row for {task} ({wanted}) in {table.path}; "
                          "run experiments/imitation.py")
     return row

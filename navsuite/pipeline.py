@@ -17,7 +17,7 @@ from navsuite.eval.evaluate import evaluate
 from navsuite.eval.video import record_video
 from navsuite.learn.active import train_active
 from navsuite.learn.configs import ActiveConfig, BCConfig, PipelineConfig
-from navsuite.learn.imitation import train_bc_on_dataset
+from navsuite.learn.imitation import imitation_run
 from navsuite.learn.policy import NetPolicy
 from navsuite.learn.runs import load_checkpoint
 from navsuite.rollout import EnvFactory
@@ -36,7 +36,7 @@ def run_pipeline(config: PipelineConfig) -> dict:
         workers=config.workers, remote=config.remote,
     )
     bc = BCConfig(task=config.task, net=config.net, epochs=config.epochs, seed=config.seed, run_root=config.run_root)
-    run_dir = train_bc_on_dataset(bc, data, frame_stack_kwargs(config.frame_stack))
+    run_dir = imitation_run(bc, data, frame_stack_kwargs(config.frame_stack))
     agents = {"imitation": run_dir / "checkpoints" / "last.pt"}
     if config.active_budget > 0:
         active_dir = train_active(ActiveConfig(

@@ -220,6 +220,27 @@ def test_noisy_demonstrations_are_their_own_dataset(tmp_path: Path) -> None:
     assert dataset_dir("data", "follow_line_mash", teacher="mash", noise=0.25) == Path("data/follow_line_mash-teacher=mash-noise=0.25")
 
 
+def test_a_strided_split_keeps_every_kth_frame_of_more_episodes(tmp_path: Path) -> None:
+    """``stride=K`` stores frames 0, K, 2K, … of each teacher episode with their labels, so the
+    same samples span more episodes; it is part of the split's identity."""
+    full = collect_split(TASK, tmp_path / "full", samples=SAMPLES, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+    thin = collect_split(TASK, tmp_path / "thin", samples=SAMPLES // 3, seed=0, workers=1, env_kwargs=SMALL,
+                         progress=False, stride=3)
+    assert thin["stride"] == 3 and full["stride"] == 1 and thin["samples"] == SAMPLES // 3
+    first = full["episodes"][0]
+    assert thin["episodes"][0]["samples"] == -(-first["samples"] // 3)  # ceil: the first frame is always kept
+    dense, sparse = load_split(tmp_path / "full"), load_split(tmp_path / "thin")
+    count = thin["episodes"][0]["samples"]
+    np.testing.assert_array_equal(sparse.frames[:count], dense.frames[:first["samples"]:3])
+    np.testing.assert_array_equal(sparse.actions[:count], dense.actions[:first["samples"]:3])
+    assert len(thin["episodes"]) >= len(full["episodes"]) - 1  # a third of the samples, (nearly) as many episodes
+    with pytest.raises(DatasetError, match="stride: stored 3, requested 1"):
+        collect_split(TASK, tmp_path / "thin", samples=SAMPLES // 3, seed=0, workers=1, env_kwargs=SMALL, progress=False)
+    with pytest.raises(ValueError, match="stride must be an integer >= 1"):
+        collect_split(TASK, tmp_path / "bad", samples=SAMPLES, seed=0, env_kwargs=SMALL, progress=False, stride=0)
+    assert dataset_dir("data", "follow_line_mash", noise=0.25, stride=4) == Path("data/follow_line_mash-noise=0.25-stride=4")
+
+
 def test_resume_rerecords_a_missing_episode_file(split_copy: Path, reference: Path, caplog) -> None:
     episode_path(split_copy, 1).unlink()
     (split_copy / ".tmp-leftover.npz").write_bytes(b"half a write")

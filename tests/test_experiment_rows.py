@@ -173,7 +173,8 @@ def test_grid_imitation_trains_on_its_demonstrations_and_plays_a_greedy_episode(
 def test_a_driver_takes_up_a_killed_run_from_its_checkpoint_and_reuses_a_finished_one(tmp_path):
     """``experiment.train`` (every RL driver's entry, and a sweep job's after Ray reran it): the
     same configuration under the run root is resumed, not started over."""
-    from navsuite.experiment import earlier_run, train
+    from navsuite.experiment import train
+    from navsuite.learn.runs import earlier_run
     from navsuite.learn.configs import A3CConfig, DQNConfig
     from navsuite.learn.runs import load_checkpoint
 

@@ -3,6 +3,7 @@ the end-to-end pipeline on a tiny budget (collect, train, save, reload, resume, 
 from __future__ import annotations
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -202,3 +203,33 @@ def test_mirroring_flips_a_random_half_of_a_batch_with_the_turns_swapped() -> No
         assert facts[i].tolist() == (bins[i].tolist() if same else [int(t[b]) for t, b in zip(mirror.auxiliary, bins[i])])
         flipped += not same
     assert 16 < flipped < 48
+
+
+def test_a_stored_run_is_reused_only_for_the_same_configuration_and_demonstrations(tmp_path):
+    """``imitation_run`` returns a finished run of the same configuration and data as it is,
+    resumes a stopped one, and trains anew for other data; resuming on other data is refused."""
+    from navsuite.data import dataset_digest, dataset_manifests
+    from navsuite.learn.imitation import imitation_run, train_bc_on_dataset
+
+    data, other = tmp_path / "data", tmp_path / "other"
+    collect_demos("reach_flag", data, samples=60, test_samples=30, env_kwargs=SMALL, workers=1, progress=False)
+    collect_demos("reach_flag", other, samples=60, test_samples=30, seed=TRAIN_SEED_BASE + 50, env_kwargs=SMALL,
+                  workers=1, progress=False)
+    digest = dataset_digest(dataset_manifests(data, "reach_flag"))
+    assert digest != dataset_digest(dataset_manifests(other, "reach_flag"))
+    config = BCConfig(task="reach_flag", net="fast", epochs=1, threads=1, run_root=str(tmp_path / "runs"))
+
+    run = imitation_run(config, data)
+    stamp = (run / "checkpoints" / "last.pt").stat().st_mtime_ns
+    assert load_checkpoint(run)["config"]["dataset"] == digest
+    assert imitation_run(config, data) == run and (run / "checkpoints" / "last.pt").stat().st_mtime_ns == stamp
+    elsewhere = imitation_run(config, other)
+    assert elsewhere != run and load_checkpoint(elsewhere)["config"]["dataset"] != digest
+    with pytest.raises(ValueError, match="resume it on its own data"):
+        train_bc_on_dataset(BCConfig(**{**config.__dict__, "epochs": 2}), other, resume=run)
+
+    # A run stopped after its first of two epochs is resumed, not started again.
+    stopped = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**stopped, "epochs": 2}))
+    assert imitation_run(BCConfig(**{**config.__dict__, "epochs": 2}), data) == run
+    assert load_checkpoint(run)["epoch"] == 2

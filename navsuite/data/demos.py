@@ -53,7 +53,7 @@ AUXILIARY_KEY = "auxiliary"
 tasks that define them (the manifest's ``auxiliary_classes`` gives each target's class count)."""
 _TEMP_PREFIX = ".tmp-"
 _IDENTITY = ("task", "env_id", "task_options", "split", "seed_base", "image_shape", "action_names", "env_kwargs",
-             "auxiliary_classes", "scene", "noise")
+             "auxiliary_classes", "scene", "noise", "stride")
 """Manifest fields that define what a split contains; a writer reopening a split must agree on all
 (``auxiliary_classes`` is absent, meaning none, from splits of tasks without auxiliary targets and
 from splits written before they were stored; ``scene``, the digest of the arena files the frames
@@ -63,8 +63,9 @@ random actions the teacher's episodes took, is absent, meaning none, from splits
 it was stored; ``task_options``, the options the registered id fixes (a profile, a rule such as
 ``eating="mash"``, the grid's size), so that changing what an id means refuses its old splits, is
 absent, meaning none, from splits written before it was stored: those of ids that fix options are
-therefore refused once)."""
-_ABSENT = {"task_options": {}, "auxiliary_classes": [], "scene": None, "noise": 0.0}
+therefore refused once; ``stride``, the K of keeping every K-th frame of each episode, is absent,
+meaning every frame, from splits written before it was stored)."""
+_ABSENT = {"task_options": {}, "auxiliary_classes": [], "scene": None, "noise": 0.0, "stride": 1}
 """What an identity field absent from a stored manifest means."""
 
 class Demonstration(NamedTuple):
@@ -86,6 +87,13 @@ class Demonstration(NamedTuple):
     auxiliary: np.ndarray | None = None
     """(T, K) int64: the task's auxiliary targets of each frame, on tasks that define them."""
 
+    def every(self, stride: int) -> "Demonstration":
+        """Samples ``0, stride, 2 * stride, …`` of the episode, each with the outcome of the one
+        step taken from it (consecutive samples are then no longer one step apart)."""
+        if stride == 1:
+            return self
+        return Demonstration(self.seed, *(None if array is None else array[::stride] for array in self[1:]))
+
 
 class DatasetError(ValueError):
     """A split on disk is missing, corrupt or does not match what was asked for; the message
@@ -93,15 +101,17 @@ class DatasetError(ValueError):
 
 
 def dataset_dir(root: str | Path, task: str, frame_stack: int = 1, teacher: str | None = None,
-                noise: float = 0.0) -> Path:
+                noise: float = 0.0, stride: int = 1) -> Path:
     """Where a task's demonstrations live by default: ``ROOT/TASK``, ``ROOT/TASK-stackK`` for
     observations of K frames, ``ROOT/TASK-teacher=NAME`` for another of the task's teachers and
-    ``ROOT/TASK-noise=P`` for training demonstrations with noise ``P`` (:func:`collect_demos`), in
-    that order when combined (``ROOT/TASK-stackK-teacher=NAME-noise=P``), so the datasets can sit
-    side by side."""
+    ``ROOT/TASK-noise=P`` for training demonstrations with noise ``P`` and ``ROOT/TASK-stride=K``
+    for training demonstrations of every K-th frame (:func:`collect_demos`), in that order when
+    combined (``ROOT/TASK-stackK-teacher=NAME-noise=P-stride=K``), so the datasets can sit side by
+    side."""
     name = f"{task}-stack{frame_stack}" if frame_stack > 1 else task
     name = f"{name}-teacher={teacher}" if teacher is not None else name
-    return Path(root) / (f"{name}-noise={noise:g}" if noise else name)
+    name = f"{name}-noise={noise:g}" if noise else name
+    return Path(root) / (f"{name}-stride={stride}" if stride > 1 else name)
 
 
 def episode_filename(seed: int) -> str:
@@ -157,7 +167,7 @@ class SplitWriter:
     round); when given it replaces the stored one. ``auxiliary_classes`` (the task's
     :attr:`~navsuite.tasks.base.Task.auxiliary_classes`) lets episodes carry auxiliary targets.
     ``noise`` records the share of random actions the episodes were driven with (labels stay the
-    teacher's).
+    teacher's), ``stride`` that every ``stride``-th frame of each episode was kept.
     """
 
     def __init__(
@@ -174,8 +184,10 @@ class SplitWriter:
         extra: dict[str, Any] | None = None,
         auxiliary_classes: Sequence[int] = (),
         noise: float = 0.0,
+        stride: int = 1,
     ) -> None:
         _check_count("target_samples", target_samples)
+        _check_count("stride", stride)
         spec = task_spec(task)
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -191,6 +203,7 @@ class SplitWriter:
             "env_kwargs": _json_normalised("env_kwargs", env_kwargs),
             "auxiliary_classes": [int(n) for n in auxiliary_classes],
             "noise": float(noise),
+            "stride": int(stride),
         }
         if self.path.exists():
             self._manifest = self._reopen(identity, target_samples)
@@ -381,6 +394,7 @@ def _new_manifest(identity: dict[str, Any], target_samples: int) -> dict[str, An
         **({"auxiliary_classes": identity["auxiliary_classes"]} if identity["auxiliary_classes"] else {}),
         "scene": identity["scene"],
         "noise": identity["noise"],
+        "stride": identity["stride"],
         "extra": {},
         "episodes": [],
     }
@@ -506,6 +520,7 @@ def collect_split(
     remote: str | None = None,
     progress: bool = True,
     noise: float = 0.0,
+    stride: int = 1,
 ) -> dict[str, Any]:
     """Record ``samples`` teacher demonstrations of ``task`` into ``directory``; returns the manifest.
 
@@ -513,7 +528,10 @@ def collect_split(
     An existing split is resumed after its last stored episode (and grown if ``samples`` is
     larger than before); a complete one with the same target is returned as is. ``split`` names
     the split in the manifest (default: the directory's name). ``noise`` drives the episodes with
-    that share of random actions (:func:`teacher_episodes`), labelled by the teacher all the same.
+    that share of random actions (:func:`teacher_episodes`), labelled by the teacher all the same;
+    ``stride`` keeps every ``stride``-th frame of each episode (:meth:`Demonstration.every`), so
+    that as many samples come from ``stride`` times as many episodes: under MASH's motion an
+    action moves 3 cm or turns 3°, and consecutive frames nearly repeat each other.
     """
     _check_count("samples", samples)
     _check_count("workers", workers)
@@ -535,6 +553,7 @@ def collect_split(
         action_names=action_names,
         auxiliary_classes=spec.auxiliary_classes,
         noise=noise,
+        stride=stride,
     )
     if writer.complete:
         logger.info("%s is complete (%d samples)", writer.path, writer.samples)
@@ -545,12 +564,12 @@ def collect_split(
             writer.truncate(len(episodes) - 1)
             episodes.pop()
         first_seed = episodes[-1]["seed"] + 1 if episodes else int(seed)
-        _fill(writer, factory, first_seed, workers, progress, noise)
+        _fill(writer, factory, first_seed, workers, progress, noise, stride)
     return writer.finish()
 
 
 def _fill(writer: SplitWriter, factory: EnvFactory, first_seed: int, workers: int, progress: bool,
-          noise: float = 0.0) -> None:
+          noise: float = 0.0, stride: int = 1) -> None:
     """Add teacher episodes from ``first_seed`` on until the writer holds its target."""
     logger.info(
         "collecting %s into %s: %d/%d samples stored, next seed %d, %d worker(s)",
@@ -562,7 +581,7 @@ def _fill(writer: SplitWriter, factory: EnvFactory, first_seed: int, workers: in
         desc=f"{factory.task}/{writer.directory.name}", disable=not progress,
     )
     with bar, contextlib.closing(teacher_episodes(factory, first_seed, workers, noise)) as stream:
-        for demo in stream:
+        for demo in (episode.every(stride) for episode in stream):
             keep = min(len(demo.actions), writer.target_samples - writer.samples)
             outcomes = {"rewards": demo.rewards[:keep], "terminated": demo.terminated[:keep], "truncated": demo.truncated[:keep]}
             auxiliary = demo.auxiliary[:keep] if demo.auxiliary is not None else None
@@ -599,14 +618,15 @@ def collect_demos(
     remote: str | None = None,
     progress: bool = True,
     noise: float = 0.0,
+    stride: int = 1,
 ) -> dict[str, dict[str, Any]]:
     """Collect ``out_dir/train`` and the held-out ``out_dir/test`` (paper §5.2: 20 000 each).
 
     Every episode gives at least one sample, so a split of ``n`` samples uses at most ``n``
     seeds; the two seed ranges ``[seed, seed+samples)`` and ``[test_seed, test_seed+test_samples)``
-    must be disjoint, so that no test episode replays a training one. ``noise`` applies to the
-    training split only (:func:`collect_split`): the test split stays the teacher's own episodes,
-    so test errors compare across training sets.
+    must be disjoint, so that no test episode replays a training one. ``noise`` and ``stride``
+    apply to the training split only (:func:`collect_split`): the test split stays every frame of
+    the teacher's own episodes, so test errors compare across training sets.
     """
     _check_count("samples", samples)
     _check_count("test_samples", test_samples)
@@ -620,7 +640,7 @@ def collect_demos(
     out = Path(out_dir)
     common = {"workers": workers, "env_kwargs": env_kwargs, "remote": remote, "progress": progress}
     return {
-        "train": collect_split(task, out / "train", samples=samples, seed=seed, noise=noise, **common),
+        "train": collect_split(task, out / "train", samples=samples, seed=seed, noise=noise, stride=stride, **common),
         "test": collect_split(task, out / "test", samples=test_samples, seed=test_seed, **common),
     }
 
@@ -745,15 +765,36 @@ def load_dataset(directory: str | os.PathLike[str], task: str, env_kwargs: dict[
     not learn one task's frames under another's name. :class:`DatasetError` names both sides, or
     says how to record the dataset when there is none."""
     directory = Path(directory)
+    dataset_manifests(directory, task, env_kwargs)  # refuse another task's or options' data before reading a frame
+    return load_split(directory / "train"), load_split(directory / "test")
+
+
+def dataset_manifests(directory: str | os.PathLike[str], task: str,
+                      env_kwargs: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The manifests of a dataset directory's ``train`` and ``test`` splits, checked as
+    :func:`load_dataset` checks them, without reading a frame."""
+    directory = Path(directory)
     slug = task_spec(task).slug
     if not (directory / "train" / MANIFEST).is_file():
         raise DatasetError(f"{directory}: no demonstrations there (no train/{MANIFEST}); record them first: "
                            f"navsuite demos --task {slug} --out {directory}")
-    train = load_split(directory / "train")
-    check_dataset(train.manifest, directory / "train", slug, env_kwargs)
-    test = load_split(directory / "test")
-    check_dataset(test.manifest, directory / "test", slug, train.manifest["env_kwargs"])
+    train = _read_manifest(directory / "train" / MANIFEST)
+    check_dataset(train, directory / "train", slug, env_kwargs)
+    test = _read_manifest(directory / "test" / MANIFEST)
+    check_dataset(test, directory / "test", slug, train["env_kwargs"])
     return train, test
+
+
+def dataset_digest(manifests: Sequence[dict[str, Any]]) -> str:
+    """16 hex digits that name what the splits of ``manifests`` hold: each one's identity fields
+    and its episodes (seed, samples, cut short or not). An episode's frames and labels are a
+    function of its seed under a split's identity (collection is deterministic, tested), so two
+    datasets with one digest hold the same demonstrations; a run records the digest of the data it
+    learnt from, and a stored run is reused only for the same data."""
+    content = [{**{key: manifest.get(key, _ABSENT.get(key)) for key in _IDENTITY},
+                "episodes": [(entry["seed"], entry["samples"], entry["partial"]) for entry in manifest["episodes"]]}
+               for manifest in manifests]
+    return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def check_dataset(manifest: dict[str, Any], where: str | os.PathLike[str], task: str,

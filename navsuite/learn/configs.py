@@ -71,6 +71,11 @@ class BCConfig:
     and 20 000 frames of follow the line under MASH's motion are only 15 episodes. It helps with
     some teachers and hurts with others (``experiments/results/imitation.md``, rows ``mirrored``).
     Needs actions named TURN_LEFT and TURN_RIGHT (not the grid's, whose digits do not mirror)."""
+    dataset: str = ""
+    """Digest of the demonstrations the run learns from (:func:`navsuite.data.dataset_digest`),
+    filled in by :func:`~navsuite.learn.imitation.train_bc_on_dataset`; empty for a run on arrays
+    given directly. Part of the stored configuration, so a stored run is reused, or resumed, only
+    on the same data."""
 
     def __post_init__(self) -> None:
         if self.net not in NETS:

@@ -19,11 +19,11 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from navsuite.data import Demos, load_dataset
+from navsuite.data import Demos, dataset_digest, dataset_manifests, load_dataset
 from navsuite.envs.registration import task_spec
 from navsuite.learn.configs import BCConfig
 from navsuite.learn.nets import AuxiliaryHead, PolicyNet
-from navsuite.learn.runs import (MetricsLog, PolicyCard, checkpoint_to_resume, load_checkpoint, new_run_dir,
+from navsuite.learn.runs import (MetricsLog, PolicyCard, checkpoint_to_resume, earlier_run, load_checkpoint, new_run_dir,
                                  policy_from_checkpoint, read_config, save_checkpoint, write_config)
 
 log = logging.getLogger(__name__)
@@ -191,15 +191,36 @@ def _checkpoint_state(config: BCConfig, net: PolicyNet, optimizer, epoch: int, m
     return state
 
 
+def dataset_config(config: BCConfig, data: str | Path, env_kwargs: dict[str, Any] | None = None) -> BCConfig:
+    """``config`` as a run on the demonstrations in ``data`` stores it: with the dataset's env
+    options and action names (so its checkpoint is evaluated in the env the data came from) and
+    its digest. Reads the manifests only (checked to be of ``config.task`` and, when given,
+    collected with ``env_kwargs``)."""
+    train, test = dataset_manifests(data, config.task, env_kwargs)
+    return replace(config, env_kwargs=train["env_kwargs"], action_names=tuple(train["action_names"]),
+                   dataset=dataset_digest((train, test)))
+
+
 def train_bc_on_dataset(config: BCConfig, data: str | Path, env_kwargs: dict[str, Any] | None = None, *,
                         resume: str | Path | None = None) -> Path:
     """:func:`train_bc` on the demonstrations in ``data`` (its ``train/`` and held-out ``test/``
-    splits), checked to be of ``config.task`` and, when given, collected with ``env_kwargs``. The
-    run takes the dataset's env options and action names, so its checkpoint is evaluated in the
-    env the data came from."""
+    splits), with the configuration :func:`dataset_config` gives."""
+    config = dataset_config(config, data, env_kwargs)
     train, test = load_dataset(data, config.task, env_kwargs)
-    config = replace(config, env_kwargs=train.manifest["env_kwargs"], action_names=tuple(train.manifest["action_names"]))
     return train_bc(config, Split.from_demos(train), Split.from_demos(test), resume=resume)
+
+
+def imitation_run(config: BCConfig, data: str | Path, env_kwargs: dict[str, Any] | None = None) -> Path:
+    """The run of :func:`train_bc_on_dataset`, taken up from a stored one of the same
+    configuration and demonstrations when there is one (:func:`~navsuite.learn.runs.earlier_run`,
+    as RL runs are): a finished run is returned as it is, without loading its data; one that was
+    stopped resumes. So a driver asked for more evaluation rounds of a row evaluates the network it
+    already trained, and a rerun of ``make train`` does not train again."""
+    earlier, finished = earlier_run(dataset_config(config, data, env_kwargs))
+    if earlier is not None and finished:
+        log.info("reusing %s (same configuration and demonstrations)", earlier)
+        return earlier
+    return train_bc_on_dataset(config, data, env_kwargs, resume=earlier)
 
 
 def _auxiliary_head(config: BCConfig, net: PolicyNet, train: Split, test: Split) -> AuxiliaryHead | None:
@@ -266,6 +287,9 @@ def train_bc(
         if stored.get("env_kwargs", {}) != config.env_kwargs:
             raise ValueError(f"{run_dir} was trained with env options {stored.get('env_kwargs', {})}, "
                              f"this data was recorded with {config.env_kwargs}")
+        if stored.get("dataset") and config.dataset and stored["dataset"] != config.dataset:
+            raise ValueError(f"{run_dir} was trained on the demonstrations of digest {stored['dataset']}, "
+                             f"these are {config.dataset}: resume it on its own data")
         state = checkpoint_to_resume(run_dir)
     if state is not None:
         net.load_state_dict(state["model"])

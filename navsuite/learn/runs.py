@@ -61,6 +61,32 @@ def read_config(run_dir: Path) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
+def earlier_run(config: Any) -> tuple[Path | None, bool]:
+    """The newest run under ``config.run_root`` whose stored configuration is ``config``'s, and
+    whether its last checkpoint reached ``config``'s budget (:func:`reached_budget`);
+    ``(None, False)`` when there is none. Drivers take such a run up instead of starting anew."""
+    resolved = config.resolved() if hasattr(config, "resolved") else config  # what the trainer stores
+    stored = json.loads(json.dumps(asdict(resolved), default=str))
+    folder = Path(config.run_root) / config.task / config.algo
+    for run in sorted(folder.glob(f"{config.seed}-*"), key=lambda path: path.stat().st_mtime, reverse=True):
+        try:
+            if read_config(run) != stored:
+                continue
+        except (FileNotFoundError, json.JSONDecodeError):
+            continue
+        checkpoint = run / "checkpoints" / "last.pt"
+        return run, checkpoint.exists() and reached_budget(config, load_checkpoint(checkpoint))
+    return None, False
+
+
+def reached_budget(config: Any, state: dict[str, Any]) -> bool:
+    """Whether a run's checkpoint ``state`` is the end of ``config``'s run: its env steps for
+    learning from experience (``steps``), its epochs for behavioural cloning (``epochs``)."""
+    if hasattr(config, "steps"):
+        return state.get("env_steps", 0) >= config.steps
+    return state.get("epoch", 0) >= config.epochs
+
+
 CLEANRL_TAGS = {"episode_return": "charts/episodic_return", "episode_length": "charts/episodic_length",
                 "sps": "charts/SPS"}
 """The TensorBoard tags every learner shares, CleanRL's, so DQN's and A3C's curves overlay."""
