@@ -73,6 +73,12 @@ def env_options(args: argparse.Namespace) -> dict:
     return {**frame_stack_kwargs(args.frame_stack), **teacher_options(args)}
 
 
+def acting(args: argparse.Namespace) -> str:
+    """How the row's student picks its actions: ``greedy`` (the most probable, as the paper's) or
+    ``sampled`` (drawn from its action distribution, ``--sample``)."""
+    return "sampled" if args.sample else "greedy"
+
+
 def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -> Row:
     data = dataset_dir(args.data_root, task, args.frame_stack, args.teacher, args.demo_noise, args.demo_stride)
     env_kwargs = env_options(args)
@@ -85,7 +91,7 @@ def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -
     checkpoint = last_checkpoint(run_dir)
     scales = SWEEP if task == SWEEP_TASK else (1.0,)
     policy = evaluate(task, str(checkpoint), episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales,
-                      workers=args.workers)
+                      workers=args.workers, sample=args.sample)
     teacher = stored_teacher(task, args, scales, table) or evaluate(
         task, "teacher", episodes=args.episodes, seed=EVAL_SEED_BASE, time_limit_scales=scales,
         workers=args.workers, env_kwargs=teacher_options(args) or None)["results"]
@@ -93,7 +99,7 @@ def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
         "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack,
         "teacher_option": args.teacher, "mirror": args.mirror, "demo_noise": args.demo_noise,
-        "demo_stride": args.demo_stride, "run_dir": str(run_dir),
+        "demo_stride": args.demo_stride, "acting": acting(args), "run_dir": str(run_dir),
         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"], "rules": task_spec(task).rules,
         "policy": policy["results"], "teacher": teacher,
     }
@@ -176,6 +182,10 @@ def main() -> int:
     parser.add_argument("--demo-stride", type=int, default=1, metavar="K",
                         help="keep every K-th frame of each training demonstration, so the samples come from K times "
                         "as many episodes (navsuite.data.collect_demos); its own rows and dataset")
+    parser.add_argument("--sample", action="store_true",
+                        help="evaluate the student drawing each action from its action distribution (seeded by the "
+                        "episode) instead of taking the most probable one; the network is the greedy row's "
+                        "(navsuite.learn.imitation.imitation_run); its own rows")
     parser.add_argument("--teacher", help="another of the tasks' teachers (e.g. mash on follow_line_mash, "
                         "docs/tasks.md); its own rows and dataset")
     args = parser.parse_args()
@@ -193,7 +203,7 @@ def main() -> int:
                                                episodes=args.episodes, seed=args.seed, balanced=args.balance_classes,
                                                frame_stack=args.frame_stack, teacher_option=args.teacher,
                                                mirror=args.mirror, demo_noise=args.demo_noise,
-                                               demo_stride=args.demo_stride):
+                                               demo_stride=args.demo_stride, acting=acting(args)):
                 continue
             table.upsert(timed(run_row, task, net, args, table))
             write_markdown(table.save(), out.with_suffix(".md"))

@@ -214,12 +214,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from navsuite.eval.evaluate import evaluate
 
     env_kwargs = _env_kwargs(args)
+    if args.sample and not args.checkpoint:
+        raise SystemExit("--sample draws from a trained policy's action distribution: give a --checkpoint")
     if args.checkpoint:
         env_kwargs = {**_checkpoint_env_kwargs(args.checkpoint, args.task), **env_kwargs}
     report = evaluate(
         args.task, args.checkpoint or args.policy, episodes=args.episodes, seed=args.seed,
         time_limit_scales=args.time_limit_scale, workers=args.workers, envs_per_worker=args.envs_per_worker,
-        env_kwargs=env_kwargs, remote=args.remote,
+        env_kwargs=env_kwargs, remote=args.remote, sample=args.sample,
     )
     for scale, summary in report["results"].items():
         low, high = summary["success_rate_ci95"]
@@ -352,6 +354,9 @@ def build_parser(algo: str = "bc") -> argparse.ArgumentParser:
     evaluation.add_argument("--time-limit-scale", type=_scales, default=[1.0], help="e.g. 0.5,1,1.5,2")
     evaluation.add_argument("--workers", type=_positive_int, default=2)
     evaluation.add_argument("--envs-per-worker", type=_positive_int, default=4)
+    evaluation.add_argument("--sample", action="store_true",
+                            help="the checkpoint draws each action from its action distribution (seeded by the "
+                            "episode) instead of taking the most probable one, as the paper's does")
     evaluation.add_argument("--json", help="write the report (summaries and per-episode traces) here")
     evaluation.set_defaults(func=cmd_eval)
 

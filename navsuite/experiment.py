@@ -122,7 +122,7 @@ def grid_imitation(task: str, data_dir: Path, seed: int, runs: str,
 
 
 VARIANT_DEFAULTS: dict[str, Any] = {"balanced": False, "frame_stack": 1, "teacher_option": None, "mirror": False,
-                                    "demo_noise": 0.0, "demo_stride": 1}
+                                    "demo_noise": 0.0, "demo_stride": 1, "acting": "greedy"}
 """The fields that make an imitation row (and the active-learning rows refining it) a variant,
 with the values of the plain rows the paper's tables compare (rows that predate a field mean its
 default)."""
@@ -178,7 +178,8 @@ def variant_label(row: Row) -> str:
     return (row["net"] + (f", {frames} frames" if frames > 1 else "") + (f", teacher {teacher}" if teacher else "")
             + (", mirrored" if row.get("mirror") else "") + (", balanced loss" if row.get("balanced") else "")
             + (f", demos with {row['demo_noise']:.0%} random actions" if row.get("demo_noise") else "")
-            + (f", every {row['demo_stride']}th demo frame" if row.get("demo_stride", 1) > 1 else ""))
+            + (f", every {row['demo_stride']}th demo frame" if row.get("demo_stride", 1) > 1 else "")
+            + (", sampled actions" if row.get("acting", "greedy") == "sampled" else ""))
 
 
 def imitation_table(path: str | Path) -> ResultTable:
@@ -190,7 +191,7 @@ def imitation_table(path: str | Path) -> ResultTable:
     return ResultTable(path, ("task", "net", *VARIANT_DEFAULTS), defaults=VARIANT_DEFAULTS,
                        order=lambda r: (EXPERIMENT_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
                                         r.get("frame_stack", 1), r.get("teacher_option") or "", r.get("mirror", False),
-                                        r.get("demo_noise", 0.0), r.get("demo_stride", 1)))
+                                        r.get("demo_noise", 0.0), r.get("demo_stride", 1), r.get("acting", "greedy")))
 
 
 def imitation_row(table: ResultTable, task: str, net: str, frame_stack: int = 1, teacher: str | None = None,

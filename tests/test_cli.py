@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import imageio.v2 as imageio
+import pytest
 
 from navsuite.cli import main
 
@@ -81,6 +82,16 @@ def test_demos_train_eval_commands(tmp_path, capsys):
                  "--time-limit-scale", "0.5,1", "--json", str(report)]) == 0
     record = json.loads(report.read_text())
     assert set(record["results"]) == {"0.5", "1.0"} and record["episodes"] == 2 and "command" in record
+    assert record["acting"] == "greedy"
+    # Sampled actions: seeded by the episode, so one worker or two play the same episodes.
+    sampled = []
+    for workers in ("1", "2"):
+        assert main(["eval", "--task", "reach_flag", "--checkpoint", str(run), "--episodes", "2", "--workers", workers,
+                     "--sample", "--json", str(report)]) == 0
+        sampled.append(json.loads(report.read_text()))
+    assert sampled[0]["acting"] == "sampled" and sampled[0]["traces"] == sampled[1]["traces"]
+    with pytest.raises(SystemExit, match="give a --checkpoint"):
+        main(["eval", "--task", "reach_flag", "--sample"])
     video = tmp_path / "policy.mp4"
     assert main(["video", "--task", "reach_flag", "--checkpoint", str(run), "--out", str(video)]) == 0
     assert video.stat().st_size > 1000

@@ -233,3 +233,33 @@ def test_a_stored_run_is_reused_only_for_the_same_configuration_and_demonstratio
     (run / "config.json").write_text(json.dumps({**stopped, "epochs": 2}))
     assert imitation_run(BCConfig(**{**config.__dict__, "epochs": 2}), data) == run
     assert load_checkpoint(run)["epoch"] == 2
+
+
+def test_a_sampling_policy_draws_from_its_distribution_reproducibly():
+    """``NetPolicy(sample=True)`` takes each action with the network's probability for it, from a
+    generator of (seed, episode seed): the same episode draws the same actions in whichever slot or
+    batch it runs, another episode other ones; the greedy policy takes the most probable action."""
+    from navsuite.learn.policy import NetPolicy
+
+    torch.manual_seed(0)
+    net = PolicyNet("fast", (30, 40, 1), 3)
+    with torch.no_grad():  # probabilities softmax(2, 0, -1) = 0.84, 0.11, 0.04 whatever the frame
+        net.head[-1].weight.zero_()
+        net.head[-1].bias.copy_(torch.tensor([2.0, 0.0, -1.0]))
+    frame = synthetic_split(1, 0).frames.numpy()
+    greedy = NetPolicy(net)
+    probabilities = greedy.probabilities(frame)[0]
+    assert greedy.act(frame, [{}], [0])[0] == probabilities.argmax()
+
+    sampling = NetPolicy(net, sample=True, seed=3)
+    sampling.begin_episode(0, 2_000_000)
+    sampling.begin_episode(1, 2_000_000)
+    sampling.begin_episode(2, 2_000_001)
+    pairs = np.array([sampling.act(np.concatenate([frame] * 3), [{}] * 3, [0, 1, 2]) for _ in range(4000)])
+    assert (pairs[:, 0] == pairs[:, 1]).all(), "one episode, one stream of draws, whatever its slot"
+    assert (pairs[:, 0] != pairs[:, 2]).any(), "another episode draws other actions"
+    alone = NetPolicy(net, sample=True, seed=3)
+    alone.begin_episode(7, 2_000_000)
+    assert all(alone.act(frame, [{}], [7])[0] == action for action in pairs[:50, 0]), "batch-independent"
+    frequencies = np.bincount(pairs[:, 0], minlength=3) / len(pairs)
+    np.testing.assert_allclose(frequencies, probabilities, atol=0.04)  # 4000 draws: 5 standard deviations

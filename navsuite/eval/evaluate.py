@@ -84,9 +84,11 @@ def evaluate(
     env_kwargs: dict[str, Any] | None = None,
     remote: str | None = None,
     progress: bool = True,
+    sample: bool = False,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` (``teacher``, ``random`` or a checkpoint) on ``episodes`` seeds from
-    ``seed``. Learned policies must use evaluation seeds, disjoint from every demonstration seed.
+    ``seed``; a checkpoint acts greedily, as the paper's, or with ``sample`` by drawing each action
+    from its distribution (reproducibly: the draws are seeded by the episode's seed). Learned policies must use evaluation seeds, disjoint from every demonstration seed.
     A checkpoint is evaluated in the env it was trained in (its ``env_kwargs``, e.g. a frame stack)
     unless ``env_kwargs`` says otherwise. ``remote`` runs the envs on ``navsuite serve`` there."""
     spec = task_spec(task)
@@ -114,7 +116,7 @@ def evaluate(
     factory = EnvFactory(spec.slug, {**env_kwargs, "max_episode_steps": frame_limit(spec, max(time_limit_scales))},
                          remote=remote)
     n_actions = 0 if policy == "teacher" else probe(factory, card, policy)
-    traces = episode_stream(factory, policy_factory(policy, n_actions), range(seed, seed + episodes),
+    traces = episode_stream(factory, policy_factory(policy, n_actions, sample=sample), range(seed, seed + episodes),
                             workers=workers, envs_per_worker=envs_per_worker)
     if progress:
         from tqdm import tqdm
@@ -127,6 +129,7 @@ def evaluate(
         "seed": seed,
         "episodes": episodes,
         "env_kwargs": env_kwargs,
+        "acting": "sampled" if sample else "greedy",
         "results": {
             str(scale): summary_at(traces, limit, spec.scoring == DISKS_EATEN) for scale, limit in limits.items()
         },

@@ -10,9 +10,12 @@ from pathlib import Path
 from navsuite.rollout import Policy, PolicyFactory, RandomPolicy, TeacherPolicy
 
 
-def policy_factory(spec: str, n_actions: int, seed: int = 0) -> PolicyFactory:
+def policy_factory(spec: str, n_actions: int, seed: int = 0, sample: bool = False) -> PolicyFactory:
     """``teacher``, ``random`` (seeded by ``seed`` and each episode's seed) or a checkpoint path (a
-    ``.pt`` file or a run directory)."""
+    ``.pt`` file or a run directory), acting greedily or, with ``sample``, by drawing from its
+    action distribution (seeded as ``random``)."""
+    if sample and spec in ("teacher", "random"):
+        raise ValueError(f"sample=True draws from a network's action distribution; {spec!r} has none")
     if spec == "teacher":
         return TeacherPolicy
     if spec == "random":
@@ -21,9 +24,9 @@ def policy_factory(spec: str, n_actions: int, seed: int = 0) -> PolicyFactory:
         raise FileNotFoundError(f"policy {spec!r} is neither 'teacher', 'random' nor an existing checkpoint")
     from navsuite.learn.policy import NetPolicy
 
-    return partial(NetPolicy.from_checkpoint, spec)
+    return partial(NetPolicy.from_checkpoint, spec, sample=sample, seed=seed)
 
 
-def make_policy(spec: str, n_actions: int, seed: int = 0) -> Policy:
+def make_policy(spec: str, n_actions: int, seed: int = 0, sample: bool = False) -> Policy:
     """The policy :func:`policy_factory` describes, built in this process."""
-    return policy_factory(spec, n_actions, seed)()
+    return policy_factory(spec, n_actions, seed, sample)()

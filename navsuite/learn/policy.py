@@ -1,6 +1,8 @@
 """A trained network as a :class:`navsuite.rollout.Policy`: its most probable action (the paper
 evaluates greedily), for evaluation, videos, active learning and the RL test phases alike. A
-Q-network acts the same way: argmax of Q is argmax of softmax(Q)."""
+Q-network acts the same way: argmax of Q is argmax of softmax(Q). A classifier's policy can also
+act by drawing from its action distribution (``sample=True``), which a memoryless policy needs to
+leave the loops greedy acting can close (``docs/imitation.md``)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -18,20 +20,28 @@ from navsuite.seeds import TEST_SEED_BASE
 
 
 class NetPolicy(PolicyBase):
-    """``net`` acting greedily on a batch. One torch thread by default: evaluation runs a policy
-    per core, and a batch-1 forward pass was 22x slower with two threads on a busy machine."""
+    """``net`` acting on a batch: greedily, or with ``sample`` by drawing each action from the
+    softmax of the outputs, from a generator seeded by (``seed``, episode seed) so that an
+    episode's draws do not depend on the worker or batch it ran in (as
+    :class:`~navsuite.rollout.RandomPolicy`'s). One torch thread by default: evaluation runs a
+    policy per core, and a batch-1 forward pass was 22x slower with two threads on a busy machine."""
 
     privileged = False
 
-    def __init__(self, net: PolicyNet, card: PolicyCard | None = None, threads: int | None = 1) -> None:
+    def __init__(self, net: PolicyNet, card: PolicyCard | None = None, threads: int | None = 1, *,
+                 sample: bool = False, seed: int = 0) -> None:
         if threads is not None:
             torch.set_num_threads(threads)
         self.net = net
         self.card = card
         """What the checkpoint says the policy is (None for a network passed in directly)."""
+        self.sample = sample
+        self.seed = int(seed)
+        self._rngs: dict[int, np.random.Generator] = {}
 
     @classmethod
-    def from_checkpoint(cls, checkpoint: str | Path, threads: int | None = 1) -> NetPolicy:
+    def from_checkpoint(cls, checkpoint: str | Path, threads: int | None = 1, *, sample: bool = False,
+                        seed: int = 0) -> NetPolicy:
         """The policy stored in a checkpoint (or a run directory's last one)."""
         if threads is not None:
             torch.set_num_threads(threads)
@@ -39,7 +49,11 @@ class NetPolicy(PolicyBase):
         if card.frame_stack != 1:
             raise ValueError(f"{checkpoint} stacks {card.frame_stack} frames in its replay memory; evaluate it "
                              "in an env with frame_stack set instead")
-        return cls(net, card, threads=None)
+        return cls(net, card, threads=None, sample=sample, seed=seed)
+
+    def begin_episode(self, slot: int, seed: int) -> None:
+        if self.sample:
+            self._rngs[slot] = np.random.default_rng([self.seed, seed])
 
     @torch.no_grad()
     def probabilities(self, observations: np.ndarray) -> np.ndarray:
@@ -48,9 +62,15 @@ class NetPolicy(PolicyBase):
 
     @torch.no_grad()
     def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
-        """The argmax of the raw outputs: the same action as the most probable one, without the
-        ties float rounding can make between nearly equal Q-values after a softmax."""
-        return self.net(torch.from_numpy(np.ascontiguousarray(observations))).argmax(dim=1).numpy()
+        """Greedy: the argmax of the raw outputs, the same action as the most probable one without
+        the ties float rounding can make between nearly equal Q-values after a softmax. Sampling:
+        one uniform draw per episode and step, turned into an action through the cumulative
+        probabilities."""
+        if not self.sample:
+            return self.net(torch.from_numpy(np.ascontiguousarray(observations))).argmax(dim=1).numpy()
+        cumulative = np.cumsum(self.probabilities(observations).astype(np.float64), axis=1)
+        draws = np.array([self._rngs[slot].random() for slot in slots]) * cumulative[:, -1]
+        return np.minimum((cumulative <= draws[:, None]).sum(axis=1), cumulative.shape[1] - 1).astype(np.int64)
 
     @staticmethod
     def entropy(probabilities: np.ndarray) -> np.ndarray:
