@@ -85,6 +85,9 @@ class Budget:
     """Tasks whose imitation and active learning run again with MASH's own teacher and mirrored
     frames (``--teacher mash --mirror``): the paper's teacher, under which the student of follow
     the line on the mash profile learns (issue #19)."""
+    beyond_tasks: tuple[str, ...] = ("follow_line_mash",)
+    """Tasks whose direct imitation also runs with :data:`BEYOND`: the recipe that beats the
+    paper's follow the line under MASH's motion, where the greedy student loops (issue #19)."""
 
     def measured(self, tasks: tuple[str, ...], stage: str) -> tuple[str, ...]:
         """Those of ``tasks`` that this budget's ``imitation`` or ``rl`` stage runs."""
@@ -96,6 +99,10 @@ RL_TASKS = MUJOCO_TASKS + ("reach_flag_mash", "follow_line_mash")
 MASH_TEACHER_VARIANTS = "entropy:0.1,random:0.1,dagger:0.1"
 """The query rules compared at 10 % with MASH's teacher (the goal: at most 10 % extra labels)."""
 MASH_TEACHER_ROWS = ("reach_correct_object/mash", "reach_correct_object_mash/mash")
+BEYOND = {"net": "fine", "demo_stride": 4, "acting": "sampled"}
+"""Beyond the paper's protocol: the fine network, trained on every 4th frame of the teacher's
+episodes (as many samples, four times the episodes), acting by sampling from its action
+distribution instead of greedily (``docs/imitation.md``)."""
 
 BUDGETS: dict[str, Budget] = {
     "smoke": Budget(
@@ -183,6 +190,12 @@ def stages(budget: Budget, paths: Paths) -> list[Stage]:
                         "--out", out / "active", needs=("imitation-mash-teacher", f"active-seed{seed}"),
                         axes=("--tasks",))
                   for seed in budget.active_seeds]
+    if budget.beyond_tasks:
+        chain.append(stage("imitation-beyond", "imitation", "--tasks", *budget.beyond_tasks, "--nets", BEYOND["net"],
+                           "--demo-stride", BEYOND["demo_stride"], "--sample", "--samples", budget.samples,
+                           "--epochs", budget.bc_epochs, "--episodes", budget.episodes, "--threads", threads,
+                           "--workers", workers, "--data-root", data, "--runs", runs / "imitation",
+                           "--out", out / "imitation", needs=("imitation",), axes=("--tasks",)))
     chain += [
         stage("rl", "mash_rl", "--tasks", *budget.rl_tasks, "--algos", "dqn", "a3c", "random",
               "--steps", budget.rl_frames, "--epoch-steps", budget.rl_epoch_frames,
@@ -367,6 +380,23 @@ def mash_teacher_lines(report: Report) -> list[Line]:
     return lines + active_lines(report, MASH_TEACHER_VARIANTS, b.mash_teacher_tasks, teacher_option="mash", mirror=True)
 
 
+def beyond_lines(report: Report) -> list[Line]:
+    """Direct imitation with :data:`BEYOND`, beside the paper's figure and the greedy student's."""
+    b = report.budget
+    fields = {key: value for key, value in BEYOND.items() if key != "net"}
+    rows = [r for r in report.rows("imitation") if is_variant(r, **fields)]
+    lines = []
+    for task in b.beyond_tasks:
+        row, exact = pick(rows, lambda r: (r["samples"], r["epochs"], r["episodes"]) == (b.samples, b.bc_epochs,
+                          b.episodes), lambda r: (r["episodes"], r["samples"]), task=task, net=BEYOND["net"])
+        lines.append(Line(f"{task}: direct imitation, {BEYOND['net']} net, every {BEYOND['demo_stride']}th demo frame, "
+                          "sampled actions", cell(row["policy"]["1.0"] if row else None, task),
+                          f"{paper_figures(task)['imitation']} %", row, exact,
+                          f"{row['samples']} frames, {row['epochs']} epochs" if row else "",
+                          "train 0+, test 1000000+, eval 2000000+", str(row["episodes"]) if row else ""))
+    return lines
+
+
 def active_lines(report: Report, variants: str | None = None, tasks: tuple[str, ...] | None = None,
                  **variant: Any) -> list[Line]:
     """Each query rule's final policy per task and seed; ``variant`` (fields of
@@ -452,6 +482,8 @@ def write_report(budget_name: str, paths: Paths) -> Report:
                      imitation_lines(report, budget.measured(disks, "imitation"))
                      + rl_lines(report, budget.measured(disks, "rl")))
     report.table("MASH's reach-the-correct-object teacher (paper's comparator)", teacher_lines(report))
+    report.table("Beyond the paper's protocol: fine network, every 4th demonstration frame, sampled actions",
+                 beyond_lines(report))
     report.lines += ["## Figures", ""]
     report.figure("Fig. 10: DQN and A3C on the grids", "grid_rl.png")
     report.table("Fig. 10: successful test epochs so far, at the end", grid_lines(report))

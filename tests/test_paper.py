@@ -15,7 +15,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLES = ("Table 3 (default)", "Table 4 (default)", "Table 3 (mash)", "Fig. 10", "Fig. 11",
-          "Figs. 12 and 13", "Fig. 14", "Fig. 14 with MASH's teacher", "Fig. 15", "MASH's reach-the-correct-object teacher")
+          "Figs. 12 and 13", "Fig. 14", "Fig. 14 with MASH's teacher", "Fig. 15", "MASH's reach-the-correct-object teacher",
+          "Beyond the paper's protocol")
 FIGURES = ("grid_rl.png", "imitation_time_limits.png", "mash_rl.png", "active_follow_line.png",
            "demos_plus_rl_reach_flag.png")
 
@@ -56,4 +57,4 @@ def test_make_paper_smoke_fills_every_row_and_figure_and_then_skips_everything(t
     again = paper(results)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
     stages = re.findall(r"\[paper\] ([\w-]+): (.*)", again.stdout)
-    assert len(stages) == 8 and all(what.startswith("done (") and what.endswith("skipped") for _, what in stages)
+    assert len(stages) == 9 and all(what.startswith("done (") and what.endswith("skipped") for _, what in stages)
