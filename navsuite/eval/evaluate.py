@@ -89,8 +89,9 @@ def evaluate(
     """Evaluate ``policy`` (``teacher``, ``random`` or a checkpoint) on ``episodes`` seeds from
     ``seed``; a checkpoint acts greedily, as the paper's, or with ``sample`` by drawing each action
     from its distribution (reproducibly: the draws are seeded by the episode's seed). Learned
-    policies must use evaluation seeds, disjoint from every demonstration seed. A checkpoint is evaluated in the env it was trained in (its ``env_kwargs``, e.g. a frame stack)
-    unless ``env_kwargs`` says otherwise. ``remote`` runs the envs on ``navsuite serve`` there."""
+    policies must use evaluation seeds, disjoint from every demonstration seed. A checkpoint is
+    evaluated in the env it was trained in (its ``env_kwargs``, e.g. a frame stack) unless
+    ``env_kwargs`` says otherwise. ``remote`` runs the envs on ``navsuite serve`` there."""
     spec = task_spec(task)
     card = None
     if policy not in ("teacher", "random"):
