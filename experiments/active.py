@@ -31,12 +31,13 @@ VARIANTS = (("entropy", 0.05), ("entropy", 0.10), ("random", 0.10), ("dagger", 0
 QUERIES = ("none", "entropy", "random", "dagger")
 """Query rules in table order; ``none`` is direct imitation, the row every rule starts from."""
 KEY = ("task", "net", "frame_stack", "query", "budget", "active_rounds", "episodes", "seed", "teacher_option", "mirror",
-       "demo_noise", "demo_stride")
+       "demo_noise", "demo_stride", "acting")
 """A row's variant, its evaluation length and the active-learning seed (0 on direct imitation's
 rows); ``teacher_option`` is the task's teacher when another than its default labels the data,
 ``mirror`` whether the imitation row it refines (and so its fine-tuning) trains on mirrored frames,
 ``demo_noise`` the share of random actions in that row's demonstrations and ``demo_stride`` the
-K of their every K-th frame (its dataset is the one fine-tuning adds the queried labels to)."""
+K of their every K-th frame (its dataset is the one fine-tuning adds the queried labels to),
+``acting`` whether the student acts greedily or by sampling, in its rollouts and its evaluation."""
 DEFAULTS = {**VARIANT_DEFAULTS, "active_rounds": 1, "seed": 0, "epochs": ActiveConfig.epochs}
 """What rows written before these fields existed mean."""
 
@@ -49,7 +50,8 @@ def refined(args: argparse.Namespace) -> dict[str, Any]:
     """The variant of the imitation row the command refines, in a row's fields (all but the
     network): every row of the run carries them, and they pick its dataset."""
     return {"frame_stack": args.frame_stack, "teacher_option": args.teacher, "mirror": args.mirror,
-            "demo_noise": args.demo_noise, "demo_stride": args.demo_stride}
+            "demo_noise": args.demo_noise, "demo_stride": args.demo_stride,
+            "acting": "sampled" if args.sample else "greedy"}
 
 
 def results_table(path: Path) -> ResultTable:
@@ -87,7 +89,7 @@ def imitation_baseline(task: str, base: Row, args: argparse.Namespace) -> Row:
     """Direct imitation's row: the same policy on the same seeds as imitation.py, whose evaluation
     is reused when it has as many rounds."""
     result = base["policy"]["1.0"] if base["episodes"] == args.episodes else final_evaluation(
-        task, last_checkpoint(base["run_dir"]), args.episodes, args.workers)
+        task, last_checkpoint(base["run_dir"]), args.episodes, args.workers, args.sample)
     return {"task": task, "net": args.net, **refined(args), "query": "none", "budget": 0.0,
             "episodes": args.episodes, "test_error": base["test_error"], "result": result,
             "run_dir": base["run_dir"], "init_run_dir": base["run_dir"]}
@@ -101,7 +103,8 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
                           data_dir=str(dataset_dir(args.data_root, task, args.frame_stack, args.teacher, args.demo_noise,
                                                    args.demo_stride)),
                           budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
-                          threads=args.threads, workers=args.workers, run_root=args.runs, env_kwargs=load_card(init).env_kwargs)
+                          threads=args.threads, workers=args.workers, run_root=args.runs, env_kwargs=load_card(init).env_kwargs,
+                          sample=args.sample)
     shorter = shorter_run(table, task, args, query, budget, rounds, base["run_dir"])
     if shorter is None:
         run_dir = train_active(config)
@@ -114,7 +117,8 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
     return {"task": task, "net": args.net, **refined(args), "query": query, "budget": budget,
             "active_rounds": rounds, "episodes": args.episodes, "epochs": args.epochs, "seed": args.seed,
             "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
-            "result": final_evaluation(task, checkpoint, args.episodes, args.workers), "run_dir": str(run_dir),
+            "result": final_evaluation(task, checkpoint, args.episodes, args.workers, args.sample),
+            "run_dir": str(run_dir),
             "init_run_dir": base["run_dir"],
             "active_metrics": (run_dir / "metrics.csv").read_text().splitlines()}
 
@@ -158,6 +162,9 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--demo-stride", type=int, default=1, metavar="K",
                         help="refine the imitation row whose demonstrations kept every K-th frame "
                         "(experiments/imitation.py --demo-stride)")
+    parser.add_argument("--sample", action="store_true",
+                        help="refine the imitation row evaluated with sampled actions (experiments/imitation.py "
+                        "--sample); the student samples in its rollouts and its evaluation too")
     parser.add_argument("--runs", default="runs/experiments/active")
     parser.add_argument("--out", default="experiments/results/active")
     parser.add_argument("--variants", default=",".join(f"{q}:{b}" for q, b in VARIANTS),
@@ -174,7 +181,7 @@ def main() -> int:
     table = results_table(out.with_suffix(".json"))
     for task in args.tasks:
         base = imitation_row(imitation, task, args.net, args.frame_stack, args.teacher, args.mirror, args.demo_noise,
-                             args.demo_stride)
+                             args.demo_stride, refined(args)["acting"])
         if not stored(table, args, task, "none", 0.0, 1, base):
             save(table, timed(imitation_baseline, task, base, args), out)
         for query, budget, rounds in variants:
@@ -214,10 +221,10 @@ def provenance_label(row: Row) -> str:
 
 
 def observation(row: Row) -> tuple:
-    """Task, net, frame stack, teacher, mirror, demonstration noise and stride: the imitation row
-    a row refines, and its plot line."""
+    """Task, net, frame stack, teacher, mirror, demonstration noise and stride, and acting: the
+    imitation row a row refines, and its plot line."""
     return (row["task"], row["net"], value(row, "frame_stack"), value(row, "teacher_option"), value(row, "mirror"),
-            value(row, "demo_noise"), value(row, "demo_stride"))
+            value(row, "demo_noise"), value(row, "demo_stride"), value(row, "acting"))
 
 
 def method_label(row: Row) -> str:
@@ -276,7 +283,7 @@ def plot(record: dict, directory: Path, task: str) -> None:
     rows = [r for r in rows if r["episodes"] == rounds]
     scale = 1 if counts_disks(task) else 100
     fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.5))
-    for seen in sorted({observation(r) for r in rows}, key=lambda o: (o[1], o[2], o[3] or "", o[4], o[5], o[6])):
+    for seen in sorted({observation(r) for r in rows}, key=lambda o: (o[1], o[2], o[3] or "", o[4], o[5], o[6], o[7])):
         base = [[r] for r in rows if r["query"] == "none" and observation(r) == seen]
         lines: dict[tuple[str, int], list[list[Row]]] = {}
         for group in seed_groups(rows).values():

@@ -195,15 +195,15 @@ def imitation_table(path: str | Path) -> ResultTable:
 
 
 def imitation_row(table: ResultTable, task: str, net: str, frame_stack: int = 1, teacher: str | None = None,
-                  mirror: bool = False, demo_noise: float = 0.0, demo_stride: int = 1) -> Row:
+                  mirror: bool = False, demo_noise: float = 0.0, demo_stride: int = 1, acting: str = "greedy") -> Row:
     """The unbalanced imitation row of ``task``, ``net``, ``frame_stack``, ``teacher`` (None: the
-    task's default teacher), ``mirror``, ``demo_noise`` and ``demo_stride``; stops the driver with what to run when
+    task's default teacher), ``mirror``, ``demo_noise``, ``demo_stride`` and ``acting``; stops the driver with what to run when
     there is none."""
     row = table.find(task=task, net=net, balanced=False, frame_stack=frame_stack, teacher_option=teacher, mirror=mirror,
-                     demo_noise=demo_noise, demo_stride=demo_stride)
+                     demo_noise=demo_noise, demo_stride=demo_stride, acting=acting)
     if row is None:
         wanted = variant_label({"net": net, "frame_stack": frame_stack, "teacher_option": teacher, "mirror": mirror,
-                                "demo_noise": demo_noise, "demo_stride": demo_stride})
+                                "demo_noise": demo_noise, "demo_stride": demo_stride, "acting": acting})
         raise SystemExit(f"no imitation row for {task} ({wanted}) in {table.path}; "
                          "run experiments/imitation.py")
     return row
@@ -212,12 +212,15 @@ def imitation_row(table: ResultTable, task: str, net: str, frame_stack: int = 1,
 # -- evaluation -----------------------------------------------------------------------------------
 
 
-def final_evaluation(task: str, checkpoint: str | Path, episodes: int, workers: int = 2) -> dict[str, Any]:
+def final_evaluation(task: str, checkpoint: str | Path, episodes: int, workers: int = 2,
+                     sample: bool = False) -> dict[str, Any]:
     """The summary of a final policy over ``episodes`` evaluation seeds at the registered time
-    limit, on ``workers`` processes (1: in this process)."""
+    limit, on ``workers`` processes (1: in this process), acting greedily or with ``sample`` by
+    drawing from its action distribution."""
     from navsuite.eval.evaluate import evaluate
 
-    return evaluate(task, str(checkpoint), episodes=episodes, seed=EVAL_SEED_BASE, workers=workers)["results"]["1.0"]
+    return evaluate(task, str(checkpoint), episodes=episodes, seed=EVAL_SEED_BASE, workers=workers,
+                    sample=sample)["results"]["1.0"]
 
 
 def counts_disks(task: str) -> bool:

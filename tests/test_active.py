@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from navsuite.data import collect_demos, load_split
-from navsuite.learn.active import ActiveConfig, Rule, should_query, train_active
+from navsuite.learn.active import ActiveConfig, ActivePolicy, Rule, should_query, train_active
 from navsuite.learn.imitation import BCConfig, Split, train_bc
 from navsuite.learn.runs import load_card, load_checkpoint
 from tests.conftest import SMALL
@@ -126,3 +126,29 @@ def test_more_rounds_extend_a_finished_run(demos_and_policy):
         assert [int(row["round"]) for row in csv.DictReader(rows)] == [1, 2]
     np.testing.assert_array_equal(load_split(run / "round_1" / "samples").actions, first.actions)
     assert load_split(run / "round_2" / "samples").manifest["complete"]
+
+
+def test_a_sampling_student_draws_the_actions_the_teacher_does_not_take(tmp_path):
+    """``ActiveConfig.sample``: where the rule leaves the step to the student, it draws from its
+    distribution (greedy: always the most probable), from the episode's generator, so one episode
+    acts the same in any slot."""
+    from navsuite.learn.nets import PolicyNet
+    from navsuite.learn.runs import PolicyCard, save_checkpoint
+
+    net = PolicyNet("fast", (30, 40, 1), 3)
+    with torch.no_grad():  # probabilities softmax(2, 0, -1) = 0.84, 0.11, 0.04 whatever the frame
+        net.head[-1].weight.zero_()
+        net.head[-1].bias.copy_(torch.tensor([2.0, 0.0, -1.0]))
+    checkpoint = tmp_path / "student.pt"
+    save_checkpoint(checkpoint, PolicyCard("reach_flag", "bc", "fast", (30, 40, 1), 3), model=net.state_dict())
+    never = Rule("random", rate=0.0)  # no query: the student acts at every step
+    frames, infos = np.zeros((2, 30, 40, 1), np.uint8), [{"teacher_action": 2}] * 2
+    actions = {}
+    for sample in (False, True):
+        policy = ActivePolicy(str(checkpoint), never, rng_seed=0, sample=sample)
+        policy.begin_episode(0, 7)
+        policy.begin_episode(1, 7)
+        actions[sample] = np.array([policy.act(frames, infos, [0, 1]) for _ in range(2000)])
+    assert (actions[False] == 0).all()
+    assert (actions[True][:, 0] == actions[True][:, 1]).all()
+    np.testing.assert_allclose(np.bincount(actions[True][:, 0], minlength=3) / 2000, [0.84, 0.11, 0.04], atol=0.04)

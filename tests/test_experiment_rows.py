@@ -141,7 +141,7 @@ def test_active_drops_the_rows_of_an_older_imitation_run(tmp_path: Path) -> None
     assert [(r["query"], r["frame_stack"]) for r in stored] == [("entropy", 1), ("random", 2)]
     base = {"run_dir": "new"}
     args = type("Args", (), {"net": "fast", "frame_stack": 1, "episodes": 10, "seed": 0, "teacher": None, "mirror": False,
-                             "demo_noise": 0.0, "demo_stride": 1})()
+                             "demo_noise": 0.0, "demo_stride": 1, "sample": False})()
     assert active.stored(table, args, "reach_flag", "entropy", 0.1, 1, base)
     assert not active.stored(table, args, "reach_flag", "entropy", 0.1, 1, {"run_dir": "old"})
     assert out.with_suffix(".md").exists()

@@ -4,7 +4,7 @@ at the same label budget.
 The current policy drives the env. At every step the entropy (bits) of its action distribution is
 computed; when it is **above** the threshold β the teacher is queried for the current state, its
 action is performed and (frame, teacher action) is recorded; otherwise the policy's most probable
-action is performed. (The paper's Algorithm 1 prints ``H(X) < β``; low confidence is *high*
+action is performed (with ``ActiveConfig.sample``, an action drawn from its distribution). (The paper's Algorithm 1 prints ``H(X) < β``; low confidence is *high*
 entropy, which is what its text describes and what is implemented here.) Once the budget is
 collected the network is fine-tuned from its current weights on the union of the demonstrations
 and every active sample so far — fine-tuning on the active samples alone forgets the
@@ -41,7 +41,7 @@ from navsuite.data import SplitWriter, load_dataset, load_splits
 from navsuite.learn.configs import ActiveConfig, BCConfig
 from navsuite.learn.imitation import Split, classification_error, train_bc
 from navsuite.learn.nets import entropy_bits
-from navsuite.learn.policy import NetPolicy
+from navsuite.learn.policy import NetPolicy, drawn_actions
 from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, load_checkpoint, new_run_dir,
                                  policy_from_checkpoint, read_config, write_config)
 from navsuite.rollout import EnvFactory, Episode, PolicyBase, episode_stream
@@ -94,8 +94,9 @@ class ActivePolicy(PolicyBase):
 
     privileged = True
 
-    def __init__(self, checkpoint: str, rule: Rule, rng_seed: int) -> None:
+    def __init__(self, checkpoint: str, rule: Rule, rng_seed: int, sample: bool = False) -> None:
         self.policy = NetPolicy.from_checkpoint(checkpoint)
+        self.sample = sample
         self.rule = rule
         self.rng_seed = rng_seed
         self._episodes: dict[int, dict[str, Any]] = {}
@@ -110,6 +111,8 @@ class ActivePolicy(PolicyBase):
         for row, slot in enumerate(slots):
             episode = self._episodes[slot]
             label, teacher_acts = self.rule.decide(probabilities[row], episode["rng"])
+            if self.sample:  # drawn every step, after the rule's coin: the episode's stream is fixed
+                actions[row] = drawn_actions(probabilities[row:row + 1], np.array([episode["rng"].random()]))[0]
             episode["labelled"].append(label)
             episode["entropies"].append(float(entropies[row]))
             if teacher_acts:
@@ -138,7 +141,7 @@ def collect_round(config: ActiveConfig, directory: Path, checkpoint: str, rule: 
     stats = extra.get("stats", {"steps": 0, "queries": 0, "entropy_sum": 0.0, "episodes": 0})
     if writer.complete:
         return stats
-    policy = partial(ActivePolicy, checkpoint, rule, config.seed)
+    policy = partial(ActivePolicy, checkpoint, rule, config.seed, config.sample)
     episodes = episode_stream(EnvFactory(config.task, config.env_kwargs, remote=config.remote), policy,
                               itertools.count(extra.get("next_seed", first_seed)), workers=config.workers, record=True)
     from tqdm import tqdm

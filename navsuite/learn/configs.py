@@ -117,6 +117,10 @@ class ActiveConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     remote: str | None = None
     """Roll out on ``navsuite serve`` at ``HOST:PORT`` instead of in this machine's processes."""
+    sample: bool = False
+    """The policy acts in the rollouts by drawing from its action distribution (where the rule
+    does not hand the step to the teacher), as a student evaluated with sampled actions acts: the
+    states it is asked about are then those it visits (``docs/imitation.md``)."""
 
     def __post_init__(self) -> None:
         if self.query not in QUERIES:

@@ -68,14 +68,20 @@ class NetPolicy(PolicyBase):
         probabilities."""
         if not self.sample:
             return self.net(torch.from_numpy(np.ascontiguousarray(observations))).argmax(dim=1).numpy()
-        cumulative = np.cumsum(self.probabilities(observations).astype(np.float64), axis=1)
-        draws = np.array([self._rngs[slot].random() for slot in slots]) * cumulative[:, -1]
-        return np.minimum((cumulative <= draws[:, None]).sum(axis=1), cumulative.shape[1] - 1).astype(np.int64)
+        return drawn_actions(self.probabilities(observations), np.array([self._rngs[slot].random() for slot in slots]))
 
     @staticmethod
     def entropy(probabilities: np.ndarray) -> np.ndarray:
         """Entropy in bits of each row of action probabilities."""
         return entropy_bits(torch.from_numpy(probabilities)).numpy()
+
+
+def drawn_actions(probabilities: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+    """The action each row of ``probabilities`` gives to its uniform draw in [0, 1), through the
+    cumulative probabilities (inverse transform sampling)."""
+    cumulative = np.cumsum(probabilities.astype(np.float64), axis=1)
+    chosen = (cumulative <= (uniforms * cumulative[:, -1])[:, None]).sum(axis=1)
+    return np.minimum(chosen, cumulative.shape[1] - 1).astype(np.int64)
 
 
 def test_phase(net: PolicyNet, env: gymnasium.Env, epoch: int, episodes: int) -> list[Episode]:
