@@ -309,10 +309,11 @@ def plot(record: dict, directory: Path, task: str) -> None:
         axis.set_xlabel("labels asked for (% of the training set)")
         axis.set_ylabel(ylabel)
         axis.grid(alpha=0.3)
-    left.legend(fontsize=8)
+    # below both panels, so that no line hides behind it however many variants there are
+    fig.legend(*left.get_legend_handles_labels(), fontsize=8, ncol=2, loc="upper center", bbox_to_anchor=(0.5, 0.0))
     fig.suptitle(f"{task}: active learning (evaluation rounds: {rounds}; bars: range over seeds)")
     fig.tight_layout()
-    fig.savefig(directory / f"active_{task}.png", dpi=120)
+    fig.savefig(directory / f"active_{task}.png", dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 
