@@ -18,10 +18,10 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from navsuite.data import dataset_dir
 from navsuite.envs.registration import MUJOCO_TASKS, task_spec
-from navsuite.experiment import (EXPERIMENT_TASKS, counts_disks, final_evaluation, imitation_row, imitation_table, last_checkpoint,
-                                 outcome, parse_variant, pyplot, render_score, score, variant_label, VARIANT_DEFAULTS)
+from navsuite.experiment import (EXPERIMENT_TASKS, counts_disks, driver_variant, final_evaluation, imitation_row,
+                                 imitation_table, last_checkpoint, outcome, parse_variant, pyplot, render_score, score,
+                                 variant_dataset, variant_label, VARIANT_DEFAULTS)
 from navsuite.learn.active import ActiveConfig, train_active
 from navsuite.learn.runs import load_card, load_checkpoint, new_run_dir, write_config
 from navsuite.results import ResultTable, Row, read_results, timed
@@ -46,14 +46,6 @@ def value(row: Row, field: str) -> Any:
     return row.get(field, DEFAULTS.get(field))
 
 
-def refined(args: argparse.Namespace) -> dict[str, Any]:
-    """The variant of the imitation row the command refines, in a row's fields (all but the
-    network): every row of the run carries them, and they pick its dataset."""
-    return {"frame_stack": args.frame_stack, "teacher_option": args.teacher, "mirror": args.mirror,
-            "demo_noise": args.demo_noise, "demo_stride": args.demo_stride,
-            "acting": "sampled" if args.sample else "greedy"}
-
-
 def results_table(path: Path) -> ResultTable:
     """The rows by task, frame stack, labels asked for, query rule, evaluation length and seed."""
     return ResultTable(path, KEY, defaults=DEFAULTS, order=lambda r: (
@@ -66,7 +58,7 @@ def stored(table: ResultTable, args: argparse.Namespace, task: str, query: str, 
     """A row counts only if it refined the current imitation run (a new one, e.g. after a teacher
     change, makes every row of its task stale)."""
     row = table.find_current(task=task, net=args.net, query=query, budget=budget, active_rounds=rounds,
-                             episodes=args.episodes, seed=args.seed if query != "none" else 0, **refined(args))
+                             episodes=args.episodes, seed=args.seed if query != "none" else 0, **driver_variant(args))
     return row is not None and row["init_run_dir"] == base["run_dir"]
 
 
@@ -81,7 +73,7 @@ def shorter_run(table: ResultTable, task: str, args: argparse.Namespace, query: 
         return value(row, "active_rounds") <= rounds and Path(row["run_dir"], "config.json").is_file()
 
     candidates = table.select(resumable, task=task, net=args.net, query=query, budget=budget,
-                              init_run_dir=init_run_dir, epochs=args.epochs, seed=args.seed, **refined(args))
+                              init_run_dir=init_run_dir, epochs=args.epochs, seed=args.seed, **driver_variant(args))
     return max(candidates, key=lambda r: value(r, "active_rounds"))["run_dir"] if candidates else None
 
 
@@ -90,7 +82,7 @@ def imitation_baseline(task: str, base: Row, args: argparse.Namespace) -> Row:
     is reused when it has as many rounds."""
     result = base["policy"]["1.0"] if base["episodes"] == args.episodes else final_evaluation(
         task, last_checkpoint(base["run_dir"]), args.episodes, args.workers, args.sample)
-    return {"task": task, "net": args.net, **refined(args), "query": "none", "budget": 0.0,
+    return {"task": task, "net": args.net, **driver_variant(args), "query": "none", "budget": 0.0,
             "episodes": args.episodes, "test_error": base["test_error"], "result": result,
             "run_dir": base["run_dir"], "init_run_dir": base["run_dir"]}
 
@@ -100,8 +92,7 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
     """Refine ``base`` with ``rounds`` rounds of ``query`` at ``budget`` each and evaluate the result."""
     init = last_checkpoint(base["run_dir"])
     config = ActiveConfig(task=task, init_checkpoint=str(init),
-                          data_dir=str(dataset_dir(args.data_root, task, args.frame_stack, args.teacher, args.demo_noise,
-                                                   args.demo_stride)),
+                          data_dir=str(variant_dataset(args.data_root, task, driver_variant(args))),
                           budget=budget, rounds=rounds, query=query, epochs=args.epochs, seed=args.seed,
                           threads=args.threads, workers=args.workers, run_root=args.runs, env_kwargs=load_card(init).env_kwargs,
                           sample=args.sample)
@@ -114,7 +105,7 @@ def active_row(table: ResultTable, task: str, base: Row, args: argparse.Namespac
         write_config(run_dir, config)
         run_dir = train_active(config, resume=run_dir)
     checkpoint = last_checkpoint(run_dir)
-    return {"task": task, "net": args.net, **refined(args), "query": query, "budget": budget,
+    return {"task": task, "net": args.net, **driver_variant(args), "query": query, "budget": budget,
             "active_rounds": rounds, "episodes": args.episodes, "epochs": args.epochs, "seed": args.seed,
             "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"],
             "result": final_evaluation(task, checkpoint, args.episodes, args.workers, args.sample),
@@ -180,8 +171,7 @@ def main() -> int:
     out = Path(args.out)
     table = results_table(out.with_suffix(".json"))
     for task in args.tasks:
-        base = imitation_row(imitation, task, args.net, args.frame_stack, args.teacher, args.mirror, args.demo_noise,
-                             args.demo_stride, refined(args)["acting"])
+        base = imitation_row(imitation, task, args.net, **driver_variant(args))
         if not stored(table, args, task, "none", 0.0, 1, base):
             save(table, timed(imitation_baseline, task, base, args), out)
         for query, budget, rounds in variants:

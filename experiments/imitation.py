@@ -21,17 +21,19 @@ import argparse
 from pathlib import Path
 
 import navsuite  # noqa: F401  (first: it sets MUJOCO_GL before mujoco is imported)
-from navsuite.data import collect_demos, dataset_dir
+from navsuite.data import collect_demos
 from navsuite.envs.registration import MUJOCO_TASKS, task_spec
 from navsuite.envs.wrappers import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import (
     EXPERIMENT_TASKS,
     counts_disks,
+    driver_variant,
     imitation_table,
     last_checkpoint,
     outcome,
     paper_figures,
+    variant_dataset,
     variant_label,
     pyplot,
 )
@@ -73,14 +75,13 @@ def env_options(args: argparse.Namespace) -> dict:
     return {**frame_stack_kwargs(args.frame_stack), **teacher_options(args)}
 
 
-def acting(args: argparse.Namespace) -> str:
-    """How the row's student picks its actions: ``greedy`` (the most probable, as the paper's) or
-    ``sampled`` (drawn from its action distribution, ``--sample``)."""
-    return "sampled" if args.sample else "greedy"
+def variant(args: argparse.Namespace) -> dict:
+    """The row's variant fields: the loss and those the drivers share (:func:`driver_variant`)."""
+    return {"balanced": args.balance_classes, **driver_variant(args)}
 
 
 def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -> Row:
-    data = dataset_dir(args.data_root, task, args.frame_stack, args.teacher, args.demo_noise, args.demo_stride)
+    data = variant_dataset(args.data_root, task, driver_variant(args))
     env_kwargs = env_options(args)
     collect_demos(task, data, samples=args.samples, test_samples=args.samples, seed=TRAIN_SEED_BASE,
                   test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers, noise=args.demo_noise,
@@ -97,9 +98,7 @@ def run_row(task: str, net: str, args: argparse.Namespace, table: ResultTable) -
         workers=args.workers, env_kwargs=teacher_options(args) or None)["results"]
     return {
         "task": task, "net": net, "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes,
-        "seed": args.seed, "balanced": args.balance_classes, "frame_stack": args.frame_stack,
-        "teacher_option": args.teacher, "mirror": args.mirror, "demo_noise": args.demo_noise,
-        "demo_stride": args.demo_stride, "acting": acting(args), "run_dir": str(run_dir),
+        "seed": args.seed, **variant(args), "run_dir": str(run_dir),
         "test_error": load_checkpoint(checkpoint)["metrics"]["test_error"], "rules": task_spec(task).rules,
         "policy": policy["results"], "teacher": teacher,
     }
@@ -200,10 +199,7 @@ def main() -> int:
             # the table holds one row per variant (task, net, loss, frame stack): one of another budget is replaced
             if not args.force and table.select(lambda r: r.get("code") == code_fingerprint(), task=task, net=net,
                                                samples=args.samples, epochs=args.epochs,
-                                               episodes=args.episodes, seed=args.seed, balanced=args.balance_classes,
-                                               frame_stack=args.frame_stack, teacher_option=args.teacher,
-                                               mirror=args.mirror, demo_noise=args.demo_noise,
-                                               demo_stride=args.demo_stride, acting=acting(args)):
+                                               episodes=args.episodes, seed=args.seed, **variant(args)):
                 continue
             table.upsert(timed(run_row, task, net, args, table))
             write_markdown(table.save(), out.with_suffix(".md"))

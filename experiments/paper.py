@@ -33,7 +33,8 @@ from typing import Any
 
 from navsuite.cluster import RAY_VARIABLE, address_flag, use_ray
 from navsuite.envs.registration import GRID_TASKS, MUJOCO_TASKS
-from navsuite.experiment import EXPERIMENT_TASKS, counts_disks, is_plain, is_variant, outcome, paper_figures, parse_variant
+from navsuite.experiment import (EXPERIMENT_TASKS, counts_disks, is_plain, is_variant, outcome, paper_figures,
+                                 parse_variant, variant_label)
 from navsuite.results import code_fingerprint, command_line, library_versions, read_results, replace_text
 from navsuite.stages import Stage, read_state, run_stages
 
@@ -389,8 +390,7 @@ def beyond_lines(report: Report) -> list[Line]:
     for task in b.beyond_tasks:
         row, exact = pick(rows, lambda r: (r["samples"], r["epochs"], r["episodes"]) == (b.samples, b.bc_epochs,
                           b.episodes), lambda r: (r["episodes"], r["samples"]), task=task, net=BEYOND["net"])
-        lines.append(Line(f"{task}: direct imitation, {BEYOND['net']} net, every {BEYOND['demo_stride']}th demo frame, "
-                          "sampled actions", cell(row["policy"]["1.0"] if row else None, task),
+        lines.append(Line(f"{task}: direct imitation, {variant_label(BEYOND)}", cell(row["policy"]["1.0"] if row else None, task),
                           f"{paper_figures(task)['imitation']} %", row, exact,
                           f"{row['samples']} frames, {row['epochs']} epochs" if row else "",
                           "train 0+, test 1000000+, eval 2000000+", str(row["episodes"]) if row else ""))
@@ -482,8 +482,7 @@ def write_report(budget_name: str, paths: Paths) -> Report:
                      imitation_lines(report, budget.measured(disks, "imitation"))
                      + rl_lines(report, budget.measured(disks, "rl")))
     report.table("MASH's reach-the-correct-object teacher (paper's comparator)", teacher_lines(report))
-    report.table("Beyond the paper's protocol: fine network, every 4th demonstration frame, sampled actions",
-                 beyond_lines(report))
+    report.table(f"Beyond the paper's protocol: {variant_label(BEYOND)}", beyond_lines(report))
     report.lines += ["## Figures", ""]
     report.figure("Fig. 10: DQN and A3C on the grids", "grid_rl.png")
     report.table("Fig. 10: successful test epochs so far, at the end", grid_lines(report))

@@ -172,13 +172,19 @@ def is_plain(row: Row) -> bool:
     return is_variant(row)
 
 
+def ordinal(number: int) -> str:
+    """``2nd``, ``3rd``, ``4th``, ``11th``, ``21st``."""
+    suffix = "th" if 10 <= number % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(number % 10, "th")
+    return f"{number}{suffix}"
+
+
 def variant_label(row: Row) -> str:
     """``row``'s network and what makes it a variant, e.g. ``fast, teacher mash, mirrored``."""
     frames, teacher = row.get("frame_stack", 1), row.get("teacher_option")
     return (row["net"] + (f", {frames} frames" if frames > 1 else "") + (f", teacher {teacher}" if teacher else "")
             + (", mirrored" if row.get("mirror") else "") + (", balanced loss" if row.get("balanced") else "")
             + (f", demos with {row['demo_noise']:.0%} random actions" if row.get("demo_noise") else "")
-            + (f", every {row['demo_stride']}th demo frame" if row.get("demo_stride", 1) > 1 else "")
+            + (f", every {ordinal(row['demo_stride'])} demo frame" if row.get("demo_stride", 1) > 1 else "")
             + (", sampled actions" if row.get("acting", "greedy") == "sampled" else ""))
 
 
@@ -188,25 +194,40 @@ def imitation_table(path: str | Path) -> ResultTable:
     start from them, so those read them through here too."""
     from navsuite.learn.nets import NETS
 
-    return ResultTable(path, ("task", "net", *VARIANT_DEFAULTS), defaults=VARIANT_DEFAULTS,
-                       order=lambda r: (EXPERIMENT_TASKS.index(r["task"]), NETS.index(r["net"]), r.get("balanced", False),
-                                        r.get("frame_stack", 1), r.get("teacher_option") or "", r.get("mirror", False),
-                                        r.get("demo_noise", 0.0), r.get("demo_stride", 1), r.get("acting", "greedy")))
+    def order(row: Row) -> tuple:
+        variant = (row.get(name, default) for name, default in VARIANT_DEFAULTS.items())
+        return (EXPERIMENT_TASKS.index(row["task"]), NETS.index(row["net"]),
+                *("" if value is None else value for value in variant))  # None: the default teacher, first
+
+    return ResultTable(path, ("task", "net", *VARIANT_DEFAULTS), defaults=VARIANT_DEFAULTS, order=order)
 
 
-def imitation_row(table: ResultTable, task: str, net: str, frame_stack: int = 1, teacher: str | None = None,
-                  mirror: bool = False, demo_noise: float = 0.0, demo_stride: int = 1, acting: str = "greedy") -> Row:
-    """The unbalanced imitation row of ``task``, ``net``, ``frame_stack``, ``teacher`` (None: the
-    task's default teacher), ``mirror``, ``demo_noise``, ``demo_stride`` and ``acting``; stops the driver with what to run when
-    there is none."""
-    row = table.find(task=task, net=net, balanced=False, frame_stack=frame_stack, teacher_option=teacher, mirror=mirror,
-                     demo_noise=demo_noise, demo_stride=demo_stride, acting=acting)
+def imitation_row(table: ResultTable, task: str, net: str, **variant: Any) -> Row:
+    """The unbalanced imitation row of ``task``, ``net`` and ``variant`` (fields of
+    :data:`VARIANT_DEFAULTS`, the others at their defaults: :func:`driver_variant` gives them);
+    stops the driver with what to run when there is none."""
+    row = table.find(task=task, net=net, **{**VARIANT_DEFAULTS, **variant, "balanced": False})
     if row is None:
-        wanted = variant_label({"net": net, "frame_stack": frame_stack, "teacher_option": teacher, "mirror": mirror,
-                                "demo_noise": demo_noise, "demo_stride": demo_stride, "acting": acting})
-        raise SystemExit(f"no imitation row for {task} ({wanted}) in {table.path}; "
+        raise SystemExit(f"no imitation row for {task} ({variant_label({'net': net, **variant})}) in {table.path}; "
                          "run experiments/imitation.py")
     return row
+
+
+def driver_variant(args: Any) -> dict[str, Any]:
+    """The variant fields (:data:`VARIANT_DEFAULTS` but the loss) that the flags imitation.py and
+    active.py share pick: ``--frame-stack``, ``--teacher``, ``--mirror``, ``--demo-noise``,
+    ``--demo-stride`` and ``--sample``. Every row of a run carries them."""
+    return {"frame_stack": args.frame_stack, "teacher_option": args.teacher, "mirror": args.mirror,
+            "demo_noise": args.demo_noise, "demo_stride": args.demo_stride,
+            "acting": "sampled" if args.sample else "greedy"}
+
+
+def variant_dataset(root: str | Path, task: str, variant: dict[str, Any]) -> Path:
+    """The demonstrations of an imitation row's variant (:func:`navsuite.data.dataset_dir`)."""
+    from navsuite.data import dataset_dir
+
+    return dataset_dir(root, task, variant["frame_stack"], variant["teacher_option"], variant["demo_noise"],
+                       variant["demo_stride"])
 
 
 # -- evaluation -----------------------------------------------------------------------------------
