@@ -128,17 +128,24 @@ class TeacherPolicy(PolicyBase):
         return np.array([info["teacher_action"] for info in infos], dtype=np.int64)
 
 
-class RandomPolicy(PolicyBase):
-    """Uniform random actions, drawn from a generator seeded by (``seed``, episode seed): an
-    episode's actions do not depend on which worker or batch it ran in."""
+class SeededPolicy(PolicyBase):
+    """A policy that draws from a generator per episode, seeded by (``seed``, episode seed): an
+    episode's draws do not depend on which worker or batch it ran in."""
 
-    def __init__(self, n_actions: int, seed: int = 0) -> None:
-        self.n_actions = int(n_actions)
+    def __init__(self, seed: int = 0) -> None:
         self.seed = int(seed)
         self._rngs: dict[int, np.random.Generator] = {}
 
     def begin_episode(self, slot: int, seed: int) -> None:
         self._rngs[slot] = np.random.default_rng([self.seed, seed])
+
+
+class RandomPolicy(SeededPolicy):
+    """Uniform random actions, from the episode's generator (:class:`SeededPolicy`)."""
+
+    def __init__(self, n_actions: int, seed: int = 0) -> None:
+        super().__init__(seed)
+        self.n_actions = int(n_actions)
 
     def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
         return np.array([self._rngs[slot].integers(self.n_actions) for slot in slots], dtype=np.int64)

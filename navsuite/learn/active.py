@@ -44,7 +44,7 @@ from navsuite.learn.nets import entropy_bits
 from navsuite.learn.policy import NetPolicy, drawn_actions
 from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, load_checkpoint, new_run_dir,
                                  policy_from_checkpoint, read_config, write_config)
-from navsuite.rollout import EnvFactory, Episode, PolicyBase, episode_stream
+from navsuite.rollout import EnvFactory, Episode, SeededPolicy, episode_stream
 from navsuite.seeds import TRAIN_SEED_BASE
 
 log = logging.getLogger(__name__)
@@ -85,34 +85,36 @@ class Rule:
 
 
 # -- collection: the current policy drives, the rule decides when to ask -------------------------
-class ActivePolicy(PolicyBase):
+class ActivePolicy(SeededPolicy):
     """The current network driving under a :class:`Rule`. It reads the teacher's action (performed
     when the rule says so, recorded when it queries), so its envs are privileged. Each episode
-    draws the rule's coin flips from its own generator, seeded by (``rng_seed``, episode seed), so a
-    round's samples do not depend on the number of workers; ``end_episode`` reports which steps
-    were labelled and the entropy at every step."""
+    draws the rule's coin flips (and, with ``sample``, the student's actions) from its own
+    generator, seeded by (``rng_seed``, episode seed) (:class:`~navsuite.rollout.SeededPolicy`),
+    so a round's samples do not depend on the number of workers; ``end_episode`` reports which
+    steps were labelled and the entropy at every step."""
 
     privileged = True
 
     def __init__(self, checkpoint: str, rule: Rule, rng_seed: int, sample: bool = False) -> None:
+        super().__init__(rng_seed)
         self.policy = NetPolicy.from_checkpoint(checkpoint)
         self.sample = sample
         self.rule = rule
-        self.rng_seed = rng_seed
-        self._episodes: dict[int, dict[str, Any]] = {}
+        self._episodes: dict[int, dict[str, list]] = {}
 
     def begin_episode(self, slot: int, seed: int) -> None:
-        self._episodes[slot] = {"rng": np.random.default_rng([self.rng_seed, seed]), "labelled": [], "entropies": []}
+        super().begin_episode(slot, seed)
+        self._episodes[slot] = {"labelled": [], "entropies": []}
 
     def act(self, observations: np.ndarray, infos: Sequence[dict[str, Any]], slots: Sequence[int]) -> np.ndarray:
         probabilities = self.policy.probabilities(observations)
         entropies = self.policy.entropy(probabilities)
         actions = probabilities.argmax(axis=1)
         for row, slot in enumerate(slots):
-            episode = self._episodes[slot]
-            label, teacher_acts = self.rule.decide(probabilities[row], episode["rng"])
+            episode, rng = self._episodes[slot], self._rngs[slot]
+            label, teacher_acts = self.rule.decide(probabilities[row], rng)
             if self.sample:  # drawn every step, after the rule's coin: the episode's stream is fixed
-                actions[row] = drawn_actions(probabilities[row:row + 1], np.array([episode["rng"].random()]))[0]
+                actions[row] = drawn_actions(probabilities[row:row + 1], np.array([rng.random()]))[0]
             episode["labelled"].append(label)
             episode["entropies"].append(float(entropies[row]))
             if teacher_acts:

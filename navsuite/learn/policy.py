@@ -15,29 +15,27 @@ import torch
 
 from navsuite.learn.nets import PolicyNet, entropy_bits
 from navsuite.learn.runs import PolicyCard, policy_from_checkpoint
-from navsuite.rollout import Episode, PolicyBase, run_episode
+from navsuite.rollout import Episode, SeededPolicy, run_episode
 from navsuite.seeds import TEST_SEED_BASE
 
 
-class NetPolicy(PolicyBase):
+class NetPolicy(SeededPolicy):
     """``net`` acting on a batch: greedily, or with ``sample`` by drawing each action from the
-    softmax of the outputs, from a generator seeded by (``seed``, episode seed) so that an
-    episode's draws do not depend on the worker or batch it ran in (as
-    :class:`~navsuite.rollout.RandomPolicy`'s). One torch thread by default: evaluation runs a
+    softmax of the outputs, from the episode's generator (:class:`~navsuite.rollout.SeededPolicy`),
+    so that an episode's draws do not depend on the worker or batch it ran in. One torch thread by default: evaluation runs a
     policy per core, and a batch-1 forward pass was 22x slower with two threads on a busy machine."""
 
     privileged = False
 
     def __init__(self, net: PolicyNet, card: PolicyCard | None = None, threads: int | None = 1, *,
                  sample: bool = False, seed: int = 0) -> None:
+        super().__init__(seed)
         if threads is not None:
             torch.set_num_threads(threads)
         self.net = net
         self.card = card
         """What the checkpoint says the policy is (None for a network passed in directly)."""
         self.sample = sample
-        self.seed = int(seed)
-        self._rngs: dict[int, np.random.Generator] = {}
 
     @classmethod
     def from_checkpoint(cls, checkpoint: str | Path, threads: int | None = 1, *, sample: bool = False,
@@ -50,10 +48,6 @@ class NetPolicy(PolicyBase):
             raise ValueError(f"{checkpoint} stacks {card.frame_stack} frames in its replay memory; evaluate it "
                              "in an env with frame_stack set instead")
         return cls(net, card, threads=None, sample=sample, seed=seed)
-
-    def begin_episode(self, slot: int, seed: int) -> None:
-        if self.sample:
-            self._rngs[slot] = np.random.default_rng([self.seed, seed])
 
     @torch.no_grad()
     def probabilities(self, observations: np.ndarray) -> np.ndarray:
