@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from navsuite.data import Demos, dataset_digest, dataset_manifests, load_dataset
+from navsuite.data import Demos, dataset_digest, dataset_manifests, load_split
 from navsuite.envs.registration import task_spec
 from navsuite.learn.configs import BCConfig
 from navsuite.learn.nets import AuxiliaryHead, PolicyNet
@@ -205,9 +205,14 @@ def train_bc_on_dataset(config: BCConfig, data: str | Path, env_kwargs: dict[str
                         resume: str | Path | None = None) -> Path:
     """:func:`train_bc` on the demonstrations in ``data`` (its ``train/`` and held-out ``test/``
     splits), with the configuration :func:`dataset_config` gives."""
-    config = dataset_config(config, data, env_kwargs)
-    train, test = load_dataset(data, config.task, env_kwargs)
-    return train_bc(config, Split.from_demos(train), Split.from_demos(test), resume=resume)
+    return _train_on(dataset_config(config, data, env_kwargs), data, resume)
+
+
+def _train_on(resolved: BCConfig, data: str | Path, resume: str | Path | None) -> Path:
+    """:func:`train_bc` on ``data`` with the configuration :func:`dataset_config` resolved (the
+    manifests already checked by it)."""
+    train, test = load_split(Path(data) / "train"), load_split(Path(data) / "test")
+    return train_bc(resolved, Split.from_demos(train), Split.from_demos(test), resume=resume)
 
 
 def imitation_run(config: BCConfig, data: str | Path, env_kwargs: dict[str, Any] | None = None) -> Path:
@@ -216,11 +221,12 @@ def imitation_run(config: BCConfig, data: str | Path, env_kwargs: dict[str, Any]
     as RL runs are): a finished run is returned as it is, without loading its data; one that was
     stopped resumes. So a driver asked for more evaluation rounds of a row evaluates the network it
     already trained, and a rerun of ``make train`` does not train again."""
-    earlier, finished = earlier_run(dataset_config(config, data, env_kwargs))
+    resolved = dataset_config(config, data, env_kwargs)
+    earlier, finished = earlier_run(resolved)
     if earlier is not None and finished:
         log.info("reusing %s (same configuration and demonstrations)", earlier)
         return earlier
-    return train_bc_on_dataset(config, data, env_kwargs, resume=earlier)
+    return _train_on(resolved, data, resume=earlier)
 
 
 def _auxiliary_head(config: BCConfig, net: PolicyNet, train: Split, test: Split) -> AuxiliaryHead | None:
