@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from navsuite.envs.registration import GRID_TASKS, task_spec
-from navsuite.experiment import GRID_IMITATION_DEMOS, grid_imitation, pyplot, run_summary, train
+from navsuite.experiment import GRID_IMITATION_DEMOS, grid_imitation, pyplot, row_command, run_summary, train
 from navsuite.learn.policy import NetPolicy
 from navsuite.results import ResultTable, Row, timed
 from navsuite.rollout import EnvFactory, run_episode
@@ -51,25 +51,28 @@ def imitation_row(task: str, demonstrations: int, seed: int, runs: str, data_roo
 
 
 def write_markdown(record: dict, path: Path) -> None:
+    """Each row with its own command and wall time (rows come from different invocations)."""
     lines = ["# DQN and A3C on the grid (paper §5.1, Fig. 10)", "",
-             f"Command: `{record['command']}` ({record['date']}). Test protocol: after every epoch of 2500 env "
-             "steps, one greedy episode from the start cell on test seeds; score = successful test episodes so far. "
-             f"Paper: {PAPER}.", "",
-             "| grid | method | env steps | epochs | test successes (score) | last test | first success at epoch |",
-             "|---|---|---|---|---|---|---|"]
-    for row in sorted(record["rows"], key=lambda r: (GRID_TASKS.index(r["task"]), r["algo"], r["seed"])):
+             "Test protocol: after every epoch of 2500 env steps, one greedy episode from the start cell on test "
+             f"seeds; score = successful test episodes so far. Paper: {PAPER}.", "",
+             "| grid | method | env steps | epochs | test successes (score) | last test | first success at epoch | "
+             "wall time | command |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for row in sorted(record["rows"], key=lambda r: (GRID_TASKS.index(r["task"]), r["algo"], r["steps"], r["seed"])):
+        wall = f"{row['wall_s'] / 60:.1f} min" if "wall_s" in row else "not recorded"
         if row["algo"] == "imitation":
             lines.append(f"| {row['task']} | imitation ({row['demonstrations']} demos, {row['samples']} samples) | 0 | – | – | "
-                         f"{'success' if row['success'] else 'failure'} ({row['episode_steps']} steps) | – |")
+                         f"{'success' if row['success'] else 'failure'} ({row['episode_steps']} steps) | – | {wall} | "
+                         f"{row_command(row)} |")
             continue
         curve = row["curve"]
         score = int(curve[-1]["test_score"]) if curve else 0
         first = next((int(p["epoch"]) for p in curve if p["test_success"] > 0), None)
         lines.append(f"| {row['task']} | {row['algo']} (seed {row['seed']}, γ {row.get('gamma', 0.99)}) | {row['env_steps']} | {len(curve)} | "
                      f"{score} / {len(curve)} | {'success' if curve and curve[-1]['test_success'] else 'failure'} | "
-                     f"{first if first is not None else 'never'} |")
-    lines += ["", "The γ 0.99 row comes from `python experiments/grid_rl.py --tasks grid5 --algos dqn --gamma 0.99`.",
-              "", "Plot: `grid_rl.png`.", ""]
+                     f"{first if first is not None else 'never'} | {wall} | {row_command(row)} |")
+    lines += ["", f"Versions: {record.get('versions', 'not recorded')}; file last written {record['date']}.", "",
+              "Plot: `grid_rl.png`.", ""]
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -84,12 +87,12 @@ def plot(record: dict, path: Path) -> None:
             curve = row["curve"]
             ax.plot([p["epoch"] for p in curve], [p["test_score"] for p in curve],
                     linestyle="-" if row["algo"] == "dqn" else "--", marker="o" if row["algo"] == "dqn" else "x",
-                    label=f"{row['algo']} (seed {row['seed']}, γ {row.get('gamma', 0.99)})")
+                    label=f"{row['algo']} (seed {row['seed']}, γ {row.get('gamma', 0.99)}, {row['env_steps']:,} steps)")
         ax.set_title(f"{grid_size(task)}x{grid_size(task)} grid")
         ax.set_xlabel("epoch (2500 env steps)")
         ax.set_ylabel("score (successful test episodes)")
         ax.grid(alpha=0.3)
-        ax.legend()
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
