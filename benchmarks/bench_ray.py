@@ -1,7 +1,12 @@
 """What the Ray backend costs on one machine (issue #23): a two-node Ray cluster on this machine, one
-CPU per node, against the local path with the same two workers, measured in one run.
+CPU per node, against the local path with the same two workers, in one run.
 
     python benchmarks/bench_ray.py --out experiments/results/bench_ray.json
+
+Each case is measured in ``--repeats`` pairs, local and Ray back to back, in alternating order,
+and its ratio is the median of the pairs' ratios: on a shared machine the throughput of either
+side moves between minutes by more than the gap to a goal (one unpaired run measured Ray's
+evaluation at 0.66x, the others at 0.92-1.2x), and a pair sees the same neighbours.
 
 1. Evaluation throughput, episodes/s: the evaluation stream of a barely trained policy (the fast
    network, reach the flag at 120x90, each episode cut at ``--limit-scale`` of the time limit so
@@ -12,19 +17,25 @@ CPU per node, against the local path with the same two workers, measured in one 
    network; 2 workers in 2 processes, and the default 8 workers in 2) with the local Hogwild
    processes and with Ray actors on the two nodes, read from the run's own metrics after a
    warm-up, as ``bench_a3c.py`` does; beside it the CPU seconds of the learner and of every
-   other process (:class:`CpuShares`), which say where the cores went. Ray runs each case twice:
-   with the weights published to the actors after every update, and after every 4th
-   (``publish_every``), which saves three in four of their transfers.
+   other process (:class:`CpuShares`), which say where the cores went, and the Ray learner's
+   log lines (gradient bytes per update, snapshots, whether the replicas ended in step).
+3. What one update costs each replica of the Ray engine (rebuilding a compact gradient and the
+   Adam step, milliseconds), for updates of 5 and of 20 decisions: 1 and 4 envs per actor.
 
 Goals (the issue): Ray ≥ 0.9x the local pool for evaluation, ≥ 0.8x Hogwild for A3C.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import os
+import statistics
 import tempfile
 import threading
 import time
+from collections.abc import Callable, Iterator
+from functools import partial
 from pathlib import Path
 
 from navsuite import cluster
@@ -125,76 +136,136 @@ class CpuShares:
         return {"this process": round(here, 1), "other processes": round(sum(spent.values()), 1)}
 
 
-PUBLISH = (1, 4)
-"""Ray's :attr:`A3CConfig.publish_every`: weights sent for every update (A3C as published), and
-for one in four."""
+def replica_update_ms(rows: int, repeats: int = 50) -> dict:
+    """What one update costs each replica on the fast net at 120x90, one thread: rebuilding a
+    compact gradient of ``rows`` decisions (:func:`expand`) and the Adam step. Every actor pays it
+    for every update of every actor."""
+    import torch
+
+    from navsuite.learn.a3c import ActorCritic, SharedAdam
+    from navsuite.learn.a3c_ray import step_along
+    from navsuite.learn.compact_gradient import LinearFactors, compress, expand
+    from navsuite.learn.nets import PolicyNet
+
+    torch.set_num_threads(1)
+    model = ActorCritic(PolicyNet("fast", (90, 120, 1), 5))
+    optimizer = SharedAdam(model.parameters(), lr=1e-4)
+    with LinearFactors(model) as factors:
+        logits, values = model(torch.randint(0, 256, (rows, 90, 120, 1), dtype=torch.uint8))
+        (logits.logsumexp(1) + values).sum().backward()
+    compact = compress(model.parameters(), factors, torch.tensor(1.0))
+    timings = {}
+    for name, step in (("rebuild", lambda: expand(compact, model.parameters())),
+                       ("rebuild_and_adam", lambda: step_along(model, optimizer, compact))):
+        step()
+        started = time.perf_counter()
+        for _ in range(repeats):
+            step()
+        timings[name] = round((time.perf_counter() - started) / repeats * 1e3, 2)
+    return {"rows": rows, "compact_kB": round(compact.nbytes / 1e3), "dense_kB": round(4 * sum(p.numel() for p in model.parameters()) / 1e3),
+            **timings}
+
+
+class LogLines(logging.Handler):
+    """The Ray engine's own account of a run (nodes, gradient bytes per update, snapshots, whether
+    the replicas ended in step), kept for the record."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.messages.append(record.getMessage())
+
+
 A3C_CASES = ((2, 2), (8, 2))
 """(workers, processes): one env per actor-learner, and the MuJoCo default (the paper's 8 workers
 batched in one process per core), whose updates are 4x larger and so 4x fewer per frame."""
 
 
-def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frames: int, publish_every: int = 1) -> dict:
+def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frames: int) -> dict:
     config = A3CConfig(task=TASK, steps=frames, workers=workers, processes=processes, log_every=max(100, frames // 50),
-                       epoch_steps=10 * frames, run_root=str(root), publish_every=publish_every)
+                       epoch_steps=10 * frames, run_root=str(root))
+    lines, engine_log = LogLines(), logging.getLogger("navsuite.learn.a3c_ray")
+    engine_log.setLevel(logging.INFO)
+    engine_log.addHandler(lines)
     started = time.perf_counter()
-    with CpuShares() as shares:
-        run = train_a3c(config, progress=False)
+    try:
+        with CpuShares() as shares:
+            run = train_a3c(config, progress=False)
+    finally:
+        engine_log.removeHandler(lines)
     wall = time.perf_counter() - started
     rate, steps, measured = interval_rate(metrics_rows(run), warmup_frames)
-    return {"cpu_seconds": shares.seconds(), "workers": workers, "processes": processes,
+    return {"cpu_seconds": shares.seconds(), **({"engine_log": lines.messages} if lines.messages else {}),
+            "workers": workers, "processes": processes,
             "env_frames_per_s": round(rate, 1), "measured_frames": steps, "measured_s": round(measured, 1),
-            "budget_frames": frames, "publish_every": publish_every, "wall_s": round(wall, 1)}
+            "budget_frames": frames, "wall_s": round(wall, 1)}
 
 
-def measure_backend(label: str, checkpoint: Path, root: Path, args: argparse.Namespace,
-                    publish: tuple[int, ...] = (1,)) -> tuple[dict, list[dict]]:
-    """The evaluation and the A3C cases on the backend ``NAVSUITE_RAY`` selects now, the A3C cases
-    at each of ``publish`` (:attr:`A3CConfig.publish_every`: Ray only)."""
-    evaluation = evaluation_rate(checkpoint, args.episodes, args.limit_scale)
-    print(f"evaluation, {label}: {evaluation['steady_episodes_per_s']} episodes/s "
-          f"({evaluation['episodes_per_s']} with start-up)", flush=True)
-    a3c = [a3c_rate(root, *case, args.a3c_frames, args.warmup_frames, every) for case in A3C_CASES for every in publish]
-    for rate in a3c:
-        print(f"A3C, {label}, {rate['workers']} workers in {rate['processes']}, weights published every "
-              f"{rate['publish_every']} updates: {rate['env_frames_per_s']} env frames/s", flush=True)
-    return evaluation, a3c
+@contextlib.contextmanager
+def backend(address: str | None) -> Iterator[None]:
+    """Work inside goes to the cluster at ``address``, or to the local path for None."""
+    if address is not None:
+        os.environ[cluster.RAY_VARIABLE] = address
+    try:
+        yield
+    finally:
+        os.environ.pop(cluster.RAY_VARIABLE, None)
+
+
+def paired(measure: Callable[[], dict], address: str, repeats: int, rate: str, label: str) -> dict:
+    """``measure`` on the local path and on the cluster, ``repeats`` times each, in pairs run back
+    to back and in alternating order (local first, then Ray first, ...), so that a change in what
+    else the shared machine runs moves both sides of a pair alike: the ratio is the median of the
+    pairs' ratios of ``rate``."""
+    pairs = []
+    for repeat in range(repeats):
+        result = {}
+        for name in (("local", "ray") if repeat % 2 == 0 else ("ray", "local")):
+            with backend(address if name == "ray" else None):
+                result[name] = measure()
+        result["ratio"] = round(result["ray"][rate] / result["local"][rate], 3)
+        print(f"{label}, pair {repeat + 1}: local {result['local'][rate]}, Ray {result['ray'][rate]}, "
+              f"ratio {result['ratio']}", flush=True)
+        pairs.append(result)
+    return {"pairs": pairs, "ratio": round(statistics.median(pair["ratio"] for pair in pairs), 3)}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="experiments/results/bench_ray.json")
-    parser.add_argument("--episodes", type=int, default=40, help="evaluation rounds per backend")
+    parser.add_argument("--episodes", type=int, default=40, help="evaluation rounds per measurement")
     parser.add_argument("--limit-scale", type=float, default=0.25, help="each round cut at this share of the time limit")
-    parser.add_argument("--a3c-frames", type=int, default=30_000, help="A3C budget per backend (env frames)")
+    parser.add_argument("--a3c-frames", type=int, default=30_000, help="A3C budget per measurement (env frames)")
     parser.add_argument("--warmup-frames", type=int, default=8_000, help="A3C frames left out at the start")
+    parser.add_argument("--repeats", type=int, default=3, help="pairs (local, Ray) per case")
     args = parser.parse_args()
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         checkpoint = fresh_checkpoint(root / "bc")
-        local_eval, local_a3c = measure_backend("local pool / Hogwild", checkpoint, root / "local", args)
         with cluster.local_cluster(nodes=2, cpus_per_node=1) as address:
-            os.environ[cluster.RAY_VARIABLE] = address
-            try:
-                ray_eval, ray_a3c = measure_backend("Ray, 2 nodes x 1 CPU", checkpoint, root / "ray", args, PUBLISH)
-            finally:
-                del os.environ[cluster.RAY_VARIABLE]
-    same = ray_eval.pop("traces") == local_eval.pop("traces")
+            evaluation = paired(lambda: evaluation_rate(checkpoint, args.episodes, args.limit_scale), address,
+                                args.repeats, "steady_episodes_per_s", "evaluation, episodes/s")
+            a3c = [{"workers": workers, "processes": processes,
+                    **paired(partial(a3c_rate, root, workers, processes, args.a3c_frames, args.warmup_frames), address,
+                             args.repeats, "env_frames_per_s", f"A3C, {workers} workers in {processes}, env frames/s"),
+                    "goal": 0.8}
+                   for workers, processes in A3C_CASES]
+    traces = [pair[name].pop("traces") for pair in evaluation["pairs"] for name in ("local", "ray")]
     record = {
         "machine": machine(), "task": TASK, "versions": library_versions(), "wall_s": round(time.perf_counter() - started, 1),
         "cluster": "ray.cluster_utils: 2 nodes on this machine, 1 CPU each, loopback",
-        "evaluation": {"local_pool_2_workers": local_eval, "ray_2_nodes": ray_eval,
-                       "ratio": round(ray_eval["steady_episodes_per_s"] / local_eval["steady_episodes_per_s"], 3),
-                       "ratio_with_startup": round(ray_eval["episodes_per_s"] / local_eval["episodes_per_s"], 3), "goal": 0.9,
-                       "same_episodes": same},
-        "a3c": [{"workers": local["workers"], "processes": local["processes"], "publish_every": remote["publish_every"],
-                 "hogwild": local, "ray_2_nodes": remote,
-                 "ratio": round(remote["env_frames_per_s"] / local["env_frames_per_s"], 3), "goal": 0.8}
-                for local, remote in zip((case for case in local_a3c for _ in PUBLISH), ray_a3c)],
+        "evaluation": {**evaluation, "ratio_with_startup": round(statistics.median(
+            pair["ray"]["episodes_per_s"] / pair["local"]["episodes_per_s"] for pair in evaluation["pairs"]), 3),
+            "goal": 0.9, "same_episodes": all(trace == traces[0] for trace in traces)},
+        "replica_update_ms": [replica_update_ms(rows) for rows in (5, 20)],
+        "a3c": a3c,
     }
-    print(f"evaluation ratio {record['evaluation']['ratio']} (goal 0.9); A3C ratios "
-          + ", ".join(f"{case['workers']} workers, published every {case['publish_every']}: {case['ratio']}"
-                      for case in record["a3c"]) + " (goal 0.8)")
+    print(f"evaluation ratio {evaluation['ratio']} (goal 0.9); A3C ratios "
+          + ", ".join(f"{case['workers']} workers in {case['processes']}: {case['ratio']}" for case in a3c)
+          + " (goal 0.8); medians of the pairs")
     print(f"wrote {write_results(args.out, record)}")
 
 

@@ -31,6 +31,7 @@ pytest.importorskip("ray")
 from navsuite.data import collect_split, load_split  # noqa: E402
 from navsuite.eval.evaluate import evaluate  # noqa: E402
 from navsuite.learn.a3c import train_a3c  # noqa: E402
+from navsuite.learn.a3c_ray import RayEngine  # noqa: E402
 from navsuite.learn.configs import A3CConfig  # noqa: E402
 from navsuite.learn.imitation import BCConfig, Split, train_bc  # noqa: E402
 from navsuite.learn.runs import load_checkpoint  # noqa: E402
@@ -159,24 +160,51 @@ def test_the_cli_switch_sends_an_evaluation_to_the_cluster(address):
     assert on_ray.stdout == local.stdout and "success 100.0%" in local.stdout
 
 
-@pytest.mark.parametrize("publish_every", [1, 4])
-def test_a3c_learns_grid5_with_actor_learners_on_both_nodes(publish_every, on_ray, tmp_path, caplog):
+def test_a3c_learns_grid5_with_actor_learners_on_both_nodes(on_ray, tmp_path, caplog):
     # 15 000 steps: a single greedy test on grid5 still fails now and then after 7500 or 10 000
-    # (on Ray and under Hogwild alike; once in CI at publish_every 4), rarely after that
+    # (on Ray and under Hogwild alike), rarely after that
     config = A3CConfig(task="grid5", workers=2, processes=2, gamma=0.9, steps=15_000, epoch_steps=2500,
-                       publish_every=publish_every, run_root=str(tmp_path))
+                       run_root=str(tmp_path))
     with caplog.at_level(logging.INFO, logger="navsuite.learn.a3c_ray"):
         run = train_a3c(config, progress=False)
     assert "2 actor-learners on 2 nodes" in caplog.text
-    updates, publications = map(int, re.search(r"(\d+) updates, weights published (\d+) times", caplog.text).groups())
-    # one put per update that an actor asked weights for, and never two within publish_every updates
-    assert updates // publish_every // 2 < publications <= updates // publish_every + 1
+    # the actors' replicas applied the learner's log in its order: its weights and moments exactly
+    assert "2 of 2 replicas hold the learner's weights and moments bit for bit" in caplog.text
+    updates, kilobytes, snapshots = re.search(r"(\d+) updates, (\d+) kB of gradient per update, (\d+) snapshots",
+                                              caplog.text).groups()
+    # one snapshot for both actors, at the start; then only gradients, the 5184 x 256 layer's in
+    # factored form: 20 rows x (5184 + 256) + 73 k dense values = 729 kB, where dense takes 5.6 MB
+    assert int(updates) > 100 and int(snapshots) == 1 and int(kilobytes) == 729
     state = load_checkpoint(run / "checkpoints" / "last.pt")
     assert state["env_steps"] >= 15_000 and state["epoch"] == 6
     with (run / "metrics.csv").open() as f:
         tests = [row for row in csv.DictReader(f) if row["epoch"]]
     assert [row["epoch"] for row in tests] == ["1", "2", "3", "4", "5", "6"]
     assert float(tests[-1]["test_success"]) == 1.0, "the final greedy test failed"
+
+
+def test_an_a3c_actor_killed_mid_run_gets_a_snapshot_and_the_run_goes_on(on_ray, tmp_path, caplog, monkeypatch):
+    """After 100 updates, when each replica holds updates beyond its first snapshot, SIGKILL one
+    actor process: Ray restarts it and reruns its queued rollouts, which find no replica and ask
+    for a snapshot; the run ends with both replicas in step."""
+    killed: list[int] = []
+    poll = RayEngine.poll
+
+    def poll_then_kill(engine: RayEngine, *args, **kwargs) -> None:
+        poll(engine, *args, **kwargs)
+        if engine.updates >= 100 and not killed:
+            found = subprocess.run(["pgrep", "-f", "ray::_RemoteLearner"], capture_output=True, text=True).stdout.split()
+            os.kill(int(found[0]), signal.SIGKILL)
+            killed.append(int(found[0]))
+
+    monkeypatch.setattr(RayEngine, "poll", poll_then_kill)
+    config = A3CConfig(task="grid5", workers=2, processes=2, steps=4000, epoch_steps=2000, run_root=str(tmp_path))
+    with caplog.at_level(logging.INFO, logger="navsuite.learn.a3c_ray"):
+        run = train_a3c(config, progress=False)
+    assert killed
+    assert "lost its replica (restarted); sending it a snapshot" in caplog.text
+    assert "2 of 2 replicas hold the learner's weights and moments bit for bit" in caplog.text
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["env_steps"] >= 4000
 
 
 SCRIPT = """

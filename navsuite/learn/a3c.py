@@ -42,6 +42,7 @@ from tqdm import tqdm
 
 from navsuite import cluster
 from navsuite.data import check_dataset, load_split
+from navsuite.learn.compact_gradient import clip_coefficient
 from navsuite.learn.configs import A3CConfig
 from navsuite.learn.nets import PolicyNet
 from navsuite.learn.policy import test_phase
@@ -183,14 +184,16 @@ class Shared:
 class Gradient:
     """What one actor-learner update sends to the weights: the gradient of the A3C loss over its
     envs' segments (None for a frozen parameter), the env frames the segments used, the episodes
-    that ended in them ``(return, success, frames)`` and the update's losses ``(policy, value,
-    entropy, demonstration, demonstration weight)``."""
+    that ended in them ``(return, success, frames)``, the update's losses ``(policy, value,
+    entropy, demonstration, demonstration weight)`` and the factor gradient clipping multiplied
+    the gradient by (1 when its norm was within ``max_grad_norm``)."""
 
     grads: list[torch.Tensor | None]
     frames: int
     pretraining: bool
     episodes: list[tuple[float, bool, int]]
     losses: tuple[float, float, float, float, float]
+    clip: float = 1.0
 
 
 class ActorLearner:
@@ -266,9 +269,10 @@ class ActorLearner:
                 loss = loss + weight * demo_loss
         local.zero_grad(set_to_none=True)
         loss.backward()
-        nn.utils.clip_grad_norm_(local.parameters(), config.max_grad_norm)
+        norm = nn.utils.clip_grad_norm_(local.parameters(), config.max_grad_norm)
         return Gradient([param.grad for param in local.parameters()], segment.used, pretraining, episodes,
-                        (policy_loss.item(), value_loss.item(), entropy.item(), demo_loss.item(), weight))
+                        (policy_loss.item(), value_loss.item(), entropy.item(), demo_loss.item(), weight),
+                        clip_coefficient(norm, config.max_grad_norm).item())
 
     def close(self) -> None:
         for env in self.envs:
@@ -283,9 +287,9 @@ def pretraining_at(config: A3CConfig, updates: int, step: int) -> bool:
     return updates < pretrain_updates and step < config.value_pretrain_share * config.steps
 
 
-def apply_gradient(model: ActorCritic, optimizer: SharedAdam, gradient: Gradient) -> None:
-    """Step ``optimizer`` along ``gradient`` (its parameters in ``model``'s order)."""
-    for param, grad in zip(model.parameters(), gradient.grads):
+def apply_gradient(model: ActorCritic, optimizer: SharedAdam, grads: list[torch.Tensor | None]) -> None:
+    """Step ``optimizer`` along ``grads`` (in ``model``'s parameter order)."""
+    for param, grad in zip(model.parameters(), grads):
         param.grad = grad  # None (frozen) parameters are skipped by Adam
     optimizer.step()
 
@@ -321,7 +325,7 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
             continue
         gradient = learner.gradient(model.state_dict(), step, pretraining)
         with shared.optimizer_lock:
-            apply_gradient(model, optimizer, gradient)
+            apply_gradient(model, optimizer, gradient.grads)
         with shared.lock:
             shared.steps.value += gradient.frames
             shared.updates.value += 1
@@ -679,7 +683,7 @@ class InProcess:
                 gradient = self.learner.gradient(self.model.state_dict(), self.steps, pretraining)
             except Exception as error:  # as a Hogwild worker's error reads
                 raise RuntimeError(f"A3C worker 0 failed:\n{traceback.format_exc()}") from error
-            apply_gradient(self.model, self.optimizer, gradient)
+            apply_gradient(self.model, self.optimizer, gradient.grads)
             self.steps += gradient.frames
             self.updates += 1
             self.policy_updates += not pretraining

@@ -261,13 +261,6 @@ class A3CConfig:
     its env costs nothing, so batching has little to save there); one per core on MuJoCo, where
     rendering and the network dominate and batching them pays. k workers per process make k times
     fewer, larger updates (docs/a3c.md)."""
-    publish_every: int = 1
-    """On Ray (``NAVSUITE_RAY``): the learner puts its weights into the object store after every
-    ``publish_every``-th update, and each rollout starts from the latest weights put there. 1 is
-    A3C as published, every rollout from the weights as they are; k saves all but one in k of the
-    transfers to the actors (8 MB each for the fast net) at the price of gradients computed on
-    weights up to k - 1 updates older (docs/cluster.md). Hogwild workers read shared memory and
-    always take the weights as they are."""
     net: str = "fast"
     """``fast`` (strided convolutions; fits 2 cores) or ``paper`` (Table 2)."""
     lr: float = 1e-4
@@ -324,7 +317,7 @@ class A3CConfig:
                 object.__setattr__(self, name, value)
         if self.net not in NETS:
             raise ValueError(f"unknown network {self.net!r}; choose from {NETS}")
-        for name in ("steps", "workers", "publish_every", "n_steps", "action_repeat", "epoch_steps", "test_episodes", "log_every",
+        for name in ("steps", "workers", "n_steps", "action_repeat", "epoch_steps", "test_episodes", "log_every",
                      "demo_decay_steps", "demo_batch_size"):
             if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
