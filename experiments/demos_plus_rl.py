@@ -49,8 +49,11 @@ PAPER = ("Fig. 15 (reach the flag, 100 epochs of 250 000 steps): initialised DQN
 
 
 def results_table(path: Path) -> ResultTable:
-    """One row per task, method, seed, step budget and evaluation length (imitation: seed 0, 0 steps)."""
-    return ResultTable(path, ("task", "method", "seed", "steps", "episodes"))
+    """One row per task, method, seed, step budget, evaluation length (imitation: seed 0, 0 steps)
+    and A3C action repeat (None: the algorithm's default, 5 on MuJoCo; rows from before the
+    option have none)."""
+    return ResultTable(path, ("task", "method", "seed", "steps", "episodes", "action_repeat"),
+                       defaults={"action_repeat": None})
 
 
 def method_config(method: str, task: str, init: str, data_root: str, args: argparse.Namespace,
@@ -77,14 +80,21 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
         config["demo_decay_steps"] = args.steps
     if algorithm(ALGO.get(method, method)).family == "a3c":
         config["workers"] = args.a3c_workers
+    if action_repeat(args, method) is not None:
+        config["action_repeat"] = args.action_repeat
     return config
 
 
-def trained_row(table: ResultTable, task: str, method: str, seed: int, steps: int) -> Row | None:
+def action_repeat(args: argparse.Namespace, method: str) -> int | None:
+    """``--action-repeat`` for the A3C methods (a key of their rows); None for the rest and by default."""
+    return args.action_repeat if algorithm(ALGO.get(method, method)).family == "a3c" else None
+
+
+def trained_row(table: ResultTable, task: str, method: str, seed: int, steps: int, action_repeat: int | None) -> Row | None:
     """A stored row of the same training (any evaluation length), by the code running now, whose
     checkpoint is still on disk: evaluating over more episodes then needs no new run."""
     rows = table.select(lambda r: r.get("code") == code_fingerprint() and last_checkpoint(r["run_dir"]).exists(),
-                        task=task, method=method, seed=seed, steps=steps)
+                        task=task, method=method, seed=seed, steps=steps, action_repeat=action_repeat)
     return rows[0] if rows else None
 
 
@@ -95,7 +105,8 @@ def write_markdown(record: dict, path: Path) -> None:
              f"Paper: {PAPER}.", "",
              "| task | method | env steps | seeds | eval episodes | success (mean, per seed) | mean score | last test return |",
              "|---|---|---|---|---|---|---|---|"]
-    for (task, _, method, _), group in _groups(record["rows"]).items():
+    for (task, _, method, _, _), group in _groups(record["rows"]).items():
+        method = method_label(method, group[0])
         rates = [r["eval"]["success_rate"] for r in group]
         scores = [r["eval"]["mean_score"] for r in group]
         last = [r["curve"][-1]["test_return"] for r in group if r.get("curve")]
@@ -122,38 +133,47 @@ def write_markdown(record: dict, path: Path) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-def _groups(rows: list[dict]) -> dict[tuple[str, int, str, int], list[dict]]:
-    """Rows by (task, step budget, method, evaluation episodes): runs at different budgets are
-    different experiments, and a longer evaluation of the same runs is a measurement of its own.
-    Sorted by task, budget (imitation's 0 first), method in ``METHODS`` order, then episodes."""
-    groups: dict[tuple[str, int, str, int], list[dict]] = {}
+def method_label(method: str, row: dict) -> str:
+    """The method's name, with the action repeat where a row sets one."""
+    return method if row.get("action_repeat") is None else f"{method} (action repeat {row['action_repeat']})"
+
+
+def _groups(rows: list[dict]) -> dict[tuple[str, int, str, int, int], list[dict]]:
+    """Rows by (task, step budget, method, evaluation episodes, action repeat): runs at different
+    budgets or repeats are different experiments, and a longer evaluation of the same runs is a
+    measurement of its own. Sorted by task, budget (imitation's 0 first), method in ``METHODS``
+    order, action repeat (the default first), then episodes."""
+    groups: dict[tuple[str, int, str, int, int], list[dict]] = {}
     for row in rows:
-        groups.setdefault((row["task"], row["steps"], row["method"], row["episodes"]), []).append(row)
+        repeat = row.get("action_repeat") or 0
+        groups.setdefault((row["task"], row["steps"], row["method"], row["episodes"], repeat), []).append(row)
     order = ("imitation", *METHODS)
-    return dict(sorted(groups.items(), key=lambda item: (item[0][0], item[0][1], order.index(item[0][2]), item[0][3])))
+    return dict(sorted(groups.items(), key=lambda item: (item[0][0], item[0][1], order.index(item[0][2]), item[0][4],
+                                                         item[0][3])))
 
 
 def plot(record: dict, task: str, path: Path) -> None:
     """One row of panels (test return, test success against env steps) per step budget."""
     groups = {key: group for key, group in _groups(record["rows"]).items() if key[0] == task}
-    budgets = sorted({steps for (_, steps, method, _) in groups if method != "imitation"})
+    budgets = sorted({steps for (_, steps, method, _, _) in groups if method != "imitation"})
     if not budgets:  # direct imitation's row alone: nothing trained yet
         return
     plt = pyplot()
-    imitation = next((group[0] for (_, _, method, _), group in groups.items() if method == "imitation"), None)
+    imitation = next((group[0] for (_, _, method, _, _), group in groups.items() if method == "imitation"), None)
     fig, axes = plt.subplots(len(budgets), 2, figsize=(10, 3.6 * len(budgets)), squeeze=False)
     for panels, budget in zip(axes, budgets):
         drawn = set()  # a longer evaluation of the same runs has the same training curves
-        for (_, steps, method, _), group in groups.items():
+        for (_, steps, method, _, _), group in groups.items():
             curves = [r["curve"] for r in group if r.get("curve")]
-            if steps != budget or not curves or method in drawn:
+            name = method_label(method, group[0])
+            if steps != budget or not curves or name in drawn:
                 continue
-            drawn.add(method)
+            drawn.add(name)
             length = min(len(c) for c in curves)
             x = [p["step"] for p in curves[0][:length]]
             for ax, field in zip(panels, ("test_return", "test_success")):
                 values = np.array([[p[field] for p in c[:length]] for c in curves])
-                line, = ax.plot(x, values.mean(axis=0), label=f"{method} ({len(curves)} seeds)",
+                line, = ax.plot(x, values.mean(axis=0), label=f"{name} ({len(curves)} seeds)",
                                 linestyle="-" if algorithm(ALGO.get(method, method)).family == "dqn" else "--")
                 ax.fill_between(x, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.15)
         if imitation:
@@ -181,6 +201,8 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--test-phases", type=int, default=10, help="test phases per run (epochs of steps / N)")
     parser.add_argument("--pretrain-updates", type=int, help="DQfD's demonstration-only updates (default: DQNConfig's)")
     parser.add_argument("--a3c-workers", type=int, default=2)
+    parser.add_argument("--action-repeat", type=int, help="the A3C methods' frames per decision (default: A3CConfig's, "
+                        "5 on MuJoCo as in the paper); a row key, so rows of other repeats stay")
     parser.add_argument("--imitation", default="experiments/results/imitation.json")
     parser.add_argument("--workers", type=int, default=2, help="evaluation processes (1: in this one)")
     parser.add_argument("--data-root", default="data")
@@ -217,7 +239,7 @@ def method_row(args: argparse.Namespace, table: ResultTable, method: str, seed: 
                grid_demo_samples: int) -> Row:
     """``method``'s run on ``seed`` (a stored one whose checkpoint is on disk, unless ``--force``,
     else a new one) with its final policy evaluated."""
-    trained = None if args.force else trained_row(table, args.task, method, seed, args.steps)
+    trained = None if args.force else trained_row(table, args.task, method, seed, args.steps, action_repeat(args, method))
     if trained:
         # the training's fields; the evaluation, its provenance and its wall time are this row's own
         run_dir = Path(trained["run_dir"])
@@ -251,7 +273,7 @@ def main() -> int:
     for method in args.methods:
         for seed in args.seeds:
             if args.force or not table.find_current(task=args.task, method=method, seed=seed, steps=args.steps,
-                                            episodes=args.episodes):
+                                                    episodes=args.episodes, action_repeat=action_repeat(args, method)):
                 table.upsert(timed(method_row, args, table, method, seed, init, grid_demo_samples))
                 report(table, out, figures=False)
     report(table, out)  # also when every row was stored: the report then names this command
