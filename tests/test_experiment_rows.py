@@ -108,9 +108,14 @@ def test_a_longer_evaluation_reuses_a_trained_run_only_while_its_checkpoint_exis
     for seed, run in ((0, "gone"), (1, "kept")):
         table.upsert({"task": "reach_flag", "method": "dqfd", "seed": seed, "steps": 100, "episodes": 100,
                       "run_dir": str(tmp_path / run)})
-    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 1, 100)["run_dir"] == str(tmp_path / "kept")
-    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 0, 100) is None  # its checkpoint is gone: train again
-    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 1, 200) is None
+    table.upsert({"task": "reach_flag", "method": "a3c_init", "seed": 1, "steps": 100, "episodes": 100,
+                  "action_repeat": 1, "run_dir": str(tmp_path / "kept")})
+    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 1, 100, None)["run_dir"] == str(tmp_path / "kept")
+    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 0, 100, None) is None  # its checkpoint is gone: train again
+    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 1, 200, None) is None
+    # a run at another action repeat is another training: it is not reused for the default's
+    assert demos_plus_rl.trained_row(table, "reach_flag", "a3c_init", 1, 100, None) is None
+    assert demos_plus_rl.trained_row(table, "reach_flag", "a3c_init", 1, 100, 1)["action_repeat"] == 1
 
 
 def test_greedy_actions_keeps_rows_only_for_the_same_frames(tmp_path: Path) -> None:
