@@ -5,8 +5,8 @@ CPU per node, against the local path with the same two workers, in one run.
 
 Each case is measured in ``--repeats`` pairs, local and Ray back to back, in alternating order,
 and its ratio is the median of the pairs' ratios: on a shared machine the throughput of either
-side moves between minutes by more than the gap to a goal (one unpaired run measured Ray's
-evaluation at 0.66x, the others at 0.92-1.2x), and a pair sees the same neighbours.
+side moves between minutes by more than the gap to a goal (the JSON's Hogwild frames/s of one
+case across its pairs show how much), and a pair sees the same neighbours.
 
 1. Evaluation throughput, episodes/s: the evaluation stream of a barely trained policy (the fast
    network, reach the flag at 120x90, each episode cut at ``--limit-scale`` of the time limit so
@@ -20,7 +20,9 @@ evaluation at 0.66x, the others at 0.92-1.2x), and a pair sees the same neighbou
    other process (:class:`CpuShares`), which say where the cores went, and the Ray learner's
    log lines (gradient bytes per update, snapshots, whether the replicas ended in step).
 3. What one update costs each replica of the Ray engine (rebuilding a compact gradient and the
-   Adam step, milliseconds), for updates of 5 and of 20 decisions: 1 and 4 envs per actor.
+   Adam step, milliseconds), for updates of 5 and of 20 decisions: 1 and 4 envs per actor; with
+   the gradient written into the parameters' gradient tensors, as the engine does, and into
+   fresh tensors, which costs the kernel's page faults.
 
 Goals (the issue): Ray ≥ 0.9x the local pool for evaluation, ≥ 0.8x Hogwild for A3C.
 """
@@ -29,6 +31,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+from logging.handlers import BufferingHandler
 import os
 import statistics
 import tempfile
@@ -142,7 +145,7 @@ def replica_update_ms(rows: int, repeats: int = 50) -> dict:
     for every update of every actor."""
     import torch
 
-    from navsuite.learn.a3c import ActorCritic, SharedAdam
+    from navsuite.learn.a3c import ActorCritic, SharedAdam, apply_gradient
     from navsuite.learn.a3c_ray import step_along
     from navsuite.learn.compact_gradient import LinearFactors, compress, expand
     from navsuite.learn.nets import PolicyNet
@@ -155,8 +158,10 @@ def replica_update_ms(rows: int, repeats: int = 50) -> dict:
         (logits.logsumexp(1) + values).sum().backward()
     compact = compress(model.parameters(), factors, torch.tensor(1.0))
     timings = {}
+    fresh = lambda: apply_gradient(model, optimizer, expand(compact, model.parameters()))  # noqa: E731
     for name, step in (("rebuild", lambda: expand(compact, model.parameters())),
-                       ("rebuild_and_adam", lambda: step_along(model, optimizer, compact))):
+                       ("rebuild_and_adam", lambda: step_along(model, optimizer, compact)),
+                       ("rebuild_and_adam_fresh_tensors", fresh)):
         step()
         started = time.perf_counter()
         for _ in range(repeats):
@@ -164,18 +169,6 @@ def replica_update_ms(rows: int, repeats: int = 50) -> dict:
         timings[name] = round((time.perf_counter() - started) / repeats * 1e3, 2)
     return {"rows": rows, "compact_kB": round(compact.nbytes / 1e3), "dense_kB": round(4 * sum(p.numel() for p in model.parameters()) / 1e3),
             **timings}
-
-
-class LogLines(logging.Handler):
-    """The Ray engine's own account of a run (nodes, gradient bytes per update, snapshots, whether
-    the replicas ended in step), kept for the record."""
-
-    def __init__(self) -> None:
-        super().__init__(logging.INFO)
-        self.messages: list[str] = []
-
-    def emit(self, record: logging.LogRecord) -> None:
-        self.messages.append(record.getMessage())
 
 
 A3C_CASES = ((2, 2), (8, 2))
@@ -186,7 +179,7 @@ batched in one process per core), whose updates are 4x larger and so 4x fewer pe
 def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frames: int) -> dict:
     config = A3CConfig(task=TASK, steps=frames, workers=workers, processes=processes, log_every=max(100, frames // 50),
                        epoch_steps=10 * frames, run_root=str(root))
-    lines, engine_log = LogLines(), logging.getLogger("navsuite.learn.a3c_ray")
+    lines, engine_log = BufferingHandler(capacity=1000), logging.getLogger("navsuite.learn.a3c_ray")
     engine_log.setLevel(logging.INFO)
     engine_log.addHandler(lines)
     started = time.perf_counter()
@@ -197,7 +190,8 @@ def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frame
         engine_log.removeHandler(lines)
     wall = time.perf_counter() - started
     rate, steps, measured = interval_rate(metrics_rows(run), warmup_frames)
-    return {"cpu_seconds": shares.seconds(), **({"engine_log": lines.messages} if lines.messages else {}),
+    messages = [record.getMessage() for record in lines.buffer]
+    return {"cpu_seconds": shares.seconds(), **({"engine_log": messages} if messages else {}),
             "workers": workers, "processes": processes,
             "env_frames_per_s": round(rate, 1), "measured_frames": steps, "measured_s": round(measured, 1),
             "budget_frames": frames, "wall_s": round(wall, 1)}
@@ -206,8 +200,7 @@ def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frame
 @contextlib.contextmanager
 def backend(address: str | None) -> Iterator[None]:
     """Work inside goes to the cluster at ``address``, or to the local path for None."""
-    if address is not None:
-        os.environ[cluster.RAY_VARIABLE] = address
+    cluster.use_ray(address)
     try:
         yield
     finally:
