@@ -3,10 +3,11 @@ CPU per node, against the local path with the same two workers, in one run.
 
     python benchmarks/bench_ray.py --out experiments/results/bench_ray.json
 
-Each case is measured in ``--repeats`` pairs, local and Ray back to back, in alternating order,
-and its ratio is the median of the pairs' ratios: on a shared machine the throughput of either
-side moves between minutes by more than the gap to a goal (the JSON's Hogwild frames/s of one
-case across its pairs show how much), and a pair sees the same neighbours.
+Each case is measured in ``--repeats`` rounds, the local path and Ray back to back, each round's
+order rotated by one, and its ratio is the median of the rounds' ratios: on a shared machine the
+throughput of either side moves between minutes by more than the gap to a goal (the JSON's
+Hogwild frames/s of one case across its rounds show how much), and a round sees the same
+neighbours.
 
 1. Evaluation throughput, episodes/s: the evaluation stream of a barely trained policy (the fast
    network, reach the flag at 120x90, each episode cut at ``--limit-scale`` of the time limit so
@@ -16,7 +17,9 @@ case across its pairs show how much), and a pair sees the same neighbours.
 2. A3C env frames/s on reach the flag: the same ``train_a3c`` config (action repeat 5, fast
    network; 2 workers in 2 processes, and the default 8 workers in 2) with the local Hogwild
    processes and with Ray actors on the two nodes, read from the run's own metrics after a
-   warm-up, as ``bench_a3c.py`` does; beside it the CPU seconds of the learner and of every
+   warm-up, as ``bench_a3c.py`` does. A third arm runs the Ray engine with one rollout per actor
+   call instead of its default two (``a3c_ray.ROLLOUTS_PER_CALL``): what that batching buys.
+   Beside each, the CPU seconds of the learner and of every
    other process (:class:`CpuShares`), which say where the cores went, and the Ray learner's
    log lines (gradient bytes per update, snapshots, whether the replicas ended in step).
 3. What one update costs each replica of the Ray engine (rebuilding a compact gradient and the
@@ -46,6 +49,7 @@ from navsuite import cluster
 os.environ.update(cluster.KEEP_LOOPBACK)  # before ray is imported: the cluster stays on loopback
 
 from benchlib import interval_rate, machine, metrics_rows  # noqa: E402
+from navsuite.learn import a3c_ray  # noqa: E402
 from navsuite.learn.a3c import A3CConfig, train_a3c  # noqa: E402
 from navsuite.learn.imitation import BCConfig, Split, train_bc  # noqa: E402
 from navsuite.results import library_versions, write_results  # noqa: E402
@@ -171,6 +175,9 @@ def replica_update_ms(rows: int, repeats: int = 50) -> dict:
             **timings}
 
 
+ONE_ROLLOUT = "ray, 1 rollout per call"
+"""The A3C arm that measures the Ray engine without batching its actors' rollouts."""
+
 A3C_CASES = ((2, 2), (8, 2))
 """(workers, processes): one env per actor-learner, and the MuJoCo default (the paper's 8 workers
 batched in one process per core), whose updates are 4x larger and so 4x fewer per frame."""
@@ -198,31 +205,37 @@ def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frame
 
 
 @contextlib.contextmanager
-def backend(address: str | None) -> Iterator[None]:
-    """Work inside goes to the cluster at ``address``, or to the local path for None."""
+def backend(address: str | None, rollouts_per_call: int = a3c_ray.ROLLOUTS_PER_CALL) -> Iterator[None]:
+    """Work inside goes to the cluster at ``address``, or to the local path for None; Ray's A3C
+    actors roll out ``rollouts_per_call`` times a call."""
     cluster.use_ray(address)
+    default, a3c_ray.ROLLOUTS_PER_CALL = a3c_ray.ROLLOUTS_PER_CALL, rollouts_per_call
     try:
         yield
     finally:
         os.environ.pop(cluster.RAY_VARIABLE, None)
+        a3c_ray.ROLLOUTS_PER_CALL = default
 
 
-def paired(measure: Callable[[], dict], address: str, repeats: int, rate: str, label: str) -> dict:
-    """``measure`` on the local path and on the cluster, ``repeats`` times each, in pairs run back
-    to back and in alternating order (local first, then Ray first, ...), so that a change in what
-    else the shared machine runs moves both sides of a pair alike: the ratio is the median of the
-    pairs' ratios of ``rate``."""
-    pairs = []
+def rounds(measure: Callable[[], dict], arms: dict[str, Callable[[], contextlib.AbstractContextManager]],
+           repeats: int, rate: str, label: str) -> dict:
+    """``measure`` under each of ``arms`` (the first is the local path), ``repeats`` times each, in
+    rounds run back to back, each round's order rotated by one, so that a change in what else the
+    shared machine runs moves the arms of a round alike: each other arm's ratio to the local path
+    is the median of the rounds' ratios of ``rate``."""
+    names, results = list(arms), []
+    local, others = names[0], names[1:]
     for repeat in range(repeats):
         result = {}
-        for name in (("local", "ray") if repeat % 2 == 0 else ("ray", "local")):
-            with backend(address if name == "ray" else None):
+        for name in names[repeat % len(names):] + names[:repeat % len(names)]:
+            with arms[name]():
                 result[name] = measure()
-        result["ratio"] = round(result["ray"][rate] / result["local"][rate], 3)
-        print(f"{label}, pair {repeat + 1}: local {result['local'][rate]}, Ray {result['ray'][rate]}, "
-              f"ratio {result['ratio']}", flush=True)
-        pairs.append(result)
-    return {"pairs": pairs, "ratio": round(statistics.median(pair["ratio"] for pair in pairs), 3)}
+        result["ratios"] = {name: round(result[name][rate] / result[local][rate], 3) for name in others}
+        print(f"{label}, round {repeat + 1}: " + ", ".join(f"{name} {result[name][rate]}" for name in names)
+              + f"; ratios {result['ratios']}", flush=True)
+        results.append(result)
+    return {"rounds": results,
+            "ratios": {name: round(statistics.median(r["ratios"][name] for r in results), 3) for name in others}}
 
 
 def main() -> None:
@@ -232,33 +245,36 @@ def main() -> None:
     parser.add_argument("--limit-scale", type=float, default=0.25, help="each round cut at this share of the time limit")
     parser.add_argument("--a3c-frames", type=int, default=30_000, help="A3C budget per measurement (env frames)")
     parser.add_argument("--warmup-frames", type=int, default=8_000, help="A3C frames left out at the start")
-    parser.add_argument("--repeats", type=int, default=3, help="pairs (local, Ray) per case")
+    parser.add_argument("--repeats", type=int, default=3, help="rounds (the local path and each Ray arm) per case")
     args = parser.parse_args()
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         checkpoint = fresh_checkpoint(root / "bc")
         with cluster.local_cluster(nodes=2, cpus_per_node=1) as address:
-            evaluation = paired(lambda: evaluation_rate(checkpoint, args.episodes, args.limit_scale), address,
+            arms = {"local": partial(backend, None), "ray": partial(backend, address)}
+            evaluation = rounds(lambda: evaluation_rate(checkpoint, args.episodes, args.limit_scale), arms,
                                 args.repeats, "steady_episodes_per_s", "evaluation, episodes/s")
+            # beside the engine's default, the same engine at one rollout a call: what batching two buys
+            arms[ONE_ROLLOUT] = partial(backend, address, rollouts_per_call=1)
             a3c = [{"workers": workers, "processes": processes,
-                    **paired(partial(a3c_rate, root, workers, processes, args.a3c_frames, args.warmup_frames), address,
+                    **rounds(partial(a3c_rate, root, workers, processes, args.a3c_frames, args.warmup_frames), arms,
                              args.repeats, "env_frames_per_s", f"A3C, {workers} workers in {processes}, env frames/s"),
-                    "goal": 0.8}
+                    "rollouts_per_call": a3c_ray.ROLLOUTS_PER_CALL, "goal": 0.8}
                    for workers, processes in A3C_CASES]
-    traces = [pair[name].pop("traces") for pair in evaluation["pairs"] for name in ("local", "ray")]
+    traces = [r[name].pop("traces") for r in evaluation["rounds"] for name in ("local", "ray")]
     record = {
         "machine": machine(), "task": TASK, "versions": library_versions(), "wall_s": round(time.perf_counter() - started, 1),
         "cluster": "ray.cluster_utils: 2 nodes on this machine, 1 CPU each, loopback",
         "evaluation": {**evaluation, "ratio_with_startup": round(statistics.median(
-            pair["ray"]["episodes_per_s"] / pair["local"]["episodes_per_s"] for pair in evaluation["pairs"]), 3),
+            r["ray"]["episodes_per_s"] / r["local"]["episodes_per_s"] for r in evaluation["rounds"]), 3),
             "goal": 0.9, "same_episodes": all(trace == traces[0] for trace in traces)},
         "replica_update_ms": [replica_update_ms(rows) for rows in (5, 20)],
         "a3c": a3c,
     }
-    print(f"evaluation ratio {evaluation['ratio']} (goal 0.9); A3C ratios "
-          + ", ".join(f"{case['workers']} workers in {case['processes']}: {case['ratio']}" for case in a3c)
-          + " (goal 0.8); medians of the pairs")
+    print(f"evaluation ratio {evaluation['ratios']['ray']} (goal 0.9); A3C ratios "
+          + ", ".join(f"{case['workers']} workers in {case['processes']}: {case['ratios']}" for case in a3c)
+          + " (goal 0.8 for ray); medians of the rounds")
     print(f"wrote {write_results(args.out, record)}")
 
 

@@ -125,11 +125,17 @@ def write_markdown(record: dict, path: Path) -> None:
             result = f"{outcome(policy, row['task'])} ({paper['imitation']} %)"
             teacher_cell = f"{teacher['success_rate']:.1%}"
         paper_error = f"{paper['test_error']:.2f} %"
-        lines.append(f"| {row['task']} | {variant_label(row)} | {row['samples']} | {row['epochs']} | "
+        lines.append(f"| {row['task']} | {net_label(row)} | {row['samples']} | {row['epochs']} | "
                      f"{row['test_error']:.2%} ({paper_error}) | {result} | {teacher_cell} | {row['episodes']} |")
     lines += ["", f"Time-limit sweep on {SWEEP_TASK} (Fig. 11): `imitation_time_limits.png`.", "", "Rows:", ""]
-    lines += [f"- {row['task']} / {variant_label(row)}: `{row['command']}` ({row['date']})" for row in record["rows"]]
+    lines += [f"- {row['task']} / {net_label(row)}: `{row['command']}` ({row['date']})" for row in record["rows"]]
     path.write_text("\n".join(lines) + "\n")
+
+
+def net_label(row: dict) -> str:
+    """The row's network and variant, and its training seed where it is not the headline's 0."""
+    seed = row.get("seed", 0)
+    return variant_label(row) + (f", training seed {seed}" if seed else "")
 
 
 def plot_sweep(record: dict, path: Path) -> None:
@@ -196,7 +202,7 @@ def main() -> int:
     table = imitation_table(out.with_suffix(".json"))
     for task in args.tasks:
         for net in args.nets:
-            # the table holds one row per variant (task, net, loss, frame stack): one of another budget is replaced
+            # the table holds one row per variant and training seed: one of another budget is replaced
             if not args.force and table.select(lambda r: r.get("code") == code_fingerprint(), task=task, net=net,
                                                samples=args.samples, epochs=args.epochs,
                                                episodes=args.episodes, seed=args.seed, **variant(args)):

@@ -21,7 +21,7 @@ import navsuite  # noqa: F401
 import argparse
 from pathlib import Path
 
-from navsuite.envs.registration import MUJOCO_TASKS
+from navsuite.envs.registration import MUJOCO_TASKS, frame_limit, task_spec
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import (
     EXPERIMENT_TASKS,
@@ -59,6 +59,17 @@ def epoch_steps(steps: int, requested: int | None) -> int:
     return requested or max(1, min(PAPER_EPOCH, steps // 5))
 
 
+def episode_length(row: dict) -> str:
+    """The mean evaluation episode's length: frames, or for a policy evaluated with an action
+    repeat (A3C's rows since 2026-12-17) decisions, each that many frames. The repeat is the
+    task's frame limit over the evaluation's time limit, which the row records in decisions."""
+    result = row["eval"]
+    repeat = round(frame_limit(task_spec(row["task"])) / result["time_limit"])
+    if repeat <= 1:
+        return f"{result['mean_steps']:.0f} frames"
+    return f"{result['mean_steps']:.0f} decisions × {repeat} frames"
+
+
 def write_markdown(record: dict, path: Path) -> None:
     lines = ["# DQN and A3C on the 3D tasks (paper Tables 3 and 4)", "",
              "The paper trains 25 M frames per run and tests after every 250 000; the budget here is the env-frames "
@@ -66,7 +77,7 @@ def write_markdown(record: dict, path: Path) -> None:
              "evaluation seeds from 2000000, A3C with its training action repeat (5); paper figures in brackets "
              "(success %, or disks over 1000 rounds). `random`: a uniformly random policy, one action per frame.",
              "", "| task | method | env frames | test phases | eval episodes | result (paper) | mean score | "
-             "mean frames | wall time | command |",
+             "mean episode length | wall time | command |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for row in record["rows"]:
         result = row["eval"]
@@ -81,7 +92,7 @@ def write_markdown(record: dict, path: Path) -> None:
         wall = f"{row['wall_s'] / 60:.0f} min" if "wall_s" in row else "not recorded"
         command = row_command(row)
         lines.append(f"| {row['task']} | {row['algo']} | {row['env_steps']} | {len(row.get('curve', []))} | "
-                     f"{result['episodes']} | {cell} | {result['mean_score']:.2f} | {result['mean_steps']:.0f} | "
+                     f"{result['episodes']} | {cell} | {result['mean_score']:.2f} | {episode_length(row)} | "
                      f"{wall} | {command} |")
     lines += ["", f"Versions: {record.get('versions', 'not recorded')}; file last written {record['date']}.", "",
               "Plot: `mash_rl.png` (test return per epoch, as the paper's Figs. 12 and 13 draw it).", ""]

@@ -35,7 +35,7 @@ from navsuite.cluster import RAY_VARIABLE, address_flag, use_ray
 from navsuite.envs.registration import GRID_TASKS, MUJOCO_TASKS
 from navsuite.experiment import (EXPERIMENT_TASKS, counts_disks, is_plain, is_variant, outcome, paper_figures,
                                  parse_variant, variant_label)
-from navsuite.results import code_fingerprint, command_line, library_versions, read_results, replace_text
+from navsuite.results import Row, code_fingerprint, command_line, library_versions, read_results, replace_text
 from navsuite.stages import Stage, read_state, run_stages
 
 HERE = Path(__file__).resolve().parent
@@ -313,9 +313,16 @@ def evaluated(what: str, row: dict[str, Any] | None, exact: bool, result: str, t
     return Line(what, cell(row[result], task), paper, row, exact, budget(row), seeds(row), str(row["episodes"]))
 
 
+def seed_zero(rows: list[Row]) -> list[Row]:
+    """The imitation rows trained with seed 0 (rows without a seed were): the report's headline
+    rows, which active learning and the RL experiments start from; other seeds are in
+    ``imitation.md``."""
+    return [row for row in rows if row.get("seed", 0) == 0]
+
+
 def imitation_lines(report: Report, tasks: tuple[str, ...]) -> list[Line]:
     b = report.budget
-    rows = [r for r in report.rows("imitation") if is_plain(r)]
+    rows = [r for r in seed_zero(report.rows("imitation")) if is_plain(r)]
     lines = []
     for task in tasks:
         for net in b.nets:
@@ -369,7 +376,7 @@ def teacher_lines(report: Report) -> list[Line]:
 def mash_teacher_lines(report: Report) -> list[Line]:
     """Direct imitation and each query rule with MASH's teacher and mirrored frames."""
     b = report.budget
-    rows = [r for r in report.rows("imitation") if is_variant(r, teacher_option="mash", mirror=True)]
+    rows = [r for r in seed_zero(report.rows("imitation")) if is_variant(r, teacher_option="mash", mirror=True)]
     lines = []
     for task in b.mash_teacher_tasks:
         row, exact = pick(rows, lambda r: (r["samples"], r["epochs"], r["episodes"]) == (b.samples, b.bc_epochs,
@@ -385,7 +392,7 @@ def beyond_lines(report: Report) -> list[Line]:
     """Direct imitation with :data:`BEYOND`, beside the paper's figure and the greedy student's."""
     b = report.budget
     fields = {key: value for key, value in BEYOND.items() if key != "net"}
-    rows = [r for r in report.rows("imitation") if is_variant(r, **fields)]
+    rows = [r for r in seed_zero(report.rows("imitation")) if is_variant(r, **fields)]
     lines = []
     for task in b.beyond_tasks:
         row, exact = pick(rows, lambda r: (r["samples"], r["epochs"], r["episodes"]) == (b.samples, b.bc_epochs,

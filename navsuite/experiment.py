@@ -189,23 +189,26 @@ def variant_label(row: Row) -> str:
 
 
 def imitation_table(path: str | Path) -> ResultTable:
-    """``experiments/imitation.py``'s rows, one per task, network, loss and frame stack (the first
-    rows predate the loss and the stack). Active learning refines them and the RL experiments
-    start from them, so those read them through here too."""
+    """``experiments/imitation.py``'s rows, one per task, network, variant and training seed (the
+    first rows predate the variant fields; rows without a seed were trained with seed 0). Active
+    learning refines the seed-0 rows and the RL experiments start from them, so those read them
+    through here too (:func:`imitation_row`)."""
     from navsuite.learn.nets import NETS
 
+    defaults = {**VARIANT_DEFAULTS, "seed": 0}
+
     def order(row: Row) -> tuple:
-        variant = (row.get(name, default) for name, default in VARIANT_DEFAULTS.items())
+        variant = (row.get(name, default) for name, default in defaults.items())
         return (EXPERIMENT_TASKS.index(row["task"]), NETS.index(row["net"]),
                 *("" if value is None else value for value in variant))  # None: the default teacher, first
 
-    return ResultTable(path, ("task", "net", *VARIANT_DEFAULTS), defaults=VARIANT_DEFAULTS, order=order)
+    return ResultTable(path, ("task", "net", *defaults), defaults=defaults, order=order)
 
 
 def imitation_row(table: ResultTable, task: str, net: str, **variant: Any) -> Row:
     """The unbalanced imitation row of ``task``, ``net`` and ``variant`` (fields of
-    :data:`VARIANT_DEFAULTS`, the others at their defaults: :func:`driver_variant` gives them);
-    stops the driver with what to run when there is none."""
+    :data:`VARIANT_DEFAULTS`, the others at their defaults: :func:`driver_variant` gives them),
+    trained with seed 0; stops the driver with what to run when there is none."""
     row = table.find(task=task, net=net, **{**VARIANT_DEFAULTS, **variant, "balanced": False})
     if row is None:
         raise SystemExit(f"no imitation row for {task} ({variant_label({'net': net, **variant})}) in {table.path}; "

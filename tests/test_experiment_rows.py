@@ -225,3 +225,20 @@ def test_the_teachers_stored_evaluation_is_reused_only_under_the_same_rules(tmp_
     table.upsert({**base, "net": "paper", "rules": rules})
     assert imitation.stored_teacher(task, args, (1.0,), table) == {"1.0": {"disks_eaten_total": 41}}
     assert imitation.stored_teacher(task, argparse.Namespace(**{**vars(args), "force": True}), (1.0,), table) is None
+
+
+def test_an_imitation_row_of_another_training_seed_stands_beside_seed_zeros(tmp_path):
+    """A run with ``--seed 1`` adds its row instead of replacing the headline row (rows without a
+    seed count as seed 0), the report labels it, and the drivers that start from an imitation row
+    (active learning, the RL experiments) keep reading seed 0's."""
+    from navsuite.experiment import imitation_row
+
+    table = imitation_table(tmp_path / "imitation.json")
+    table.upsert({"task": "follow_line", "net": "fast", "run_dir": "runs/seed0"})  # predates the seed field
+    table.upsert({"task": "follow_line", "net": "fast", "seed": 1, "run_dir": "runs/seed1"})
+    assert sorted(row["run_dir"] for row in table.rows) == ["runs/seed0", "runs/seed1"]
+    assert imitation_row(table, "follow_line", "fast")["run_dir"] == "runs/seed0"
+    table.upsert({"task": "follow_line", "net": "fast", "seed": 0, "run_dir": "runs/seed0-again"})
+    assert sorted(row["run_dir"] for row in table.rows) == ["runs/seed0-again", "runs/seed1"]
+    labels = {row["run_dir"]: driver("imitation").net_label(row) for row in table.rows}
+    assert labels == {"runs/seed0-again": "fast", "runs/seed1": "fast, training seed 1"}

@@ -12,8 +12,9 @@ shared too. Processes do not wait for each other. The main process counts env st
 paper's greedy test episodes (§5.1: epochs of 2500 steps on the grid, then a test; Fig. 10 plots the
 cumulative number of successful tests), writes metrics and checkpoints, and resumes a run.
 
-On a Ray cluster (``NAVSUITE_RAY``) the same actor-learners run in Ray actors and this process
-applies their gradients (:mod:`navsuite.learn.a3c_ray`); with ``processes=1`` they run in this
+On a Ray cluster (``NAVSUITE_RAY``) the same actor-learners run in Ray actors, each with a replica
+of the weights and of Adam, and this process orders their gradients, which every replica applies
+in that order (:mod:`navsuite.learn.a3c_ray`); with ``processes=1`` they run in this
 process between its polls (:class:`InProcess`, the same updates without a process start);
 :func:`train_a3c` drives each engine the same way.
 

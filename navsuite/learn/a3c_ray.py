@@ -15,7 +15,8 @@ when nothing is in flight, before a test phase or a checkpoint reads it.
 
 No actor waits for another: a gradient is computed on weights a few updates old, as in Hogwild,
 and applied in arrival order (the asynchronous A3C of the paper, not a synchronous A2C that would
-average the actors' gradients). The price of replicas: each actor rebuilds a gradient and runs an
+average the actors' gradients). A call rolls out twice (:data:`ROLLOUTS_PER_CALL`), so that Ray's
+cost per call is paid once for two updates. The price of replicas: each actor rebuilds a gradient and runs an
 Adam step for every update of every actor, about 2 ms on the fast net (docs/cluster.md). A new
 actor, or one Ray restarted after its process died, has no replica yet: it gets a snapshot of
 this process's copy (24 MB), once, and the log since. Budget, pauses for the test phases,
@@ -102,19 +103,23 @@ class _RemoteLearner(ActorLearner):
 
         return ray.get_runtime_context().get_node_id()
 
-    def update(self, step: int, pretraining: bool, *catch_up: Any) -> tuple[tuple[Gradient, int] | None,
-                                                                          CompactGradient | None]:
-        """Catch up (:meth:`_catch_up`), then roll out from the replica's weights and return the
-        update's record (without its gradient) with the size of its :class:`CompactGradient`, and
-        the compact gradient (a separate object: the learner passes it on without fetching it).
-        ``(None, None)`` when the replica cannot catch up: the actor lost it, and asks for a
-        snapshot."""
+    def update(self, step: int, pretraining: bool, rollouts: int,
+               *catch_up: Any) -> tuple[list[tuple[Gradient, int]] | None, tuple[CompactGradient, ...] | None]:
+        """Catch up (:meth:`_catch_up`), then roll out ``rollouts`` times from the replica's
+        weights and return each update's record (without its gradient) with the size of its
+        :class:`CompactGradient`, and the compact gradients (a separate object: the learner
+        passes it on without fetching it). ``(None, None)`` when the replica cannot catch up:
+        the actor lost it, and asks for a snapshot."""
         if not self._catch_up(*catch_up):
             return None, None
-        with LinearFactors(self.local) as factors:
-            gradient = self.gradient(None, step, pretraining)
-        compact = compress(self.local.parameters(), factors, torch.tensor(gradient.clip))
-        return (replace(gradient, grads=[]), compact.nbytes), compact
+        records, batch = [], []
+        for _ in range(rollouts):
+            with LinearFactors(self.local) as factors:
+                gradient = self.gradient(None, step, pretraining)
+            batch.append(compress(self.local.parameters(), factors, torch.tensor(gradient.clip)))
+            records.append((replace(gradient, grads=[]), batch[-1].nbytes))
+            step += gradient.frames
+        return records, tuple(batch)
 
     def state(self, *catch_up: Any) -> np.ndarray | None:
         """Catch up, then the replica's :func:`state_array`; None if it cannot catch up."""
@@ -126,16 +131,17 @@ class _RemoteLearner(ActorLearner):
         return state_digest(self.local, self.optimizer) if self._catch_up(*catch_up) else None
 
     def _catch_up(self, snapshot_version: int | None, snapshot: np.ndarray | None, first: int,
-                  *pending: CompactGradient) -> bool:
+                  *batches: tuple[CompactGradient, ...]) -> bool:
         """Load ``snapshot`` (the learner's state after ``snapshot_version`` updates) if the replica
-        is older or missing, then apply the learner's updates ``first, first + 1, ...``
-        (``pending``) that it has not applied. False if the replica is missing and no snapshot
-        came."""
+        is older or missing, then apply the learner's updates ``first, first + 1, ...`` (in
+        ``batches``, one per rollout call) that it has not applied. False if the replica is
+        missing and no snapshot came."""
         if snapshot is not None and (self.version is None or self.version < snapshot_version):
             load_state_array(self.local, self.optimizer, snapshot)
             self.version = snapshot_version
         if self.version is None or self.version < first:
             return False
+        pending = [compact for batch in batches for compact in batch]
         for compact in pending[self.version - first:]:
             step_along(self.local, self.optimizer, compact)
         self.version = first + len(pending)
@@ -143,10 +149,17 @@ class _RemoteLearner(ActorLearner):
 
 
 QUEUED = 2
-"""Rollouts queued on each actor: while this process handles an actor's update, the actor is
-already computing its next one instead of waiting idle for that round trip. The queued rollout
-starts from the updates applied when it was queued, one update of that actor older: A3C's
-gradients are stale by design, by about one update per actor under Hogwild, here by about two."""
+"""Calls queued on each actor: while this process handles an actor's updates, the actor is
+already computing its next ones instead of waiting idle for that round trip. The queued call
+starts from the updates applied when it was queued, one call of that actor older: A3C's
+gradients are stale by design, by about one update per actor under Hogwild, here by a few."""
+
+ROLLOUTS_PER_CALL = 2
+"""Rollouts, and so updates, in one call of an actor, all from the weights it held when the call
+began (the second one update staler than under Hogwild). Each is applied on its own, in order,
+as every other update; the call's Ray costs (a task, its arguments' transfer between nodes, the
+owner's bookkeeping in this process: together more CPU than the rollout itself at one env per
+actor) are paid once for both."""
 
 SYNC_EVERY = 64
 """Updates after which this process takes the weights and moments from an actor's replica (24 MB
@@ -176,10 +189,11 @@ class RayEngine:
         as it comes (the replicas do): it takes a replica's state every :data:`SYNC_EVERY`
         updates, and applies the rest of the log itself when no rollout is in flight, before a
         test phase, a checkpoint or the end reads the weights."""
-        self.log: list[Any] = []
-        """References to the compact gradients of updates ``log_start``, ``log_start + 1``, ...:
-        those some replica, or this process, has yet to apply."""
-        self.log_start = self.updates
+        self.log: list[tuple[int, Any]] = []
+        """The updates ``log_start``, ``log_start + 1``, ... that some replica, or this process, has
+        yet to apply, one entry per rollout call: how many updates it made, and the reference to
+        their compact gradients."""
+        self.log_start = self.first_update = self.updates
         self.versions: list[int | None] = [None] * config.processes
         """The updates each actor's replica will hold once its queued calls have run; None
         while it has no replica (new, or restarted by Ray) and needs a snapshot."""
@@ -188,8 +202,6 @@ class RayEngine:
         self.requested: tuple[int, int, Any] | None = None
         """A replica's state asked for and not yet taken: its version, its actor, its reference."""
         self.snapshots = 0
-        self.applied = 0
-        """Updates ordered by this engine (a resumed run's count starts at its checkpoint's)."""
         self.gradient_bytes = 0
 
     def start(self) -> None:
@@ -213,25 +225,35 @@ class RayEngine:
                 self.snapshot = (self.held, self.ray.put(state_array(self.model, self.optimizer)))
                 self.snapshots += 1
             snapshot, first = self.snapshot, self.held
-        pending = self.log[first - self.log_start:]
+        pending = self._log_from(first)
         self.versions[rank] = self.updates
         self._trim()
         return (*(snapshot or (None, None)), first, *pending)
 
+    def _log_from(self, update: int) -> list[Any]:
+        """The log's references from update ``update`` on. Every replica, and this process, holds
+        the updates of whole calls, so ``update`` starts an entry."""
+        start, entry = self.log_start, 0
+        while start < update:
+            start += self.log[entry][0]
+            entry += 1
+        assert start == update, f"update {update} is inside a call's batch"
+        return [reference for _, reference in self.log[entry:]]
+
     def _trim(self) -> None:
         """Drop the log entries that this process and every replica have applied."""
         oldest = min([self.held] + [version for version in self.versions if version is not None])
-        del self.log[:oldest - self.log_start]
-        self.log_start = oldest
+        while self.log and self.log_start + self.log[0][0] <= oldest:
+            self.log_start += self.log.pop(0)[0]
 
     def _submit(self, rank: int) -> None:
         """Start actor ``rank``'s next rollout, if the budget and the epoch limit allow one."""
         if self.steps >= min(self.limit, self.config.steps):
             return
         pretraining = pretraining_at(self.config, self.updates, self.steps)
-        record, compact = self.actors[rank].update.options(num_returns=2).remote(
-            self.steps, pretraining, *self._catch_up_args(rank))
-        self.in_flight[record] = (rank, compact)
+        records, batch = self.actors[rank].update.options(num_returns=2).remote(
+            self.steps, pretraining, ROLLOUTS_PER_CALL, *self._catch_up_args(rank))
+        self.in_flight[records] = (rank, batch)
 
     def poll(self, episodes: list, updates: list, timeout: float) -> None:
         if self.in_flight:
@@ -239,22 +261,21 @@ class RayEngine:
             if ready:
                 ready, _ = self.ray.wait(list(self.in_flight), num_returns=len(self.in_flight), timeout=0)
             for reference in ready:
-                rank, compact = self.in_flight.pop(reference)
-                record = self._get(reference, rank)
-                if record is None:  # restarted by Ray: its replica is gone
+                rank, batch = self.in_flight.pop(reference)
+                records = self._get(reference, rank)
+                if records is None:  # restarted by Ray: its replica is gone
                     log.warning("A3C on Ray: actor %d lost its replica (restarted); sending it a snapshot", rank)
                     self.versions[rank] = None
                     self._submit(rank)
                     continue
-                gradient, size = record
-                self.log.append(compact)
-                self.gradient_bytes += size
-                self.applied += 1
-                self.steps += gradient.frames
-                self.updates += 1
-                self.policy_updates += not gradient.pretraining
-                episodes.extend(gradient.episodes)
-                updates.append(gradient.losses)
+                self.log.append((len(records), batch))
+                for gradient, size in records:
+                    self.gradient_bytes += size
+                    self.steps += gradient.frames
+                    self.updates += 1
+                    self.policy_updates += not gradient.pretraining
+                    episodes.extend(gradient.episodes)
+                    updates.append(gradient.losses)
                 self._submit(rank)
         self._follow()
 
@@ -285,8 +306,9 @@ class RayEngine:
                 version = self.updates
                 self.requested = (version, rank, self.actors[rank].state.remote(*self._catch_up_args(rank)))
         if not self.in_flight and self.held < self.updates:
-            for compact in self.ray.get(self.log[self.held - self.log_start:]):
-                step_along(self.model, self.optimizer, compact)
+            for batch in self.ray.get(self._log_from(self.held)):
+                for compact in batch:
+                    step_along(self.model, self.optimizer, compact)
             self.held = self.updates
             self._trim()
 
@@ -313,7 +335,8 @@ class RayEngine:
         if self.finished() and self.held == self.updates:
             log.info("A3C on Ray: %d of %d replicas hold the learner's weights and moments bit for bit",
                      self.replicas_in_step(), len(self.actors))
-        log.info("A3C on Ray: %d updates, %.0f kB of gradient per update, %d snapshots sent", self.applied,
-                 self.gradient_bytes / max(self.applied, 1) / 1e3, self.snapshots)
+        updates = self.updates - self.first_update
+        log.info("A3C on Ray: %d updates, %.0f kB of gradient per update, %d snapshots sent", updates,
+                 self.gradient_bytes / max(updates, 1) / 1e3, self.snapshots)
         for actor in self.actors:
             self.ray.kill(actor, no_restart=True)
