@@ -48,12 +48,17 @@ PAPER = ("Fig. 15 (reach the flag, 100 epochs of 250 000 steps): initialised DQN
          "do no better than DQN; DQN's success rate is 6.4 % against direct imitation's 96.2 %")
 
 
+A3C_OPTIONS = {"action_repeat": "action repeat", "lr": "lr"}
+"""The A3C methods' settings that a flag moves away from A3CConfig's defaults (``--action-repeat``,
+``--a3c-lr``), with their names in the report: keys of the rows (None: the default, 5 frames per
+decision on MuJoCo and lr 1e-4; rows from before an option lack it)."""
+
+
 def results_table(path: Path) -> ResultTable:
     """One row per task, method, seed, step budget, evaluation length (imitation: seed 0, 0 steps)
-    and A3C action repeat (None: the algorithm's default, 5 on MuJoCo; rows from before the
-    option have none)."""
-    return ResultTable(path, ("task", "method", "seed", "steps", "episodes", "action_repeat"),
-                       defaults={"action_repeat": None})
+    and A3C options (:data:`A3C_OPTIONS`)."""
+    return ResultTable(path, ("task", "method", "seed", "steps", "episodes", *A3C_OPTIONS),
+                       defaults=dict.fromkeys(A3C_OPTIONS))
 
 
 def method_config(method: str, task: str, init: str, data_root: str, args: argparse.Namespace,
@@ -80,21 +85,23 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
         config["demo_decay_steps"] = args.steps
     if algorithm(ALGO.get(method, method)).family == "a3c":
         config["workers"] = args.a3c_workers
-    if action_repeat(args, method) is not None:
-        config["action_repeat"] = args.action_repeat
+    config.update({name: value for name, value in a3c_options(args, method).items() if value is not None})
     return config
 
 
-def action_repeat(args: argparse.Namespace, method: str) -> int | None:
-    """``--action-repeat`` for the A3C methods (a key of their rows); None for the rest and by default."""
-    return args.action_repeat if algorithm(ALGO.get(method, method)).family == "a3c" else None
+def a3c_options(args: argparse.Namespace, method: str) -> dict[str, Any]:
+    """The :data:`A3C_OPTIONS` the flags set for an A3C method (keys of its rows); None each for
+    the other methods, and for a flag not given."""
+    a3c = algorithm(ALGO.get(method, method)).family == "a3c"
+    return {"action_repeat": args.action_repeat if a3c else None, "lr": args.a3c_lr if a3c else None}
 
 
-def trained_row(table: ResultTable, task: str, method: str, seed: int, steps: int, action_repeat: int | None) -> Row | None:
-    """A stored row of the same training (any evaluation length), by the code running now, whose
-    checkpoint is still on disk: evaluating over more episodes then needs no new run."""
+def trained_row(table: ResultTable, task: str, method: str, seed: int, steps: int, options: dict[str, Any]) -> Row | None:
+    """A stored row of the same training (any evaluation length; ``options``: its
+    :data:`A3C_OPTIONS`), by the code running now, whose checkpoint is still on disk: evaluating
+    over more episodes then needs no new run."""
     rows = table.select(lambda r: r.get("code") == code_fingerprint() and last_checkpoint(r["run_dir"]).exists(),
-                        task=task, method=method, seed=seed, steps=steps, action_repeat=action_repeat)
+                        task=task, method=method, seed=seed, steps=steps, **options)
     return rows[0] if rows else None
 
 
@@ -134,19 +141,24 @@ def write_markdown(record: dict, path: Path) -> None:
 
 
 def method_label(method: str, row: dict) -> str:
-    """The method's name, with the action repeat where a row sets one."""
-    return method if row.get("action_repeat") is None else f"{method} (action repeat {row['action_repeat']})"
+    """The method's name, with the A3C options a row sets away from the defaults."""
+    set_here = [f"{name} {row[field]:g}" for field, name in A3C_OPTIONS.items() if row.get(field) is not None]
+    return f"{method} ({', '.join(set_here)})" if set_here else method
 
 
-def _groups(rows: list[dict]) -> dict[tuple[str, int, str, int, int], list[dict]]:
-    """Rows by (task, step budget, method, evaluation episodes, action repeat): runs at different
-    budgets or repeats are different experiments, and a longer evaluation of the same runs is a
-    measurement of its own. Sorted by task, budget (imitation's 0 first), method in ``METHODS``
-    order, action repeat (the default first), then episodes."""
-    groups: dict[tuple[str, int, str, int, int], list[dict]] = {}
+Group = tuple[str, int, str, int, tuple[float, ...]]
+"""Task, step budget, method, evaluation episodes and the A3C options (0 for a default)."""
+
+
+def _groups(rows: list[dict]) -> dict[Group, list[dict]]:
+    """Rows by :data:`Group`: runs at different budgets or options are different experiments, and
+    a longer evaluation of the same runs is a measurement of its own. Sorted by task, budget
+    (imitation's 0 first), method in ``METHODS`` order, options (the defaults first), then
+    episodes."""
+    groups: dict[Group, list[dict]] = {}
     for row in rows:
-        repeat = row.get("action_repeat") or 0
-        groups.setdefault((row["task"], row["steps"], row["method"], row["episodes"], repeat), []).append(row)
+        options = tuple(row.get(field) or 0 for field in A3C_OPTIONS)
+        groups.setdefault((row["task"], row["steps"], row["method"], row["episodes"], options), []).append(row)
     order = ("imitation", *METHODS)
     return dict(sorted(groups.items(), key=lambda item: (item[0][0], item[0][1], order.index(item[0][2]), item[0][4],
                                                          item[0][3])))
@@ -203,6 +215,8 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--a3c-workers", type=int, default=2)
     parser.add_argument("--action-repeat", type=int, help="the A3C methods' frames per decision (default: A3CConfig's, "
                         "5 on MuJoCo as in the paper); a row key, so rows of other repeats stay")
+    parser.add_argument("--a3c-lr", type=float, help="the A3C methods' Adam learning rate (default: A3CConfig's, 1e-4); "
+                        "a row key, as --action-repeat")
     parser.add_argument("--imitation", default="experiments/results/imitation.json")
     parser.add_argument("--workers", type=int, default=2, help="evaluation processes (1: in this one)")
     parser.add_argument("--data-root", default="data")
@@ -239,7 +253,7 @@ def method_row(args: argparse.Namespace, table: ResultTable, method: str, seed: 
                grid_demo_samples: int) -> Row:
     """``method``'s run on ``seed`` (a stored one whose checkpoint is on disk, unless ``--force``,
     else a new one) with its final policy evaluated."""
-    trained = None if args.force else trained_row(table, args.task, method, seed, args.steps, action_repeat(args, method))
+    trained = None if args.force else trained_row(table, args.task, method, seed, args.steps, a3c_options(args, method))
     if trained:
         # the training's fields; the evaluation, its provenance and its wall time are this row's own
         run_dir = Path(trained["run_dir"])
@@ -273,7 +287,7 @@ def main() -> int:
     for method in args.methods:
         for seed in args.seeds:
             if args.force or not table.find_current(task=args.task, method=method, seed=seed, steps=args.steps,
-                                                    episodes=args.episodes, action_repeat=action_repeat(args, method)):
+                                                    episodes=args.episodes, **a3c_options(args, method)):
                 table.upsert(timed(method_row, args, table, method, seed, init, grid_demo_samples))
                 report(table, out, figures=False)
     report(table, out)  # also when every row was stored: the report then names this command

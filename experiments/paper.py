@@ -445,8 +445,8 @@ def grid_lines(report: Report) -> list[Line]:
 
 def combo_lines(report: Report) -> list[Line]:
     b = report.budget
-    # the paper's protocol: the methods' default action repeat (rows of another carry theirs)
-    rows = [row for row in report.rows("demos_plus_rl") if row.get("action_repeat") is None]
+    # the paper's protocol: the methods' default action repeat and learning rate (rows of others carry theirs)
+    rows = [row for row in report.rows("demos_plus_rl") if row.get("action_repeat") is None and row.get("lr") is None]
     lines = []
     for method in COMBO_METHODS:
         for seed in b.combo_seeds:

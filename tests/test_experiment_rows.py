@@ -110,12 +110,15 @@ def test_a_longer_evaluation_reuses_a_trained_run_only_while_its_checkpoint_exis
                       "run_dir": str(tmp_path / run)})
     table.upsert({"task": "reach_flag", "method": "a3c_init", "seed": 1, "steps": 100, "episodes": 100,
                   "action_repeat": 1, "run_dir": str(tmp_path / "kept")})
-    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 1, 100, None)["run_dir"] == str(tmp_path / "kept")
-    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 0, 100, None) is None  # its checkpoint is gone: train again
-    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 1, 200, None) is None
-    # a run at another action repeat is another training: it is not reused for the default's
-    assert demos_plus_rl.trained_row(table, "reach_flag", "a3c_init", 1, 100, None) is None
-    assert demos_plus_rl.trained_row(table, "reach_flag", "a3c_init", 1, 100, 1)["action_repeat"] == 1
+    default, repeat_1 = {"action_repeat": None, "lr": None}, {"action_repeat": 1, "lr": None}
+    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 1, 100, default)["run_dir"] == str(tmp_path / "kept")
+    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 0, 100, default) is None  # its checkpoint is gone: train again
+    assert demos_plus_rl.trained_row(table, "reach_flag", "dqfd", 1, 200, default) is None
+    # a run at another action repeat or learning rate is another training: it is not reused for the default's
+    assert demos_plus_rl.trained_row(table, "reach_flag", "a3c_init", 1, 100, default) is None
+    assert demos_plus_rl.trained_row(table, "reach_flag", "a3c_init", 1, 100, repeat_1)["action_repeat"] == 1
+    assert demos_plus_rl.trained_row(table, "reach_flag", "a3c_init", 1, 100, {**repeat_1, "lr": 1e-5}) is None
+    assert demos_plus_rl.method_label("a3c_init", {"action_repeat": 1, "lr": 1e-5}) == "a3c_init (action repeat 1, lr 1e-05)"
 
 
 def test_greedy_actions_keeps_rows_only_for_the_same_frames(tmp_path: Path) -> None:
