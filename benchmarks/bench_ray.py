@@ -18,7 +18,7 @@ neighbours.
    network; 2 workers in 2 processes, and the default 8 workers in 2) with the local Hogwild
    processes and with Ray actors on the two nodes, read from the run's own metrics after a
    warm-up, as ``bench_a3c.py`` does. A third arm runs the Ray engine with one rollout per actor
-   call instead of its default two (``a3c_ray.ROLLOUTS_PER_CALL``): what that batching buys.
+   call instead of its default two (``A3CConfig.rollouts_per_call``): what that batching buys.
    Beside each, the CPU seconds of the learner and of every
    other process (:class:`CpuShares`), which say where the cores went, and the Ray learner's
    log lines (gradient bytes per update, snapshots, whether the replicas ended in step).
@@ -43,13 +43,13 @@ import time
 from collections.abc import Callable, Iterator
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 from navsuite import cluster
 
 os.environ.update(cluster.KEEP_LOOPBACK)  # before ray is imported: the cluster stays on loopback
 
 from benchlib import interval_rate, machine, metrics_rows  # noqa: E402
-from navsuite.learn import a3c_ray  # noqa: E402
 from navsuite.learn.a3c import A3CConfig, train_a3c  # noqa: E402
 from navsuite.learn.imitation import BCConfig, Split, train_bc  # noqa: E402
 from navsuite.results import library_versions, write_results  # noqa: E402
@@ -183,9 +183,10 @@ A3C_CASES = ((2, 2), (8, 2))
 batched in one process per core), whose updates are 4x larger and so 4x fewer per frame."""
 
 
-def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frames: int) -> dict:
+def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frames: int,
+             rollouts_per_call: int = A3CConfig.rollouts_per_call) -> dict:
     config = A3CConfig(task=TASK, steps=frames, workers=workers, processes=processes, log_every=max(100, frames // 50),
-                       epoch_steps=10 * frames, run_root=str(root))
+                       epoch_steps=10 * frames, run_root=str(root), rollouts_per_call=rollouts_per_call)
     lines, engine_log = BufferingHandler(capacity=1000), logging.getLogger("navsuite.learn.a3c_ray")
     engine_log.setLevel(logging.INFO)
     engine_log.addHandler(lines)
@@ -205,31 +206,35 @@ def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frame
 
 
 @contextlib.contextmanager
-def backend(address: str | None, rollouts_per_call: int = a3c_ray.ROLLOUTS_PER_CALL) -> Iterator[None]:
-    """Work inside goes to the cluster at ``address``, or to the local path for None; Ray's A3C
-    actors roll out ``rollouts_per_call`` times a call."""
+def backend(address: str | None) -> Iterator[None]:
+    """Work inside goes to the cluster at ``address``, or to the local path for None."""
     cluster.use_ray(address)
-    default, a3c_ray.ROLLOUTS_PER_CALL = a3c_ray.ROLLOUTS_PER_CALL, rollouts_per_call
     try:
         yield
     finally:
         os.environ.pop(cluster.RAY_VARIABLE, None)
-        a3c_ray.ROLLOUTS_PER_CALL = default
 
 
-def rounds(measure: Callable[[], dict], arms: dict[str, Callable[[], contextlib.AbstractContextManager]],
-           repeats: int, rate: str, label: str) -> dict:
-    """``measure`` under each of ``arms`` (the first is the local path), ``repeats`` times each, in
-    rounds run back to back, each round's order rotated by one, so that a change in what else the
-    shared machine runs moves the arms of a round alike: each other arm's ratio to the local path
-    is the median of the rounds' ratios of ``rate``."""
+def on(address: str | None, measure: Callable[..., dict], **options: Any) -> Callable[[], dict]:
+    """An arm of :func:`rounds`: ``measure(**options)`` on the cluster at ``address`` (None: the
+    local path)."""
+    def run() -> dict:
+        with backend(address):
+            return measure(**options)
+    return run
+
+
+def rounds(arms: dict[str, Callable[[], dict]], repeats: int, rate: str, label: str) -> dict:
+    """Each of ``arms`` (measurements; the first on the local path, see :func:`on`), ``repeats``
+    times each, in rounds run back to back, each round's order rotated by one, so that a change in
+    what else the shared machine runs moves the arms of a round alike: each other arm's ratio to
+    the local path is the median of the rounds' ratios of ``rate``."""
     names, results = list(arms), []
     local, others = names[0], names[1:]
     for repeat in range(repeats):
         result = {}
         for name in names[repeat % len(names):] + names[:repeat % len(names)]:
-            with arms[name]():
-                result[name] = measure()
+            result[name] = arms[name]()
         result["ratios"] = {name: round(result[name][rate] / result[local][rate], 3) for name in others}
         print(f"{label}, round {repeat + 1}: " + ", ".join(f"{name} {result[name][rate]}" for name in names)
               + f"; ratios {result['ratios']}", flush=True)
@@ -252,16 +257,19 @@ def main() -> None:
         root = Path(tmp)
         checkpoint = fresh_checkpoint(root / "bc")
         with cluster.local_cluster(nodes=2, cpus_per_node=1) as address:
-            arms = {"local": partial(backend, None), "ray": partial(backend, address)}
-            evaluation = rounds(lambda: evaluation_rate(checkpoint, args.episodes, args.limit_scale), arms,
+            evaluate = partial(evaluation_rate, checkpoint, args.episodes, args.limit_scale)
+            evaluation = rounds({"local": on(None, evaluate), "ray": on(address, evaluate)},
                                 args.repeats, "steady_episodes_per_s", "evaluation, episodes/s")
-            # beside the engine's default, the same engine at one rollout a call: what batching two buys
-            arms[ONE_ROLLOUT] = partial(backend, address, rollouts_per_call=1)
-            a3c = [{"workers": workers, "processes": processes,
-                    **rounds(partial(a3c_rate, root, workers, processes, args.a3c_frames, args.warmup_frames), arms,
-                             args.repeats, "env_frames_per_s", f"A3C, {workers} workers in {processes}, env frames/s"),
-                    "rollouts_per_call": a3c_ray.ROLLOUTS_PER_CALL, "goal": 0.8}
-                   for workers, processes in A3C_CASES]
+            a3c = []
+            for workers, processes in A3C_CASES:
+                train = partial(a3c_rate, root, workers, processes, args.a3c_frames, args.warmup_frames)
+                # beside the engine's default, the same engine at one rollout a call: what batching buys
+                arms = {"local": on(None, train), "ray": on(address, train),
+                        ONE_ROLLOUT: on(address, train, rollouts_per_call=1)}
+                a3c.append({"workers": workers, "processes": processes,
+                            **rounds(arms, args.repeats, "env_frames_per_s",
+                                     f"A3C, {workers} workers in {processes}, env frames/s"),
+                            "rollouts_per_call": A3CConfig.rollouts_per_call, "goal": 0.8})
     traces = [r[name].pop("traces") for r in evaluation["rounds"] for name in ("local", "ray")]
     record = {
         "machine": machine(), "task": TASK, "versions": library_versions(), "wall_s": round(time.perf_counter() - started, 1),

@@ -36,7 +36,7 @@ import numpy as np
 
 from navsuite.envs.registration import task_spec
 from navsuite.learn.algorithms import algorithm
-from navsuite.experiment import (GRID_IMITATION_DEMOS, final_evaluation, grid_imitation, imitation_row,
+from navsuite.experiment import (A3C_OPTIONS, GRID_IMITATION_DEMOS, final_evaluation, grid_imitation, imitation_row,
                                  imitation_table, last_checkpoint, pyplot, run_summary, train)
 from navsuite.results import PROVENANCE, ResultTable, Row, code_fingerprint, timed
 
@@ -46,12 +46,6 @@ ALGO = {"a3c_init_demos": "a3c_demos"}
 started from the imitation checkpoint."""
 PAPER = ("Fig. 15 (reach the flag, 100 epochs of 250 000 steps): initialised DQN and DQN with demonstrations "
          "do no better than DQN; DQN's success rate is 6.4 % against direct imitation's 96.2 %")
-
-
-A3C_OPTIONS = {"action_repeat": "action repeat", "lr": "lr"}
-"""The A3C methods' settings that a flag moves away from A3CConfig's defaults (``--action-repeat``,
-``--a3c-lr``), with their names in the report: keys of the rows (None: the default, 5 frames per
-decision on MuJoCo and lr 1e-4; rows from before an option lack it)."""
 
 
 def results_table(path: Path) -> ResultTable:
@@ -90,10 +84,10 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
 
 
 def a3c_options(args: argparse.Namespace, method: str) -> dict[str, Any]:
-    """The :data:`A3C_OPTIONS` the flags set for an A3C method (keys of its rows); None each for
-    the other methods, and for a flag not given."""
+    """The :data:`~navsuite.experiment.A3C_OPTIONS` the flags set for an A3C method (keys of its
+    rows); None each for the other methods, and for a flag not given."""
     a3c = algorithm(ALGO.get(method, method)).family == "a3c"
-    return {"action_repeat": args.action_repeat if a3c else None, "lr": args.a3c_lr if a3c else None}
+    return {name: getattr(args, option.flag) if a3c else None for name, option in A3C_OPTIONS.items()}
 
 
 def trained_row(table: ResultTable, task: str, method: str, seed: int, steps: int, options: dict[str, Any]) -> Row | None:
@@ -142,7 +136,7 @@ def write_markdown(record: dict, path: Path) -> None:
 
 def method_label(method: str, row: dict) -> str:
     """The method's name, with the A3C options a row sets away from the defaults."""
-    set_here = [f"{name} {row[field]:g}" for field, name in A3C_OPTIONS.items() if row.get(field) is not None]
+    set_here = [f"{option.label} {row[name]:g}" for name, option in A3C_OPTIONS.items() if row.get(name) is not None]
     return f"{method} ({', '.join(set_here)})" if set_here else method
 
 

@@ -27,12 +27,14 @@ from navsuite.envs.wrappers import frame_stack_kwargs
 from navsuite.eval.evaluate import evaluate
 from navsuite.experiment import (
     EXPERIMENT_TASKS,
+    IMITATION_DEFAULTS,
     counts_disks,
     driver_variant,
     imitation_table,
     last_checkpoint,
     outcome,
     paper_figures,
+    training_seed,
     variant_dataset,
     variant_label,
     pyplot,
@@ -134,8 +136,8 @@ def write_markdown(record: dict, path: Path) -> None:
 
 def net_label(row: dict) -> str:
     """The row's network and variant, and its training seed where it is not the headline's 0."""
-    seed = row.get("seed", 0)
-    return variant_label(row) + (f", training seed {seed}" if seed else "")
+    seed = training_seed(row)
+    return variant_label(row) + (f", training seed {seed}" if seed != IMITATION_DEFAULTS["seed"] else "")
 
 
 def plot_sweep(record: dict, path: Path) -> None:

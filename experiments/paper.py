@@ -33,8 +33,9 @@ from typing import Any
 
 from navsuite.cluster import RAY_VARIABLE, address_flag, use_ray
 from navsuite.envs.registration import GRID_TASKS, MUJOCO_TASKS
-from navsuite.experiment import (EXPERIMENT_TASKS, counts_disks, is_plain, is_variant, outcome, paper_figures,
-                                 parse_variant, variant_label)
+from navsuite.experiment import (A3C_OPTIONS, EXPERIMENT_TASKS, IMITATION_DEFAULTS, counts_disks, has_default_options,
+                                 is_plain, is_variant, outcome, paper_figures, parse_variant, training_seed,
+                                 variant_label)
 from navsuite.results import Row, code_fingerprint, command_line, library_versions, read_results, replace_text
 from navsuite.stages import Stage, read_state, run_stages
 
@@ -317,7 +318,7 @@ def seed_zero(rows: list[Row]) -> list[Row]:
     """The imitation rows trained with seed 0 (rows without a seed were): the report's headline
     rows, which active learning and the RL experiments start from; other seeds are in
     ``imitation.md``."""
-    return [row for row in rows if row.get("seed", 0) == 0]
+    return [row for row in rows if training_seed(row) == IMITATION_DEFAULTS["seed"]]
 
 
 def imitation_lines(report: Report, tasks: tuple[str, ...]) -> list[Line]:
@@ -445,8 +446,8 @@ def grid_lines(report: Report) -> list[Line]:
 
 def combo_lines(report: Report) -> list[Line]:
     b = report.budget
-    # the paper's protocol: the methods' default action repeat and learning rate (rows of others carry theirs)
-    rows = [row for row in report.rows("demos_plus_rl") if row.get("action_repeat") is None and row.get("lr") is None]
+    # the paper's protocol: the A3C methods' default options (rows of others carry theirs)
+    rows = [row for row in report.rows("demos_plus_rl") if has_default_options(row, A3C_OPTIONS)]
     lines = []
     for method in COMBO_METHODS:
         for seed in b.combo_seeds:

@@ -9,6 +9,7 @@ of finding a sibling through the script's folder on ``sys.path``."""
 from __future__ import annotations
 
 import csv
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -127,6 +128,39 @@ VARIANT_DEFAULTS: dict[str, Any] = {"balanced": False, "frame_stack": 1, "teache
 with the values of the plain rows the paper's tables compare (rows that predate a field mean its
 default)."""
 
+IMITATION_DEFAULTS: dict[str, Any] = {**VARIANT_DEFAULTS, "seed": 0}
+"""The imitation table's key fields beyond task and network, with the values a row that lacks one
+means: the variant fields, and the training seed (rows from before it was a key were trained with
+seed 0, the headline seed that active learning and the RL experiments start from)."""
+
+
+def training_seed(row: Row) -> int:
+    """The seed an imitation row was trained with (:data:`IMITATION_DEFAULTS`)."""
+    return row.get("seed", IMITATION_DEFAULTS["seed"])
+
+
+@dataclass(frozen=True)
+class RowOption:
+    """A setting that a driver's flag moves away from its config's default and that keys the
+    driver's rows: None in a row means the default, also in rows from before the option."""
+
+    flag: str
+    """The flag's argparse destination."""
+    label: str
+    """Its name in the reports."""
+
+
+A3C_OPTIONS: dict[str, RowOption] = {"action_repeat": RowOption("action_repeat", "action repeat"),
+                                     "lr": RowOption("a3c_lr", "lr")}
+"""The A3C methods' options in ``experiments/demos_plus_rl.py`` (``--action-repeat``, ``--a3c-lr``),
+by A3CConfig field; left None they are A3CConfig's defaults (5 frames per decision on MuJoCo, lr
+1e-4), the paper's protocol that Fig. 15 reports."""
+
+
+def has_default_options(row: Row, options: dict[str, RowOption]) -> bool:
+    """Whether ``row`` leaves every one of ``options`` at its default."""
+    return all(row.get(name) is None for name in options)
+
 
 def parse_variant(text: str) -> tuple[str, float, int]:
     """An active-learning variant ``QUERY:BUDGET[:ROUNDS]`` -> (query, budget per round, rounds)."""
@@ -195,14 +229,12 @@ def imitation_table(path: str | Path) -> ResultTable:
     through here too (:func:`imitation_row`)."""
     from navsuite.learn.nets import NETS
 
-    defaults = {**VARIANT_DEFAULTS, "seed": 0}
-
     def order(row: Row) -> tuple:
-        variant = (row.get(name, default) for name, default in defaults.items())
+        variant = (row.get(name, default) for name, default in IMITATION_DEFAULTS.items())
         return (EXPERIMENT_TASKS.index(row["task"]), NETS.index(row["net"]),
                 *("" if value is None else value for value in variant))  # None: the default teacher, first
 
-    return ResultTable(path, ("task", "net", *defaults), defaults=defaults, order=order)
+    return ResultTable(path, ("task", "net", *IMITATION_DEFAULTS), defaults=IMITATION_DEFAULTS, order=order)
 
 
 def imitation_row(table: ResultTable, task: str, net: str, **variant: Any) -> Row:

@@ -14,6 +14,7 @@ this process's changes and replaces the file in one step, and no process loses a
 """
 from __future__ import annotations
 
+import ast
 import fcntl
 import hashlib
 import json
@@ -65,22 +66,44 @@ def _script() -> Path | None:
     return script if script is not None and script.suffix == ".py" and script.parent.name == "experiments" else None
 
 
+def _is_text(statement: ast.stmt) -> bool:
+    return (isinstance(statement, ast.Expr) and isinstance(statement.value, ast.Constant)
+            and isinstance(statement.value.value, str))
+
+
+def code_content(path: Path) -> bytes:
+    """What of a file can move a measurement: a Python file's syntax tree without its docstrings
+    and other bare string statements (no-ops, as the comments and the layout the tree leaves out);
+    any other file (MJCF, fonts) byte for byte. Fixing a docstring or reflowing a line then keeps
+    the rows measured before it; every other edit does not."""
+    if path.suffix != ".py":
+        return path.read_bytes()
+    tree = ast.parse(path.read_bytes(), filename=str(path))
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and all(isinstance(item, ast.stmt) for item in body):
+            node.body = [item for item in body if not _is_text(item)] or [ast.Pass()]
+    return ast.dump(tree).encode()
+
+
 @cache
 def code_fingerprint(script: Path | None = None) -> str:
     """A digest of the code that decides a measurement: every file of the package (sources and
-    MJCF assets) and the experiment driver ``script`` (default: the one running, if any). Two rows
-    with the same key and fingerprint are the same measurement; a row of another fingerprint came
-    from other code and is measured again by a driver that skips what is done
-    (:meth:`ResultTable.find_current`). Any change to the package counts, a docstring's too:
-    telling which edits cannot move a number is not something a digest can do, and a false
-    "same" would keep a stale row."""
+    MJCF assets) and the experiment driver ``script`` (default: the one running, if any), each as
+    :func:`code_content` reads it. Two rows with the same key and fingerprint are the same
+    measurement; a row of another fingerprint came from other code and is measured again by a
+    driver that skips what is done (:meth:`ResultTable.find_current`). Every change to the code
+    counts, in any module: telling which modules cannot move a given number is not something a
+    digest can do (the drivers reach most of the package through the CLI), and a false "same"
+    would keep a stale row. The syntax tree's form is Python's, so a new Python release can
+    change every fingerprint once."""
     script = script if script is not None else _script()
     digest = hashlib.sha256()
     files = sorted(path for path in PACKAGE.rglob("*") if path.is_file() and "__pycache__" not in path.parts)
     for path in files + ([Path(script)] if script is not None else []):
         name = path.relative_to(PACKAGE.parent) if path.is_relative_to(PACKAGE.parent) else path.name
         digest.update(f"{name}\0".encode())
-        digest.update(path.read_bytes())
+        digest.update(code_content(path))
         digest.update(b"\0")
     return digest.hexdigest()[:16]
 

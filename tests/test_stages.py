@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from navsuite.results import ResultTable, code_fingerprint, read_results, timed
+from navsuite.results import ResultTable, code_content, code_fingerprint, read_results, timed
 from navsuite.stages import Stage, in_order, run_stages
 
 SCRIPT = Path(__file__)
@@ -99,6 +99,26 @@ def test_the_code_fingerprint_covers_the_driver_script(tmp_path: Path) -> None:
     one.write_text("x = 1\n")
     two.write_text("x = 2\n")
     assert code_fingerprint(one) != code_fingerprint(two) != code_fingerprint()
+
+
+def test_docstrings_comments_and_layout_leave_the_fingerprint_but_code_does_not(tmp_path: Path) -> None:
+    plain, documented, changed = tmp_path / "plain.py", tmp_path / "documented.py", tmp_path / "changed.py"
+    plain.write_text("def f(x):\n    return x + 1\n\nLIMIT = 3\n")
+    documented.write_text('"""A module."""\n\n\ndef f(x):  # why\n    """Doc."""\n    return (x +\n            1)\n\n'
+                          'LIMIT = 3\n"""An attribute docstring."""\n')
+    changed.write_text('"""A module."""\n\n\ndef f(x):\n    """Doc."""\n    return x + 2\n\nLIMIT = 3\n')
+    assert code_content(plain) == code_content(documented) != code_content(changed)
+    # a string that is a value, not a statement, is code
+    assert code_content(plain) != code_content(_written(tmp_path / "named.py", 'def f(x):\n    return x + 1\n\nLIMIT = "3"\n'))
+    # a function left with only its docstring keeps a body
+    assert "Pass" in code_content(_written(tmp_path / "empty.py", 'def f():\n    """Nothing yet."""\n')).decode()
+    # other files count byte for byte
+    assert code_content(_written(tmp_path / "a.xml", "<a/>\n")) != code_content(_written(tmp_path / "b.xml", "<a />\n"))
+
+
+def _written(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
 
 
 # -- a sweep's jobs (run on a cluster by tests/test_cluster.py) -------------------------------------

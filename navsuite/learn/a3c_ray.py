@@ -15,9 +15,10 @@ when nothing is in flight, before a test phase or a checkpoint reads it.
 
 No actor waits for another: a gradient is computed on weights a few updates old, as in Hogwild,
 and applied in arrival order (the asynchronous A3C of the paper, not a synchronous A2C that would
-average the actors' gradients). A call rolls out twice (:data:`ROLLOUTS_PER_CALL`), so that Ray's
-cost per call is paid once for two updates. The price of replicas: each actor rebuilds a gradient and runs an
-Adam step for every update of every actor, about 2 ms on the fast net (docs/cluster.md). A new
+average the actors' gradients). A call rolls out twice (``A3CConfig.rollouts_per_call``), so that
+Ray's cost per call is paid once for two updates. The price of replicas: each actor rebuilds a
+gradient and runs an Adam step for every update of every actor (``replica_update_ms`` in
+``experiments/results/bench_ray.json`` measures it; ``benchmarks/bench_ray.py`` regenerates it). A new
 actor, or one Ray restarted after its process died, has no replica yet: it gets a snapshot of
 this process's copy (24 MB), once, and the log since. Budget, pauses for the test phases,
 checkpoints and resuming are :func:`~navsuite.learn.a3c.train_a3c`'s, as for the local engine.
@@ -154,13 +155,6 @@ already computing its next ones instead of waiting idle for that round trip. The
 starts from the updates applied when it was queued, one call of that actor older: A3C's
 gradients are stale by design, by about one update per actor under Hogwild, here by a few."""
 
-ROLLOUTS_PER_CALL = 2
-"""Rollouts, and so updates, in one call of an actor, all from the weights it held when the call
-began (the second one update staler than under Hogwild). Each is applied on its own, in order,
-as every other update; the call's Ray costs (a task, its arguments' transfer between nodes, the
-owner's bookkeeping in this process: together more CPU than the rollout itself at one env per
-actor) are paid once for both."""
-
 SYNC_EVERY = 64
 """Updates after which this process takes the weights and moments from an actor's replica (24 MB
 on the fast net, without waiting for them), so that the log it keeps for a restarted actor, and
@@ -252,7 +246,7 @@ class RayEngine:
             return
         pretraining = pretraining_at(self.config, self.updates, self.steps)
         records, batch = self.actors[rank].update.options(num_returns=2).remote(
-            self.steps, pretraining, ROLLOUTS_PER_CALL, *self._catch_up_args(rank))
+            self.steps, pretraining, self.config.rollouts_per_call, *self._catch_up_args(rank))
         self.in_flight[records] = (rank, batch)
 
     def poll(self, episodes: list, updates: list, timeout: float) -> None:

@@ -307,6 +307,13 @@ class A3CConfig:
     """...but pre-training ends once this share of ``steps`` is spent, so the actor always learns.
     Each pre-training update plays whole episodes: 200 of them took more than a 20 000-frame budget
     on reach the flag, and the initialised A3C runs there never updated their policy (issue #19)."""
+    rollouts_per_call: int = 2
+    """Ray engine only (:mod:`navsuite.learn.a3c_ray`): rollouts, and so updates, in one call of an
+    actor, all from the weights it held when the call began (the second one update staler than
+    under Hogwild). Each is applied on its own, in order, as every other update; the call's Ray
+    costs (a task, its arguments' transfer between nodes, the owner's bookkeeping: together more
+    CPU than the rollout itself at one env per actor) are paid once for all. The local engine
+    ignores it. ``benchmarks/bench_ray.py`` measures 1 against the default."""
 
     def __post_init__(self) -> None:
         spec = task_spec(self.task)
@@ -318,7 +325,7 @@ class A3CConfig:
         if self.net not in NETS:
             raise ValueError(f"unknown network {self.net!r}; choose from {NETS}")
         for name in ("steps", "workers", "n_steps", "action_repeat", "epoch_steps", "test_episodes", "log_every",
-                     "demo_decay_steps", "demo_batch_size"):
+                     "demo_decay_steps", "demo_batch_size", "rollouts_per_call"):
             if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
         if self.value_pretrain_steps < 0:
