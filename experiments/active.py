@@ -31,13 +31,14 @@ VARIANTS = (("entropy", 0.05), ("entropy", 0.10), ("random", 0.10), ("dagger", 0
 QUERIES = ("none", "entropy", "random", "dagger")
 """Query rules in table order; ``none`` is direct imitation, the row every rule starts from."""
 KEY = ("task", "net", "frame_stack", "query", "budget", "active_rounds", "episodes", "seed", "teacher_option", "mirror",
-       "demo_noise", "demo_stride", "acting")
+       "demo_noise", "demo_stride", "acting", "action_repeat")
 """A row's variant, its evaluation length and the active-learning seed (0 on direct imitation's
 rows); ``teacher_option`` is the task's teacher when another than its default labels the data,
 ``mirror`` whether the imitation row it refines (and so its fine-tuning) trains on mirrored frames,
 ``demo_noise`` the share of random actions in that row's demonstrations and ``demo_stride`` the
 K of their every K-th frame (its dataset is the one fine-tuning adds the queried labels to),
-``acting`` whether the student acts greedily or by sampling, in its rollouts and its evaluation."""
+``acting`` whether the student acts greedily or by sampling, in its rollouts and its evaluation,
+``action_repeat`` the frames per decision of the imitation row and of its refinement."""
 DEFAULTS = {**VARIANT_DEFAULTS, "active_rounds": 1, "seed": 0, "epochs": ActiveConfig.epochs}
 """What rows written before these fields existed mean."""
 
@@ -153,6 +154,9 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--demo-stride", type=int, default=1, metavar="K",
                         help="refine the imitation row whose demonstrations kept every K-th frame "
                         "(experiments/imitation.py --demo-stride)")
+    parser.add_argument("--action-repeat", type=int, default=1, metavar="K",
+                        help="refine the imitation row that decides every K frames (experiments/imitation.py "
+                        "--action-repeat); its active samples are decisions at that rate")
     parser.add_argument("--sample", action="store_true",
                         help="refine the imitation row evaluated with sampled actions (experiments/imitation.py "
                         "--sample); the student samples in its rollouts and its evaluation too")
@@ -161,7 +165,10 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--variants", default=",".join(f"{q}:{b}" for q, b in VARIANTS),
                         help="comma-separated QUERY:BUDGET[:ROUNDS] (default: the four above, one round each); "
                              "ROUNDS rounds of BUDGET each")
-    return parser.parse_args()
+    args = parser.parse_args()
+    if args.action_repeat < 1:
+        parser.error(f"--action-repeat must be >= 1, got {args.action_repeat}")
+    return args
 
 
 def main() -> int:

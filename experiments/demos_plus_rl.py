@@ -36,8 +36,9 @@ import numpy as np
 
 from navsuite.envs.registration import task_spec
 from navsuite.learn.algorithms import algorithm
-from navsuite.experiment import (A3C_OPTIONS, GRID_IMITATION_DEMOS, final_evaluation, grid_imitation, imitation_row,
-                                 imitation_table, last_checkpoint, pyplot, run_summary, train)
+from navsuite.experiment import (A3C_OPTIONS, GRID_IMITATION_DEMOS, VARIANT_DEFAULTS, final_evaluation, grid_imitation,
+                                 imitation_row, imitation_table, last_checkpoint, pyplot, run_summary, train,
+                                 variant_dataset)
 from navsuite.results import PROVENANCE, ResultTable, Row, code_fingerprint, timed
 
 METHODS = ("dqn", "dqn_init", "dqn_demos", "dqfd", "a3c", "a3c_init", "a3c_demos", "a3c_init_demos")
@@ -72,14 +73,19 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
         config["pretrain_updates"] = args.pretrain_updates
     if method == "dqn_demos":
         config["alpha_steps"] = args.steps  # the default, written into the row
+    options = a3c_options(args, method)
+    if options["demo_repeat"] is not None:  # the imitation of that control rate: its policy and its demonstrations
+        init = str(last_checkpoint(imitation_row(imitation_table(args.imitation), task, "fast",
+                                                 action_repeat=options["demo_repeat"])["run_dir"]))
     if method in ("dqn_init", "a3c_init", "a3c_init_demos"):
         config["init_checkpoint"] = init
-    if method in ("a3c_demos", "a3c_init_demos"):
-        config["demo_dir"] = str(Path(data_root) / task)  # a dataset directory with train/
+    if method in ("a3c_demos", "a3c_init_demos"):  # a dataset directory with train/
+        variant = {**VARIANT_DEFAULTS, "action_repeat": options["demo_repeat"] or 1}
+        config["demo_dir"] = str(variant_dataset(data_root, task, variant))
         config["demo_decay_steps"] = args.steps
     if algorithm(ALGO.get(method, method)).family == "a3c":
         config["workers"] = args.a3c_workers
-    config.update({name: value for name, value in a3c_options(args, method).items() if value is not None})
+    config.update({name: value for name, value in options.items() if value is not None and A3C_OPTIONS[name].in_config})
     return config
 
 
@@ -211,6 +217,10 @@ def parse_args() -> argparse.Namespace:
                         "5 on MuJoCo as in the paper); a row key, so rows of other repeats stay")
     parser.add_argument("--a3c-lr", type=float, help="the A3C methods' Adam learning rate (default: A3CConfig's, 1e-4); "
                         "a row key, as --action-repeat")
+    parser.add_argument("--demo-repeat", type=int, metavar="K",
+                        help="the A3C methods start from and learn from the imitation row of K frames per decision "
+                        "(experiments/imitation.py --action-repeat K, its checkpoint and dataset) instead of the one "
+                        "of one frame per decision; a row key, as --action-repeat")
     parser.add_argument("--imitation", default="experiments/results/imitation.json")
     parser.add_argument("--workers", type=int, default=2, help="evaluation processes (1: in this one)")
     parser.add_argument("--data-root", default="data")
@@ -256,7 +266,8 @@ def method_row(args: argparse.Namespace, table: ResultTable, method: str, seed: 
         extra = method_config(method, args.task, str(init), args.data_root, args, grid_demo_samples)
         run_dir = train(ALGO.get(method, method), task=args.task, steps=args.steps, seed=seed, run_root=args.runs,
                         **extra)
-        fields = {**{k: v for k, v in extra.items() if k != "init_checkpoint"}, **run_summary(run_dir)}
+        fields = {**a3c_options(args, method), **{k: v for k, v in extra.items() if k != "init_checkpoint"},
+                  **run_summary(run_dir)}
     return {**fields, "task": args.task, "method": method, "seed": seed, "steps": args.steps, "episodes": args.episodes,
             "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes, args.workers)}
 

@@ -63,17 +63,20 @@ def stored_teacher(task: str, args: argparse.Namespace, scales: tuple[float, ...
         return None
     wanted, rules = {str(scale) for scale in scales}, task_spec(task).rules
     rows = table.select(lambda r: set(r["teacher"]) == wanted and r.get("rules") == rules,
-                        task=task, episodes=args.episodes, teacher_option=args.teacher)
+                        task=task, episodes=args.episodes, teacher_option=args.teacher, action_repeat=args.action_repeat)
     return rows[0]["teacher"] if rows else None
 
 
 def teacher_options(args: argparse.Namespace) -> dict:
-    """The env option that picks the row's teacher, when one is given."""
-    return {"teacher": args.teacher} if args.teacher else {}
+    """The env options the row's teacher acts under: which teacher, when one is given, and the
+    frames per decision, when more than one."""
+    return {**({"teacher": args.teacher} if args.teacher else {}),
+            **({"action_repeat": args.action_repeat} if args.action_repeat > 1 else {})}
 
 
 def env_options(args: argparse.Namespace) -> dict:
-    """The env options of a row's demonstrations and student: the frame stack and the teacher."""
+    """The env options of a row's demonstrations and student: the frame stack, the teacher and the
+    action repeat."""
     return {**frame_stack_kwargs(args.frame_stack), **teacher_options(args)}
 
 
@@ -193,9 +196,14 @@ def main() -> int:
                         help="evaluate the student drawing each action from its action distribution (seeded by the "
                         "episode) instead of taking the most probable one; the network is the greedy row's "
                         "(navsuite.learn.imitation.imitation_run); its own rows")
+    parser.add_argument("--action-repeat", type=int, default=1, metavar="K",
+                        help="demonstrations and student decide every K frames (the env's action_repeat; A3C's "
+                        "control rate is 5): the teacher labels each decision; its own rows and dataset")
     parser.add_argument("--teacher", help="another of the tasks' teachers (e.g. mash on follow_line_mash, "
                         "docs/tasks.md); its own rows and dataset")
     args = parser.parse_args()
+    if args.action_repeat < 1:
+        parser.error(f"--action-repeat must be >= 1, got {args.action_repeat}")
     for task in args.tasks if args.teacher else ():
         if args.teacher not in task_spec(task).teachers:
             parser.error(f"--teacher {args.teacher}: {task} has teachers {task_spec(task).teachers or 'none to choose'}")

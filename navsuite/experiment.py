@@ -123,7 +123,7 @@ def grid_imitation(task: str, data_dir: Path, seed: int, runs: str,
 
 
 VARIANT_DEFAULTS: dict[str, Any] = {"balanced": False, "frame_stack": 1, "teacher_option": None, "mirror": False,
-                                    "demo_noise": 0.0, "demo_stride": 1, "acting": "greedy"}
+                                    "demo_noise": 0.0, "demo_stride": 1, "acting": "greedy", "action_repeat": 1}
 """The fields that make an imitation row (and the active-learning rows refining it) a variant,
 with the values of the plain rows the paper's tables compare (rows that predate a field mean its
 default)."""
@@ -148,13 +148,20 @@ class RowOption:
     """The flag's argparse destination."""
     label: str
     """Its name in the reports."""
+    in_config: bool = True
+    """Whether it is a field of the run's config (by the option's name); False for an option that
+    picks the run's inputs instead."""
 
 
-A3C_OPTIONS: dict[str, RowOption] = {"action_repeat": RowOption("action_repeat", "action repeat"),
-                                     "lr": RowOption("a3c_lr", "lr")}
-"""The A3C methods' options in ``experiments/demos_plus_rl.py`` (``--action-repeat``, ``--a3c-lr``),
-by A3CConfig field; left None they are A3CConfig's defaults (5 frames per decision on MuJoCo, lr
-1e-4), the paper's protocol that Fig. 15 reports."""
+A3C_OPTIONS: dict[str, RowOption] = {
+    "action_repeat": RowOption("action_repeat", "action repeat"),
+    "lr": RowOption("a3c_lr", "lr"),
+    "demo_repeat": RowOption("demo_repeat", "imitation at action repeat", in_config=False),
+}
+"""The A3C methods' options in ``experiments/demos_plus_rl.py`` (``--action-repeat``, ``--a3c-lr``,
+``--demo-repeat``). Left None they are the paper's protocol that Fig. 15 reports: A3CConfig's
+defaults (5 frames per decision on MuJoCo, lr 1e-4), started from and learning from the imitation
+of one frame per decision."""
 
 
 def has_default_options(row: Row, options: dict[str, RowOption]) -> bool:
@@ -219,7 +226,8 @@ def variant_label(row: Row) -> str:
             + (", mirrored" if row.get("mirror") else "") + (", balanced loss" if row.get("balanced") else "")
             + (f", demos with {row['demo_noise']:.0%} random actions" if row.get("demo_noise") else "")
             + (f", every {ordinal(row['demo_stride'])} demo frame" if row.get("demo_stride", 1) > 1 else "")
-            + (", sampled actions" if row.get("acting", "greedy") == "sampled" else ""))
+            + (", sampled actions" if row.get("acting", "greedy") == "sampled" else "")
+            + (f", action repeat {row['action_repeat']}" if row.get("action_repeat", 1) > 1 else ""))
 
 
 def imitation_table(path: str | Path) -> ResultTable:
@@ -251,10 +259,10 @@ def imitation_row(table: ResultTable, task: str, net: str, **variant: Any) -> Ro
 def driver_variant(args: Any) -> dict[str, Any]:
     """The variant fields (:data:`VARIANT_DEFAULTS` but the loss) that the flags imitation.py and
     active.py share pick: ``--frame-stack``, ``--teacher``, ``--mirror``, ``--demo-noise``,
-    ``--demo-stride`` and ``--sample``. Every row of a run carries them."""
+    ``--demo-stride``, ``--sample`` and ``--action-repeat``. Every row of a run carries them."""
     return {"frame_stack": args.frame_stack, "teacher_option": args.teacher, "mirror": args.mirror,
             "demo_noise": args.demo_noise, "demo_stride": args.demo_stride,
-            "acting": "sampled" if args.sample else "greedy"}
+            "acting": "sampled" if args.sample else "greedy", "action_repeat": args.action_repeat}
 
 
 def variant_dataset(root: str | Path, task: str, variant: dict[str, Any]) -> Path:
@@ -262,7 +270,7 @@ def variant_dataset(root: str | Path, task: str, variant: dict[str, Any]) -> Pat
     from navsuite.data import dataset_dir
 
     return dataset_dir(root, task, variant["frame_stack"], variant["teacher_option"], variant["demo_noise"],
-                       variant["demo_stride"])
+                       variant["demo_stride"], variant["action_repeat"])
 
 
 # -- evaluation -----------------------------------------------------------------------------------

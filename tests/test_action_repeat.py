@@ -60,7 +60,7 @@ def test_the_repeat_stops_at_the_frame_that_ends_the_episode():
             actions.append(info["teacher_action"])
             _, _, terminated, truncated, info = repeated.step(actions[-1])
             frames += info["frames"]
-        if truncated:  # the teacher is tuned for single frames; time-outs say nothing here
+        if truncated:  # a time-out ends at the limit, not inside a repeat: it says nothing here
             continue
         short_last_decisions += info["frames"] < k
         single.reset(seed=seed)

@@ -442,3 +442,5 @@ def test_each_variant_of_a_task_has_its_own_default_dataset_directory() -> None:
     assert [dataset_dir("data", "follow_line_mash", *option).as_posix() for option in options] == [
         "data/follow_line_mash", "data/follow_line_mash-stack2", "data/follow_line_mash-teacher=mash",
         "data/follow_line_mash-stack2-teacher=mash"]
+    assert dataset_dir("data", "reach_flag", action_repeat=5) == Path("data/reach_flag-repeat=5")
+    assert dataset_dir("data", "reach_flag", stride=4, action_repeat=1) == Path("data/reach_flag-stride=4")

@@ -121,6 +121,31 @@ def test_a_longer_evaluation_reuses_a_trained_run_only_while_its_checkpoint_exis
     assert demos_plus_rl.method_label("a3c_init", {"action_repeat": 1, "lr": 1e-5}) == "a3c_init (action repeat 1, lr 1e-05)"
 
 
+def test_an_a3c_method_starts_from_and_learns_from_the_imitation_of_its_demo_repeat(tmp_path: Path) -> None:
+    """``--demo-repeat K`` swaps the initialised methods' checkpoint for the imitation row of K
+    frames per decision and the demonstration loss's dataset for that row's; it keys the row but
+    is no A3CConfig field; the other methods and the default keep the one-frame imitation."""
+    import argparse
+
+    demos_plus_rl = driver("demos_plus_rl")
+    imitation = imitation_table(tmp_path / "imitation.json")
+    imitation.upsert({"task": "reach_flag", "net": "fast", "run_dir": str(tmp_path / "bc1")})
+    imitation.upsert({"task": "reach_flag", "net": "fast", "action_repeat": 5, "run_dir": str(tmp_path / "bc5")})
+    imitation.save()
+    args = argparse.Namespace(steps=1000, test_phases=2, test_episodes=2, pretrain_updates=None, a3c_workers=2,
+                              action_repeat=None, a3c_lr=None, demo_repeat=5, imitation=str(imitation.path))
+    init = str(tmp_path / "bc1" / "checkpoints" / "last.pt")
+    config = demos_plus_rl.method_config("a3c_init_demos", "reach_flag", init, "data", args)
+    assert config["init_checkpoint"] == str(tmp_path / "bc5" / "checkpoints" / "last.pt")
+    assert config["demo_dir"] == "data/reach_flag-repeat=5" and "demo_repeat" not in config
+    assert demos_plus_rl.a3c_options(args, "a3c_init_demos")["demo_repeat"] == 5
+    assert demos_plus_rl.method_config("dqn_init", "reach_flag", init, "data", args)["init_checkpoint"] == init
+    default = argparse.Namespace(**{**vars(args), "demo_repeat": None})
+    config = demos_plus_rl.method_config("a3c_init_demos", "reach_flag", init, "data", default)
+    assert (config["init_checkpoint"], config["demo_dir"]) == (init, "data/reach_flag")
+    assert demos_plus_rl.method_label("a3c_init", {"demo_repeat": 5}) == "a3c_init (imitation at action repeat 5)"
+
+
 def test_greedy_actions_keeps_rows_only_for_the_same_frames(tmp_path: Path) -> None:
     results_table = driver("greedy_actions").results_table
     path = tmp_path / "greedy.json"
@@ -149,7 +174,7 @@ def test_active_drops_the_rows_of_an_older_imitation_run(tmp_path: Path) -> None
     assert [(r["query"], r["frame_stack"]) for r in stored] == [("entropy", 1), ("random", 2)]
     base = {"run_dir": "new"}
     args = type("Args", (), {"net": "fast", "frame_stack": 1, "episodes": 10, "seed": 0, "teacher": None, "mirror": False,
-                             "demo_noise": 0.0, "demo_stride": 1, "sample": False})()
+                             "demo_noise": 0.0, "demo_stride": 1, "sample": False, "action_repeat": 1})()
     assert active.stored(table, args, "reach_flag", "entropy", 0.1, 1, base)
     assert not active.stored(table, args, "reach_flag", "entropy", 0.1, 1, {"run_dir": "old"})
     assert out.with_suffix(".md").exists()
@@ -220,7 +245,7 @@ def test_the_teachers_stored_evaluation_is_reused_only_under_the_same_rules(tmp_
     task, rules = "eat_all_disks_mash", task_spec("eat_all_disks_mash").rules
     assert rules["task_options"] == {"profile": "mash", "eating": "mash"}
     table = imitation_table(tmp_path / "imitation.json")
-    args = argparse.Namespace(force=False, episodes=20, teacher=None)
+    args = argparse.Namespace(force=False, episodes=20, teacher=None, action_repeat=1)
     base = {"task": task, "episodes": 20, "teacher_option": None, "teacher": {"1.0": {"disks_eaten_total": 41}}}
     for net, row_rules in (("fast", None), ("fine", {**rules, "task_options": {"profile": "mash"}})):
         table.upsert({**base, "net": net, **({"rules": row_rules} if row_rules else {})})

@@ -26,6 +26,11 @@ EPISODES = 25
         ("reach_correct_object", {}, 0.96),
         ("reach_correct_object", {"teacher": "mash"}, 0.80),
         ("reach_correct_object", {"teacher": "reveal"}, 0.96),
+        # at A3C's control rate the teachers steer to within half a decision's turn (25°): with
+        # one frame's tolerance they overshot back and forth (reach_flag 20 %, follow_line 0 %)
+        ("reach_flag", {"action_repeat": 5}, 0.96),
+        ("follow_line", {"action_repeat": 5}, 0.96),
+        ("reach_correct_object", {"action_repeat": 5}, 0.96),
     ],
 )
 def test_teacher_success_rate(task, kwargs, min_success):

@@ -101,17 +101,20 @@ class DatasetError(ValueError):
 
 
 def dataset_dir(root: str | Path, task: str, frame_stack: int = 1, teacher: str | None = None,
-                noise: float = 0.0, stride: int = 1) -> Path:
+                noise: float = 0.0, stride: int = 1, action_repeat: int = 1) -> Path:
     """Where a task's demonstrations live by default: ``ROOT/TASK``, ``ROOT/TASK-stackK`` for
-    observations of K frames, ``ROOT/TASK-teacher=NAME`` for another of the task's teachers and
-    ``ROOT/TASK-noise=P`` for training demonstrations with noise ``P`` and ``ROOT/TASK-stride=K``
-    for training demonstrations of every K-th frame (:func:`collect_demos`), in that order when
-    combined (``ROOT/TASK-stackK-teacher=NAME-noise=P-stride=K``), so the datasets can sit side by
+    observations of K frames, ``ROOT/TASK-teacher=NAME`` for another of the task's teachers,
+    ``ROOT/TASK-noise=P`` for training demonstrations with noise ``P``, ``ROOT/TASK-stride=K``
+    for training demonstrations of every K-th frame (:func:`collect_demos`) and
+    ``ROOT/TASK-repeat=K`` for demonstrations of K frames per decision (the env's
+    ``action_repeat``), in that order when combined
+    (``ROOT/TASK-stackK-teacher=NAME-noise=P-stride=K-repeat=K``), so the datasets can sit side by
     side."""
     name = f"{task}-stack{frame_stack}" if frame_stack > 1 else task
     name = f"{name}-teacher={teacher}" if teacher is not None else name
     name = f"{name}-noise={noise:g}" if noise else name
-    return Path(root) / (f"{name}-stride={stride}" if stride > 1 else name)
+    name = f"{name}-stride={stride}" if stride > 1 else name
+    return Path(root) / (f"{name}-repeat={action_repeat}" if action_repeat > 1 else name)
 
 
 def episode_filename(seed: int) -> str:

@@ -125,7 +125,9 @@ class NavEnv(gym.Env):
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / (self.robot.config.control_period * self.action_repeat)}
         fovy = math.radians(float(self.model.cam_fovy[self.robot.camera_id]))
         half_fov = math.atan(math.tan(fovy / 2) * width / height)
-        view = TeacherView(half_fov, math.radians(VIEW_MARGIN_DEG), math.radians(config.turn_angle) / 2)
+        # the teachers steer to within half of what one decision turns: a tighter tolerance would
+        # overshoot it back and forth under action_repeat (a teacher of 20 % on reach_flag at 5)
+        view = TeacherView(half_fov, math.radians(VIEW_MARGIN_DEG), math.radians(config.turn_angle) * self.action_repeat / 2)
         self.task = self.task_class(self.model, self.robot, view, **task_options)
         self.actions = tuple(Action)[: 4 if backward else 3]
         self.action_names = tuple(action.name for action in self.actions)
