@@ -4,7 +4,7 @@ kept apart per budget).
 
 Methods: ``dqn``; ``dqn_init`` (Q-network from the imitation net); ``dqn_demos`` (Algorithm 2:
 teacher-guided episodes); ``dqfd`` (permanent demonstration buffer, margin + n-step loss,
-pre-training); ``a3c``; ``a3c_init`` (actor from the imitation net, critic pre-trained);
+pre-training); ``a3c``; ``a3c_init`` (actor from the imitation net, critic fitted to it);
 ``a3c_demos`` (a decaying demonstration cross-entropy term in every update); ``a3c_init_demos``
 (both: the imitation actor, kept near the teacher by the demonstration term). Each runs for
 ``--steps`` env steps on every seed, logs a test phase every tenth of the budget, and its final

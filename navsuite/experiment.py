@@ -9,6 +9,7 @@ of finding a sibling through the script's folder on ``sys.path``."""
 from __future__ import annotations
 
 import csv
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -80,17 +81,19 @@ def read_test_curve(run_dir: Path) -> list[dict[str, float]]:
 
 
 def run_summary(run_dir: Path) -> dict[str, Any]:
-    """Env steps, the test curve and its last success, the updates (for A3C also those that changed
-    the policy, after value pre-training), and, for DQN-family runs, the episode count and how many
-    episodes and actions came from the teacher (Algorithm 2's guide)."""
+    """Env steps, the test curve and its last success, the updates, for an initialised A3C run its
+    value head's fit (:mod:`navsuite.learn.value_fit`), and, for DQN-family runs, the episode count
+    and how many episodes and actions came from the teacher (Algorithm 2's guide)."""
     state = load_checkpoint(run_dir)
     curve = read_test_curve(run_dir)
     teacher = {key: int(state[key]) for key in ("teacher_episodes", "teacher_actions") if key in state}
-    updates = {key: int(state[key]) for key in ("updates", "policy_updates") if key in state}
+    updates = {"updates": int(state["updates"])} if "updates" in state else {}
+    fit = Path(run_dir, "value_fit.json")
+    value_fit = {"value_fit": json.loads(fit.read_text())} if fit.is_file() else {}
     if teacher:
         teacher["train_episodes"] = int(state["episodes"])  # finished ones; "episodes" in a row is the evaluation's
     return {"run_dir": str(run_dir), "env_steps": int(state["env_steps"]), "curve": curve,
-            "final_test_success": curve[-1]["test_success"] if curve else None, **updates, **teacher}
+            "final_test_success": curve[-1]["test_success"] if curve else None, **updates, **value_fit, **teacher}
 
 
 # -- imitation ------------------------------------------------------------------------------------

@@ -4,6 +4,7 @@ pre-train the value head with a frozen policy and add the demonstration loss."""
 from __future__ import annotations
 
 import csv
+import json
 import os
 import shutil
 from dataclasses import replace
@@ -14,7 +15,7 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from navsuite.data import collect_split, load_split
+from navsuite.data import DatasetError, collect_split, load_split
 from navsuite.learn import a3c
 from navsuite.envs.registration import make_env
 from navsuite.learn.a3c import (
@@ -25,11 +26,14 @@ from navsuite.learn.a3c import (
     demo_weight,
     n_step_returns,
     train_a3c,
+    training_factory,
     worker_ranks,
 )
+from navsuite.experiment import run_summary
 from navsuite.learn.imitation import BCConfig, Split, train_bc
 from navsuite.learn.nets import PolicyNet
 from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
+from navsuite.learn.value_fit import ValueFit, fit_value_head
 
 TINY = {"task": "grid5", "workers": 2, "n_steps": 10, "epoch_steps": 150, "log_every": 75}
 
@@ -270,33 +274,55 @@ def test_resume_continues_the_step_count_epochs_and_optimizer(tiny_run, tmp_path
         train_a3c(A3CConfig(**{**TINY, "task": "grid15"}, steps=800), resume=run, progress=False)
 
 
-def test_initialised_run_pretrains_the_value_with_the_policy_frozen(tmp_path, grid5_demos):
+def test_the_value_head_is_fitted_to_the_initial_policy_by_least_squares(grid5_demos):
+    """The fit moves the value head only, lowers the squared advantage of the policy's own
+    decisions to the least-squares optimum (no worse than the best constant: R² >= 0), and is
+    the same for the same seed."""
     _, bc_run = grid5_demos
-    config = A3CConfig(**{**TINY, "workers": 1}, steps=200, algo="a3c_init", init_checkpoint=str(bc_run), value_pretrain_steps=10_000,
-                       value_pretrain_share=1.0, run_root=str(tmp_path))
+    config = A3CConfig(**TINY, algo="a3c_init", init_checkpoint=str(bc_run))
+
+    def fitted(seed: int) -> tuple[ActorCritic, ValueFit]:
+        torch.manual_seed(0)
+        model = ActorCritic(PolicyNet("fast", (84, 84, 1), 4))
+        model.policy.load_state_dict(load_checkpoint(bc_run)["model"])
+        return model, fit_value_head(model, training_factory(config), 12, 10_000, config.gamma, seed)
+
+    model, fit = fitted(seed=5)
+    assert fit.episodes == 12 and fit.decisions > 12 and fit.frames >= fit.decisions
+    assert fit.mse_after < fit.mse_before and fit.r2 >= 0.0
+    bc = load_checkpoint(bc_run)["model"]
+    assert all(torch.equal(bc[key], value) for key, value in model.policy.state_dict().items())
+    again, _ = fitted(seed=5)
+    assert torch.equal(again.value.weight, model.value.weight) and torch.equal(again.value.bias, model.value.bias)
+
+
+def test_an_initialised_run_fits_its_critic_first_and_counts_the_frames(tmp_path, grid5_demos):
+    _, bc_run = grid5_demos
+    config = A3CConfig(**{**TINY, "workers": 1}, steps=3000, algo="a3c_init", init_checkpoint=str(bc_run), value_fit_episodes=8,
+                       run_root=str(tmp_path))
     run = train_a3c(config, progress=False)
-    bc, after = load_checkpoint(bc_run)["model"], load_checkpoint(run)
-    assert after["updates"] > 0 and after["policy_updates"] == 0
-    assert all(torch.equal(bc[key], after["model"][key]) for key in bc)  # every update so far was value-only
-    rows = [row for row in rows_of(run) if row["value_loss"]]
-    assert rows and all(row["policy_loss"] for row in rows)
+    fit, after = json.loads((run / "value_fit.json").read_text()), load_checkpoint(run)
+    assert fit["episodes"] == 8 and 0 < fit["frames"] <= after["env_steps"]
+    assert after["updates"] > 0 and run_summary(run)["value_fit"] == fit
+    assert not all(torch.equal(value, after["model"][key]) for key, value in load_checkpoint(bc_run)["model"].items())
     refused = A3CConfig(**TINY, net="paper", algo="a3c_init", init_checkpoint=str(bc_run), run_root=str(tmp_path / "no"))
     with pytest.raises(ValueError, match="this run needs"):
         train_a3c(refused, progress=False)
     assert not (tmp_path / "no").exists()  # refused before a run directory was made
 
 
-def test_value_pretraining_leaves_the_actor_most_of_the_budget(tmp_path, grid5_demos):
-    """Pre-training on whole episodes once took the whole budget, and the policy never changed."""
+def test_the_value_fit_leaves_the_actor_most_of_the_budget(tmp_path, grid5_demos):
+    """Gradient pre-training on whole episodes once took the whole budget, and the policy never
+    changed: the fit starts no episode past 10 % of the budget."""
     _, bc_run = grid5_demos
     config = A3CConfig(**{**TINY, "workers": 1}, steps=400, algo="a3c_init", init_checkpoint=str(bc_run),
-                       value_pretrain_steps=10_000, run_root=str(tmp_path))
+                       value_fit_episodes=10_000, run_root=str(tmp_path))
     run = train_a3c(config, progress=False)
-    bc, after = load_checkpoint(bc_run)["model"], load_checkpoint(run)
-    assert after["updates"] > after["policy_updates"] > 0  # value-only updates first, then actor-critic ones
-    assert not all(torch.equal(bc[key], after["model"][key]) for key in bc)
-    with pytest.raises(ValueError, match="value_pretrain_share"):
-        A3CConfig(task="grid5", value_pretrain_share=1.5)
+    fit = json.loads((run / "value_fit.json").read_text())
+    assert fit["episodes"] < 10_000 and fit["frames"] < 0.1 * 400 + 100  # the last episode may run past the share
+    assert load_checkpoint(run)["updates"] > 0
+    with pytest.raises(ValueError, match="value_fit_episodes"):
+        A3CConfig(task="grid5", value_fit_episodes=-1)
 
 
 def test_demonstration_run_logs_its_loss_and_resumes(tmp_path, grid5_demos):
@@ -315,12 +341,24 @@ def test_demonstration_run_logs_its_loss_and_resumes(tmp_path, grid5_demos):
     assert late and all(float(row["demo_coef"]) <= weights[-1] for row in late)  # the schedule continued, not restarted
 
 
+def test_demonstrations_of_another_action_repeat_feed_the_demonstration_loss(tmp_path):
+    """A frame looks the same at any control rate: demonstrations decided every 3 moves train a run
+    of one move per decision (experiments/demos_plus_rl.py --demo-repeat); another task's do not."""
+    collect_split("grid5", tmp_path / "repeat3" / "train", samples=40, seed=0, workers=1, progress=False,
+                  env_kwargs={"action_repeat": 3})
+    config = A3CConfig(**{**TINY, "workers": 1}, steps=100, algo="a3c_demos", demo_dir=str(tmp_path / "repeat3"),
+                       run_root=str(tmp_path / "runs"))
+    assert [row for row in rows_of(train_a3c(config, progress=False)) if row["demo_loss"]]
+    with pytest.raises(DatasetError, match="holds grid5 demonstrations"):
+        train_a3c(replace(config, task="grid15"), progress=False)
+
+
 def test_a_worker_error_surfaces_in_the_main_process(tmp_path, grid5_demos):
     _, bc_run = grid5_demos
     broken = load_checkpoint(bc_run)
     broken["model"]["head.2.bias"][0] = float("nan")  # the main process loads it; a worker cannot sample from it
     torch.save(broken, tmp_path / "nan.pt")
     config = A3CConfig(**{**TINY, "workers": 1}, steps=200, algo="a3c_init", init_checkpoint=str(tmp_path / "nan.pt"),
-                       run_root=str(tmp_path))
+                       value_fit_episodes=0, run_root=str(tmp_path))  # the fit would sample from it first, here
     with pytest.raises(RuntimeError, match="(?s)A3C worker 0 failed:.*Traceback.*probability tensor"):
         train_a3c(config, progress=False)

@@ -20,10 +20,13 @@ SHAPE = (90, 120, 1)
 
 
 def a3c_like_loss(model: ActorCritic, frames: torch.Tensor, demo_frames: torch.Tensor | None = None,
-                  freeze_trunk: bool = False) -> torch.Tensor:
+                  detach_trunk: bool = False) -> torch.Tensor:
     """A policy, value and entropy loss over ``frames``, plus a cross-entropy over a second forward
-    pass (as the demonstration loss makes one), to backward through."""
-    logits, values = model(frames, freeze_trunk=freeze_trunk)
+    pass (as the demonstration loss makes one), to backward through; ``detach_trunk`` leaves the
+    layers below the heads out of the loss."""
+    hidden = model.hidden(frames)
+    hidden = hidden.detach() if detach_trunk else hidden
+    logits, values = model.policy.head[2](hidden), model.value(hidden).squeeze(1)
     log_probs = F.log_softmax(logits, dim=1)
     loss = -log_probs[:, 0].mean() + values.pow(2).mean() + (log_probs.exp() * log_probs).sum(1).mean()
     if demo_frames is not None:
@@ -61,10 +64,10 @@ def test_factored_gradient_rebuilds_autograds_clipped_gradient_in_fewer_bytes(ma
     assert all(torch.equal(fresh, param.grad) for fresh, param in zip(rebuilt, params))
 
 
-def test_a_frozen_trunk_sends_no_gradient_for_it():
+def test_parameters_out_of_the_loss_send_no_gradient():
     model = ActorCritic(PolicyNet("fast", SHAPE, 5))
     with LinearFactors(model) as factors:
-        a3c_like_loss(model, frames(5, 3), freeze_trunk=True).backward()
+        a3c_like_loss(model, frames(5, 3), detach_trunk=True).backward()
     compact = compress(model.parameters(), factors, torch.tensor(1.0))
     trainable = {id(p) for p in model.value.parameters()} | {id(p) for p in model.policy.head[2].parameters()}
     assert [code != ABSENT for code in compact.layout] == [id(p) in trainable for p in model.parameters()]
@@ -95,7 +98,7 @@ def test_replicas_fed_the_learners_log_hold_its_weights_and_moments_bit_for_bit(
     for update in range(12):
         actor = actors[update % 2]
         with LinearFactors(actor.local) as factors:
-            gradient = actor.gradient(learner.state_dict(), 0, False)
+            gradient = actor.gradient(learner.state_dict(), 0)
         clipped += gradient.clip < 1
         log.append(compress(actor.local.parameters(), factors, torch.tensor(gradient.clip)))
         step_along(learner, learner_adam, log[-1])

@@ -24,6 +24,7 @@ and its engines.
 """
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -49,6 +50,7 @@ from navsuite.learn.nets import PolicyNet
 from navsuite.learn.policy import test_phase
 from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, checkpoint_to_resume, load_checkpoint,
                                  new_run_dir, read_config, save_checkpoint, write_config)
+from navsuite.learn.value_fit import VALUE_FIT_SHARE, fit_value_head
 from navsuite.rollout import EnvFactory
 
 log = logging.getLogger(__name__)
@@ -81,13 +83,14 @@ class ActorCritic(nn.Module):
         self.policy = policy
         self.value = nn.Linear(policy.head[0].out_features, 1)
 
-    def forward(self, observations: torch.Tensor, *, freeze_trunk: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """(N, H, W, C) uint8 -> (N, n_actions) logits and (N,) values. ``freeze_trunk`` stops the
-        gradient below the hidden layer (value pre-training)."""
+    def hidden(self, observations: torch.Tensor) -> torch.Tensor:
+        """(N, H, W, C) uint8 -> (N, hidden) activations that both heads read."""
         x = observations.permute(0, 3, 1, 2).float().div_(255.0)  # as PolicyNet.forward
-        hidden = self.policy.head[1](self.policy.head[0](self.policy.features(x)))
-        if freeze_trunk:
-            hidden = hidden.detach()
+        return self.policy.head[1](self.policy.head[0](self.policy.features(x)))
+
+    def forward(self, observations: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, H, W, C) uint8 -> (N, n_actions) logits and (N,) values."""
+        hidden = self.hidden(observations)
         return self.policy.head[2](hidden), self.value(hidden).squeeze(1)
 
 
@@ -174,8 +177,6 @@ class Shared:
     optimizer_lock: Any
     steps: Any
     updates: Any
-    policy_updates: Any
-    """Updates past value pre-training: those that change the policy."""
     limit: Any
     busy: Any
     stop: Any
@@ -191,7 +192,6 @@ class Gradient:
 
     grads: list[torch.Tensor | None]
     frames: int
-    pretraining: bool
     episodes: list[tuple[float, bool, int]]
     losses: tuple[float, float, float, float, float]
     clip: float = 1.0
@@ -218,19 +218,15 @@ class ActorLearner:
         self.episode_return = np.zeros(len(self.envs))
         self.episode_frames = np.zeros(len(self.envs), dtype=np.int64)
 
-    def gradient(self, weights: dict[str, torch.Tensor] | None, step: int, pretraining: bool) -> Gradient:
+    def gradient(self, weights: dict[str, torch.Tensor] | None, step: int) -> Gradient:
         """The update of a rollout from ``weights`` (None: the copy from the last call) after
-        ``step`` env steps of the run; ``pretraining`` trains the value head alone
-        (:attr:`A3CConfig.value_pretrain_steps`)."""
+        ``step`` env steps of the run."""
         config, local = self.config, self.local
         if weights is not None:
             local.load_state_dict(weights)
         segment = Segment()
         episodes: list[tuple[float, bool, int]] = []
-        # Value pre-training uses whole episodes, so its targets are Monte-Carlo returns of the
-        # initial policy: the segment runs on until every env of the process has ended one.
-        ended = np.zeros(len(self.envs), dtype=bool)
-        while len(segment.actions) < config.n_steps or (pretraining and not ended.all()):
+        while len(segment.actions) < config.n_steps:
             batch = np.stack(self.observations)
             with torch.no_grad():
                 logits, _ = local(torch.from_numpy(batch))
@@ -242,7 +238,6 @@ class ActorLearner:
                 self.episode_return[i] += reward
                 self.episode_frames[i] += info["frames"]
                 if terminated or truncated:
-                    ended[i] = True
                     episodes.append((float(self.episode_return[i]), bool(info["is_success"]), int(self.episode_frames[i])))
                     observation, _ = env.reset()
                     self.episode_return[i], self.episode_frames[i] = 0.0, 0
@@ -251,41 +246,30 @@ class ActorLearner:
         frames, actions = segment.stacked()
         # One forward pass over the whole segment: cheaper than keeping the per-step graphs, whose
         # backward would accumulate n_steps small weight gradients instead of one large one.
-        logits, values = local(frames, freeze_trunk=pretraining)
+        logits, values = local(frames)
         log_probs = F.log_softmax(logits, dim=1)
         advantages = returns - values
         policy_loss = -(log_probs.gather(1, actions[:, None]).squeeze(1) * advantages.detach()).mean()
         value_loss = advantages.pow(2).mean()
         entropy = -(log_probs.exp() * log_probs).sum(dim=1).mean()
-        weight = 0.0 if pretraining else demo_weight(step, config)
+        weight = demo_weight(step, config)
         demo_loss = torch.tensor(math.nan)
-        if pretraining:
-            loss = config.value_coef * value_loss
-        else:
-            loss = policy_loss + config.value_coef * value_loss - config.entropy_coef * entropy
-            if weight > 0:
-                demo_frames, demo_actions = self.demos
-                index = torch.randint(len(demo_actions), (config.demo_batch_size,), generator=self.generator)
-                demo_loss = F.cross_entropy(local.policy(demo_frames[index]), demo_actions[index])
-                loss = loss + weight * demo_loss
+        loss = policy_loss + config.value_coef * value_loss - config.entropy_coef * entropy
+        if weight > 0:
+            demo_frames, demo_actions = self.demos
+            index = torch.randint(len(demo_actions), (config.demo_batch_size,), generator=self.generator)
+            demo_loss = F.cross_entropy(local.policy(demo_frames[index]), demo_actions[index])
+            loss = loss + weight * demo_loss
         local.zero_grad(set_to_none=True)
         loss.backward()
         norm = nn.utils.clip_grad_norm_(local.parameters(), config.max_grad_norm)
-        return Gradient([param.grad for param in local.parameters()], segment.used, pretraining, episodes,
+        return Gradient([param.grad for param in local.parameters()], segment.used, episodes,
                         (policy_loss.item(), value_loss.item(), entropy.item(), demo_loss.item(), weight),
                         clip_coefficient(norm, config.max_grad_norm).item())
 
     def close(self) -> None:
         for env in self.envs:
             env.close()
-
-
-def pretraining_at(config: A3CConfig, updates: int, step: int) -> bool:
-    """Whether a rollout started after ``updates`` updates and ``step`` env steps trains the value
-    head alone: only when starting from a checkpoint, for at most ``value_pretrain_steps`` updates
-    and ``value_pretrain_share`` of the budget."""
-    pretrain_updates = config.value_pretrain_steps if config.init_checkpoint else 0
-    return updates < pretrain_updates and step < config.value_pretrain_share * config.steps
 
 
 def apply_gradient(model: ActorCritic, optimizer: SharedAdam, grads: list[torch.Tensor | None]) -> None:
@@ -320,17 +304,15 @@ def _learn(rank: int, config: A3CConfig, model: ActorCritic, optimizer: SharedAd
             if not paused:
                 shared.busy.value += 1
                 step = shared.steps.value
-                pretraining = pretraining_at(config, shared.updates.value, step)
         if paused:
             time.sleep(0.005)
             continue
-        gradient = learner.gradient(model.state_dict(), step, pretraining)
+        gradient = learner.gradient(model.state_dict(), step)
         with shared.optimizer_lock:
             apply_gradient(model, optimizer, gradient.grads)
         with shared.lock:
             shared.steps.value += gradient.frames
             shared.updates.value += 1
-            shared.policy_updates.value += not pretraining
             shared.busy.value -= 1
         for episode in gradient.episodes:
             messages.put(("episode", *episode))
@@ -417,9 +399,14 @@ def _init_from_checkpoint(model: ActorCritic, config: A3CConfig) -> None:
 
 
 def _load_demos(config: A3CConfig, obs_shape: tuple[int, ...], n_actions: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The demonstration frames and actions, in shared memory so all workers read one copy."""
+    """The demonstration frames and actions, in shared memory so all workers read one copy. They
+    must come from the run's env, but for the action repeat: a frame looks the same at any control
+    rate, and whether the teacher's labels were decisions of one frame or of the run's repeat is
+    the run's choice (``experiments/demos_plus_rl.py --demo-repeat``)."""
     demos = load_split(Path(config.demo_dir) / "train")
-    check_dataset(demos.manifest, Path(config.demo_dir) / "train", config.task, config.env_kwargs)
+    recorded = {key: value for key, value in demos.manifest["env_kwargs"].items() if key != "action_repeat"}
+    check_dataset({**demos.manifest, "env_kwargs": recorded}, Path(config.demo_dir) / "train", config.task,
+                  config.env_kwargs)
     if tuple(demos.frames.shape[1:]) != tuple(obs_shape) or int(demos.actions.max()) >= n_actions:
         raise ValueError(f"{config.demo_dir}: frames {demos.frames.shape[1:]} with actions up to {demos.actions.max()} "
                          f"do not fit this env's {tuple(obs_shape)} frames and {n_actions} actions")
@@ -469,7 +456,7 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
     torch.manual_seed(config.seed)
     model = ActorCritic(PolicyNet(config.net, obs_shape, n_actions))
     optimizer = SharedAdam(model.parameters(), lr=config.lr)
-    state = {"env_steps": 0, "updates": 0, "policy_updates": 0, "epoch": 0, "test_score": 0}
+    state = {"env_steps": 0, "updates": 0, "epoch": 0, "test_score": 0}
     demos = _load_demos(config, obs_shape, n_actions) if config.demo_dir else None
     checkpoint = None
     if resume is not None:
@@ -485,13 +472,18 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
         optimizer.share_memory()
         for group in optimizer.param_groups:
             group["lr"] = config.lr
-        state = {key: checkpoint.get(key, 0) for key in state}  # policy_updates: not in older checkpoints
+        state = {key: checkpoint.get(key, 0) for key in state}
         log.info("resuming %s at %d env steps (epoch %d)", run_dir, state["env_steps"], state["epoch"])
     else:  # a new run, or one stopped before its first checkpoint
         if config.init_checkpoint:
             _init_from_checkpoint(model, config)
         if resume is None:
             run_dir = new_run_dir(config.run_root, config.task, config.algo, config.seed)
+        if config.init_checkpoint and config.value_fit_episodes:
+            fit = fit_value_head(model, training_factory(config), config.value_fit_episodes,
+                                 int(VALUE_FIT_SHARE * config.steps), config.gamma, config.seed * 1000)
+            state["env_steps"] = fit.frames  # played in the task: they count in the budget
+            (run_dir / "value_fit.json").write_text(json.dumps(fit.as_dict(), indent=1) + "\n")
     write_config(run_dir, config)
 
     engine = _engine(config, model, optimizer, demos, state)
@@ -569,7 +561,7 @@ class Engine(Protocol):
         """Env steps so far, whether no rollout is in flight, and the step limit now in force."""
 
     def counters(self) -> dict[str, int]:
-        """``updates`` and ``policy_updates`` so far."""
+        """``updates`` so far."""
 
     def set_limit(self, limit: int) -> None:
         """Let rollouts start again until ``limit`` env steps."""
@@ -609,7 +601,6 @@ class Hogwild:
             optimizer_lock=ctx.Lock(),
             steps=ctx.RawValue("q", state["env_steps"]),
             updates=ctx.RawValue("q", state["updates"]),
-            policy_updates=ctx.RawValue("q", state["policy_updates"]),
             limit=ctx.RawValue("q", next_limit(config, state["env_steps"])),
             busy=ctx.RawValue("q", 0),
             stop=ctx.Event(),
@@ -638,7 +629,7 @@ class Hogwild:
 
     def counters(self) -> dict[str, int]:
         with self.shared.lock:
-            return {"updates": self.shared.updates.value, "policy_updates": self.shared.policy_updates.value}
+            return {"updates": self.shared.updates.value}
 
     def set_limit(self, limit: int) -> None:
         with self.shared.lock:
@@ -666,7 +657,7 @@ class InProcess:
                  state: dict[str, Any]) -> None:
         self.config, self.model, self.optimizer, self.demos = config, model, optimizer, demos
         self.start_steps = self.steps = state["env_steps"]
-        self.updates, self.policy_updates = state["updates"], state["policy_updates"]
+        self.updates = state["updates"]
         self.limit = next_limit(config, self.steps)
         self.learner: ActorLearner | None = None
 
@@ -679,15 +670,13 @@ class InProcess:
         assert self.learner is not None, "start() first"
         deadline = time.perf_counter() + timeout
         while self.steps < min(self.limit, self.config.steps):
-            pretraining = pretraining_at(self.config, self.updates, self.steps)
             try:
-                gradient = self.learner.gradient(self.model.state_dict(), self.steps, pretraining)
+                gradient = self.learner.gradient(self.model.state_dict(), self.steps)
             except Exception as error:  # as a Hogwild worker's error reads
                 raise RuntimeError(f"A3C worker 0 failed:\n{traceback.format_exc()}") from error
             apply_gradient(self.model, self.optimizer, gradient.grads)
             self.steps += gradient.frames
             self.updates += 1
-            self.policy_updates += not pretraining
             episodes.extend(gradient.episodes)
             updates.append(gradient.losses)
             if time.perf_counter() >= deadline:
@@ -697,7 +686,7 @@ class InProcess:
         return self.steps, True, self.limit
 
     def counters(self) -> dict[str, int]:
-        return {"updates": self.updates, "policy_updates": self.policy_updates}
+        return {"updates": self.updates}
 
     def set_limit(self, limit: int) -> None:
         self.limit = limit

@@ -34,8 +34,7 @@ import numpy as np
 import torch
 
 from navsuite import cluster
-from navsuite.learn.a3c import (ActorCritic, ActorLearner, Gradient, SharedAdam, apply_gradient, next_limit,
-                                pretraining_at)
+from navsuite.learn.a3c import ActorCritic, ActorLearner, Gradient, SharedAdam, apply_gradient, next_limit
 from navsuite.learn.compact_gradient import CompactGradient, LinearFactors, compress, expand
 from navsuite.learn.configs import A3CConfig
 
@@ -104,7 +103,7 @@ class _RemoteLearner(ActorLearner):
 
         return ray.get_runtime_context().get_node_id()
 
-    def update(self, step: int, pretraining: bool, rollouts: int,
+    def update(self, step: int, rollouts: int,
                *catch_up: Any) -> tuple[list[tuple[Gradient, int]] | None, tuple[CompactGradient, ...] | None]:
         """Catch up (:meth:`_catch_up`), then roll out ``rollouts`` times from the replica's
         weights and return each update's record (without its gradient) with the size of its
@@ -116,7 +115,7 @@ class _RemoteLearner(ActorLearner):
         records, batch = [], []
         for _ in range(rollouts):
             with LinearFactors(self.local) as factors:
-                gradient = self.gradient(None, step, pretraining)
+                gradient = self.gradient(None, step)
             batch.append(compress(self.local.parameters(), factors, torch.tensor(gradient.clip)))
             records.append((replace(gradient, grads=[]), batch[-1].nbytes))
             step += gradient.frames
@@ -169,7 +168,7 @@ class RayEngine:
                  state: dict[str, Any]) -> None:
         self.ray = cluster.connect()
         self.config, self.model, self.optimizer = config, model, optimizer
-        self.steps, self.updates, self.policy_updates = state["env_steps"], state["updates"], state["policy_updates"]
+        self.steps, self.updates = state["env_steps"], state["updates"]
         self.limit = next_limit(config, self.steps)
         learner = self.ray.remote(**cluster.actor_options(self.ray, config.processes))(_RemoteLearner)
         demos_ref = self.ray.put(demos) if demos is not None else None
@@ -244,9 +243,8 @@ class RayEngine:
         """Start actor ``rank``'s next rollout, if the budget and the epoch limit allow one."""
         if self.steps >= min(self.limit, self.config.steps):
             return
-        pretraining = pretraining_at(self.config, self.updates, self.steps)
         records, batch = self.actors[rank].update.options(num_returns=2).remote(
-            self.steps, pretraining, self.config.rollouts_per_call, *self._catch_up_args(rank))
+            self.steps, self.config.rollouts_per_call, *self._catch_up_args(rank))
         self.in_flight[records] = (rank, batch)
 
     def poll(self, episodes: list, updates: list, timeout: float) -> None:
@@ -267,7 +265,6 @@ class RayEngine:
                     self.gradient_bytes += size
                     self.steps += gradient.frames
                     self.updates += 1
-                    self.policy_updates += not gradient.pretraining
                     episodes.extend(gradient.episodes)
                     updates.append(gradient.losses)
                 self._submit(rank)
@@ -310,7 +307,7 @@ class RayEngine:
         return self.steps, not self.in_flight, self.limit
 
     def counters(self) -> dict[str, int]:
-        return {"updates": self.updates, "policy_updates": self.policy_updates}
+        return {"updates": self.updates}
 
     def set_limit(self, limit: int) -> None:
         self.limit = limit

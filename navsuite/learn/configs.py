@@ -300,13 +300,11 @@ class A3CConfig:
     """Env steps over which that weight falls linearly to 0 (one epoch of the paper's 3D runs)."""
     demo_batch_size: int = 32
     """Demonstration frames per worker update."""
-    value_pretrain_steps: int = 200
-    """With ``init_checkpoint``: the first updates train only the value head (trunk frozen) on
-    Monte-Carlo returns of the initial policy's own episodes."""
-    value_pretrain_share: float = 0.1
-    """...but pre-training ends once this share of ``steps`` is spent, so the actor always learns.
-    Each pre-training update plays whole episodes: 200 of them took more than a 20 000-frame budget
-    on reach the flag, and the initialised A3C runs there never updated their policy (issue #19)."""
+    value_fit_episodes: int = 64
+    """With ``init_checkpoint``: before the first update, the value head is fitted by least squares
+    to the discounted returns of this many episodes of the initial policy, the trunk and the policy
+    untouched (:mod:`navsuite.learn.value_fit`; 0: the head stays as initialised). Their frames
+    count in the budget, at most 10 % of it."""
     rollouts_per_call: int = 2
     """Ray engine only (:mod:`navsuite.learn.a3c_ray`): rollouts, and so updates, in one call of an
     actor, all from the weights it held when the call began (the second one update staler than
@@ -328,10 +326,9 @@ class A3CConfig:
                      "demo_decay_steps", "demo_batch_size", "rollouts_per_call"):
             if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
-        if self.value_pretrain_steps < 0:
-            raise ValueError(f"value_pretrain_steps must be >= 0, got {self.value_pretrain_steps}")
-        if not 0 <= self.value_pretrain_share <= 1:
-            raise ValueError(f"value_pretrain_share must be in [0, 1], got {self.value_pretrain_share}")
+        if isinstance(self.value_fit_episodes, bool) or not isinstance(self.value_fit_episodes, int) \
+                or self.value_fit_episodes < 0:
+            raise ValueError(f"value_fit_episodes must be an integer >= 0, got {self.value_fit_episodes!r}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if not 0 <= self.gamma <= 1:
