@@ -1,7 +1,8 @@
 """Teacher reference rows: success rate, score and episode length of every task's privileged
 teacher over 200 evaluation seeds (and MASH's teachers where a task has another: the waypoint teacher
 of follow_line, the straight-line teacher of reach_correct_object),
-under the default agent profile and under MASH's (the ``*_mash`` tasks: 0.033 m and 3° per action).
+under the default agent profile and under MASH's (the ``*_mash`` tasks: 0.033 m and 3° per action),
+and at A3C's action repeat of 5 (its time limits in decisions, ``ceil(frames / 5)``).
 
     python experiments/teachers.py                 # writes experiments/results/teachers.{json,md}
     python experiments/teachers.py --workers 1     # the same rows on one core
@@ -35,9 +36,18 @@ ROWS = [
     ("reach_correct_object_mash", {"teacher": "avoid"}),
     ("reach_correct_object_mash", {"teacher": "mash"}),
     ("eat_all_disks_mash", {}),
+    # at A3C's control rate (docs/tasks.md: the tolerance follows the action repeat)
+    ("reach_flag", {"action_repeat": 5}),
+    ("follow_line", {"action_repeat": 5}),
+    ("reach_correct_object", {"action_repeat": 5}),
+    ("eat_all_disks", {"action_repeat": 5}),
+    ("reach_flag_mash", {"action_repeat": 5}),
+    ("follow_line_mash", {"action_repeat": 5}),
 ]
-LABELS = [task + (f"/{kwargs['teacher']}" if kwargs else "") for task, kwargs in ROWS]
-"""Each row's name: its task, and the teacher where a task has several."""
+LABELS = [task + (f"/{kwargs['teacher']}" if "teacher" in kwargs else "")
+          + (f", action repeat {kwargs['action_repeat']}" if "action_repeat" in kwargs else "") for task, kwargs in ROWS]
+"""Each row's name: its task, the teacher where a task has several, and the frames per decision
+where they are more than one."""
 PAPER = {
     "reach_correct_object/mash": "80.2 % (MASH teacher)",
     "reach_correct_object_mash/mash": "80.2 % (MASH teacher)",
