@@ -3,16 +3,18 @@
 
 ``a3c_init`` copies an imitation policy into the actor; its value head is new. A critic that
 starts far from the policy's values turns the first advantages into one sign: every sampled
-action looks good (or bad), so the actor sharpens or smears whatever it does, and the large value
-error, back-propagated into the trunk it shares with the actor, rewrites the features the policy
-reads. The value head is linear on that trunk's hidden layer, so with the trunk held fixed the
-best head for the initial policy is a least-squares problem with a closed form: the discounted
-Monte-Carlo returns of the policy's own episodes, regressed on their hidden activations.
+action looks good (or bad), and the large value error is back-propagated into the trunk the
+critic shares with the actor. The value head is linear on that trunk's hidden layer, so with the
+trunk held fixed the best head for the initial policy is a least-squares problem with a closed
+form: the discounted Monte-Carlo returns of the policy's own episodes, regressed on their hidden
+activations.
 
-This replaced value pre-training by gradient steps on the value head (trunk frozen): at lr 1e-4,
-the ~30 Adam steps that 10 % of a 250 000-frame budget allowed on reach the flag move a weight by
-at most 0.003, while the returns are up to 10, so the mean squared advantage was still 34-51
-when the actor began, and initialised runs collapsed (README, Fig. 15).
+This replaced value pre-training by gradient steps on the value head (trunk frozen), which did
+not move it: at lr 1e-4 an Adam step moves a weight by about 1e-4, 10 % of a 250 000-frame budget
+allowed about 30 of them on reach the flag, and the returns reach 10. The fit brings the mean
+squared advantage of the initial policy's decisions from about 60 to 10-19 there. It did not stop
+initialised runs from losing the policy now and then (README, Fig. 15): that is the actor's
+updates, not the critic's start.
 """
 from __future__ import annotations
 
