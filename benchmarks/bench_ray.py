@@ -32,7 +32,6 @@ Goals (the issue): Ray ≥ 0.9x the local pool for evaluation, ≥ 0.8x Hogwild 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import logging
 from logging.handlers import BufferingHandler
 import os
@@ -40,7 +39,7 @@ import statistics
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -205,22 +204,15 @@ def a3c_rate(root: Path, workers: int, processes: int, frames: int, warmup_frame
             "budget_frames": frames, "wall_s": round(wall, 1)}
 
 
-@contextlib.contextmanager
-def backend(address: str | None) -> Iterator[None]:
-    """Work inside goes to the cluster at ``address``, or to the local path for None."""
-    cluster.use_ray(address)
-    try:
-        yield
-    finally:
-        os.environ.pop(cluster.RAY_VARIABLE, None)
-
-
 def on(address: str | None, measure: Callable[..., dict], **options: Any) -> Callable[[], dict]:
     """An arm of :func:`rounds`: ``measure(**options)`` on the cluster at ``address`` (None: the
-    local path)."""
+    local path), which is left again afterwards."""
     def run() -> dict:
-        with backend(address):
+        cluster.use_ray(address)
+        try:
             return measure(**options)
+        finally:
+            os.environ.pop(cluster.RAY_VARIABLE, None)
     return run
 
 
