@@ -58,7 +58,8 @@ def results_table(path: Path) -> ResultTable:
 
 def method_config(method: str, task: str, init: str, data_root: str, args: argparse.Namespace,
                   grid_demo_samples: int = 0) -> dict[str, Any]:
-    """The options each method adds to the common ones (``grid_demo_samples``: the grid imitation's
+    """The options each method adds to the common ones (``init``: the imitation checkpoint of the
+    method's control rate, :func:`imitation_start`; ``grid_demo_samples``: the grid imitation's
     demonstration count, which DQfD's buffer matches)."""
     epoch_steps = max(1, args.steps // args.test_phases)
     grid = task_spec(task).is_grid
@@ -74,9 +75,6 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
     if method == "dqn_demos":
         config["alpha_steps"] = args.steps  # the default, written into the row
     options = a3c_options(args, method)
-    if options["demo_repeat"] is not None:  # the imitation of that control rate: its policy and its demonstrations
-        init = str(last_checkpoint(imitation_row(imitation_table(args.imitation), task, "fast",
-                                                 action_repeat=options["demo_repeat"])["run_dir"]))
     if method in ("dqn_init", "a3c_init", "a3c_init_demos"):
         config["init_checkpoint"] = init
     if method in ("a3c_demos", "a3c_init_demos"):  # a dataset directory with train/
@@ -217,6 +215,9 @@ def parse_args() -> argparse.Namespace:
                         "5 on MuJoCo as in the paper); a row key, so rows of other repeats stay")
     parser.add_argument("--a3c-lr", type=float, help="the A3C methods' Adam learning rate (default: A3CConfig's, 1e-4); "
                         "a row key, as --action-repeat")
+    parser.add_argument("--a3c-anchor", type=float, metavar="COEF",
+                        help="the initialised A3C methods' weight of KL(initial policy || policy) on their own "
+                        "frames, without decay (A3CConfig.anchor_coef; default 0: none); a row key, as --action-repeat")
     parser.add_argument("--demo-repeat", type=int, metavar="K",
                         help="the A3C methods start from and learn from the imitation row of K frames per decision "
                         "(experiments/imitation.py --action-repeat K, its checkpoint and dataset) instead of the one "
@@ -229,40 +230,49 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--force", action="store_true", help="rerun the methods' stored rows and replace them")
     args = parser.parse_args()
     args.episodes = args.episodes or (1 if task_spec(args.task).is_grid else 100)
+    if args.a3c_anchor is not None and {"a3c", "a3c_demos"} & set(args.methods):
+        parser.error("--a3c-anchor anchors to the initial policy: only a3c_init and a3c_init_demos have one")
     return args
 
 
-def imitation_start(args: argparse.Namespace, table: ResultTable) -> tuple[Path, int, Row | None]:
-    """The imitation checkpoint the initialised methods start from, the grid imitation's sample
+def imitation_start(args: argparse.Namespace, table: ResultTable) -> tuple[dict[int | None, Path], int, Row | None]:
+    """The imitation checkpoints the initialised methods start from, by their ``demo_repeat``
+    option (None: the one-frame imitation, which direct imitation's row evaluates; ``--demo-repeat
+    K``: the imitation of K frames per decision, for the A3C methods), the grid imitation's sample
     count (0 off the grid), and direct imitation's row when it is not stored yet. On a grid the
     imitation run is made here, unless a stored row's checkpoint is still on disk."""
+    inits = {}
+    if args.demo_repeat is not None:
+        inits[args.demo_repeat] = last_checkpoint(imitation_row(imitation_table(args.imitation), args.task, "fast",
+                                                                action_repeat=args.demo_repeat)["run_dir"])
     stored = table.find_current(task=args.task, method="imitation", seed=0, steps=0, episodes=args.episodes)
     if task_spec(args.task).is_grid:
         if stored and last_checkpoint(stored["run_dir"]).exists():
-            return last_checkpoint(stored["run_dir"]), stored["samples"], None
+            return {**inits, None: last_checkpoint(stored["run_dir"])}, stored["samples"], None
         run_dir, samples = grid_imitation(args.task, Path(args.data_root) / args.task, 0, args.runs)
         extra = {"demonstrations": GRID_IMITATION_DEMOS, "samples": samples}
     else:
         run_dir = Path(imitation_row(imitation_table(args.imitation), args.task, "fast")["run_dir"])
         samples, extra = 0, {}
         if stored:
-            return last_checkpoint(run_dir), samples, None
+            return {**inits, None: last_checkpoint(run_dir)}, samples, None
     row = timed(lambda: {"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes,
                          **extra, "run_dir": str(run_dir),
                          "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes, args.workers)})
-    return last_checkpoint(run_dir), samples, row
+    return {**inits, None: last_checkpoint(run_dir)}, samples, row
 
 
-def method_row(args: argparse.Namespace, table: ResultTable, method: str, seed: int, init: Path,
+def method_row(args: argparse.Namespace, table: ResultTable, method: str, seed: int, inits: dict[int | None, Path],
                grid_demo_samples: int) -> Row:
     """``method``'s run on ``seed`` (a stored one whose checkpoint is on disk, unless ``--force``,
-    else a new one) with its final policy evaluated."""
+    else a new one) with its final policy evaluated; ``inits``: :func:`imitation_start`'s."""
     trained = None if args.force else trained_row(table, args.task, method, seed, args.steps, a3c_options(args, method))
     if trained:
         # the training's fields; the evaluation, its provenance and its wall time are this row's own
         run_dir = Path(trained["run_dir"])
         fields = {k: v for k, v in trained.items() if k not in ("eval", "wall_s", *PROVENANCE)}
     else:
+        init = inits[a3c_options(args, method)["demo_repeat"]]
         extra = method_config(method, args.task, str(init), args.data_root, args, grid_demo_samples)
         run_dir = train(ALGO.get(method, method), task=args.task, steps=args.steps, seed=seed, run_root=args.runs,
                         **extra)
@@ -285,7 +295,7 @@ def main() -> int:
     args = parse_args()
     out = Path(args.out)
     table = results_table(out.with_suffix(".json"))
-    init, grid_demo_samples, imitation = imitation_start(args, table)
+    inits, grid_demo_samples, imitation = imitation_start(args, table)
     if imitation is not None:
         table.upsert(imitation)
         report(table, out, figures=False)
@@ -293,7 +303,7 @@ def main() -> int:
         for seed in args.seeds:
             if args.force or not table.find_current(task=args.task, method=method, seed=seed, steps=args.steps,
                                                     episodes=args.episodes, **a3c_options(args, method)):
-                table.upsert(timed(method_row, args, table, method, seed, init, grid_demo_samples))
+                table.upsert(timed(method_row, args, table, method, seed, inits, grid_demo_samples))
                 report(table, out, figures=False)
     report(table, out)  # also when every row was stored: the report then names this command
     return 0

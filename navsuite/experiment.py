@@ -160,11 +160,12 @@ A3C_OPTIONS: dict[str, RowOption] = {
     "action_repeat": RowOption("action_repeat", "action repeat"),
     "lr": RowOption("a3c_lr", "lr"),
     "demo_repeat": RowOption("demo_repeat", "imitation at action repeat", in_config=False),
+    "anchor_coef": RowOption("a3c_anchor", "KL anchor"),
 }
 """The A3C methods' options in ``experiments/demos_plus_rl.py`` (``--action-repeat``, ``--a3c-lr``,
-``--demo-repeat``). Left None they are the paper's protocol that Fig. 15 reports: A3CConfig's
-defaults (5 frames per decision on MuJoCo, lr 1e-4), started from and learning from the imitation
-of one frame per decision."""
+``--demo-repeat``, ``--a3c-anchor``). Left None they are the paper's protocol that Fig. 15
+reports: A3CConfig's defaults (5 frames per decision on MuJoCo, lr 1e-4, no anchor), started from
+and learning from the imitation of one frame per decision."""
 
 
 def has_default_options(row: Row, options: dict[str, RowOption]) -> bool:

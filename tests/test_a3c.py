@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 import torch.multiprocessing as mp
+import torch.nn.functional as F
 
 from navsuite.data import DatasetError, collect_split, load_split
 from navsuite.learn import a3c
@@ -24,7 +25,6 @@ from navsuite.learn.a3c import (
     ActorCritic,
     SharedAdam,
     demo_weight,
-    n_step_returns,
     train_a3c,
     training_factory,
     worker_ranks,
@@ -33,7 +33,8 @@ from navsuite.experiment import run_summary
 from navsuite.learn.imitation import BCConfig, Split, train_bc
 from navsuite.learn.nets import PolicyNet
 from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
-from navsuite.learn.value_fit import ValueFit, fit_value_head
+from navsuite.learn.returns import n_step_returns
+from navsuite.learn.value_fit import ValueFit, episode_returns, fit_value_head
 
 TINY = {"task": "grid5", "workers": 2, "n_steps": 10, "epoch_steps": 150, "log_every": 75}
 
@@ -92,6 +93,12 @@ def test_n_step_returns_keep_envs_apart():
     terminated = np.array([[True, False], [False, False]])
     returns = n_step_returns(rewards, terminated, np.full((2, 2), np.nan), np.array([10.0, 20.0]), gamma=0.5)
     np.testing.assert_allclose(returns, [[1.0, 0.5 * 0.5 * 20.0], [0.5 * 10.0, 0.5 * 20.0]])
+
+
+def test_episode_returns_run_to_the_episode_end_without_bootstrap():
+    """The value fit's targets: what follows the last decision is worth 0, time-out or not."""
+    np.testing.assert_allclose(episode_returns([0.0, -1.0, 2.0], gamma=0.5), [-0.5 + 0.5, -1.0 + 1.0, 2.0])
+    np.testing.assert_allclose(episode_returns([3.0], gamma=0.9), [3.0])
 
 
 def test_demo_weight_decays_linearly_to_zero():
@@ -309,6 +316,32 @@ def test_an_initialised_run_fits_its_critic_first_and_counts_the_frames(tmp_path
     with pytest.raises(ValueError, match="this run needs"):
         train_a3c(refused, progress=False)
     assert not (tmp_path / "no").exists()  # refused before a run directory was made
+
+
+def test_the_anchor_holds_an_initialised_actor_near_its_start(tmp_path, grid5_demos):
+    """``anchor_coef``: the same run (one worker: no Hogwild races) ends much nearer the initial
+    policy with the KL term than without, logs the term, and refuses to run without a start."""
+    data, bc_run = grid5_demos
+    frames = torch.from_numpy(load_split(data / "train").frames)
+    start = F.log_softmax(policy_from_checkpoint(bc_run)[0](frames), dim=1).detach()
+
+    def kl_to_start(anchor_coef: float) -> tuple[float, Path]:
+        config = A3CConfig(**{**TINY, "workers": 1}, steps=3000, lr=1e-3, algo="a3c_init", init_checkpoint=str(bc_run),
+                           value_fit_episodes=8, anchor_coef=anchor_coef, run_root=str(tmp_path / str(anchor_coef)))
+        run = train_a3c(config, progress=False)
+        net = PolicyNet("fast", (84, 84, 1), 4)
+        net.load_state_dict(load_checkpoint(run)["model"])
+        with torch.no_grad():
+            return float((start.exp() * (start - F.log_softmax(net(frames), dim=1))).sum(dim=1).mean()), run
+
+    free, free_run = kl_to_start(0.0)
+    anchored, run = kl_to_start(10.0)
+    assert anchored < 0.5 * free, (anchored, free)
+    logged = [float(row["anchor_kl"]) for row in rows_of(run) if row["anchor_kl"]]
+    assert logged and all(value >= 0 for value in logged)
+    assert not any(row["anchor_kl"] for row in rows_of(free_run))
+    with pytest.raises(ValueError, match="needs init_checkpoint"):
+        A3CConfig(task="grid5", algo="a3c", anchor_coef=1.0)
 
 
 def test_the_value_fit_leaves_the_actor_most_of_the_budget(tmp_path, grid5_demos):

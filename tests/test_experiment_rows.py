@@ -122,9 +122,10 @@ def test_a_longer_evaluation_reuses_a_trained_run_only_while_its_checkpoint_exis
 
 
 def test_an_a3c_method_starts_from_and_learns_from_the_imitation_of_its_demo_repeat(tmp_path: Path) -> None:
-    """``--demo-repeat K`` swaps the initialised methods' checkpoint for the imitation row of K
-    frames per decision and the demonstration loss's dataset for that row's; it keys the row but
-    is no A3CConfig field; the other methods and the default keep the one-frame imitation."""
+    """``--demo-repeat K`` gives the A3C methods the imitation row of K frames per decision, its
+    checkpoint (looked up once, by :func:`imitation_start`) and its dataset for the demonstration
+    loss; it keys the row but is no A3CConfig field; the other methods and the default keep the
+    one-frame imitation."""
     import argparse
 
     demos_plus_rl = driver("demos_plus_rl")
@@ -132,17 +133,24 @@ def test_an_a3c_method_starts_from_and_learns_from_the_imitation_of_its_demo_rep
     imitation.upsert({"task": "reach_flag", "net": "fast", "run_dir": str(tmp_path / "bc1")})
     imitation.upsert({"task": "reach_flag", "net": "fast", "action_repeat": 5, "run_dir": str(tmp_path / "bc5")})
     imitation.save()
-    args = argparse.Namespace(steps=1000, test_phases=2, test_episodes=2, pretrain_updates=None, a3c_workers=2,
-                              action_repeat=None, a3c_lr=None, demo_repeat=5, imitation=str(imitation.path))
-    init = str(tmp_path / "bc1" / "checkpoints" / "last.pt")
-    config = demos_plus_rl.method_config("a3c_init_demos", "reach_flag", init, "data", args)
-    assert config["init_checkpoint"] == str(tmp_path / "bc5" / "checkpoints" / "last.pt")
+    table = demos_plus_rl.results_table(tmp_path / "dpr.json")
+    table.upsert({"task": "reach_flag", "method": "imitation", "seed": 0, "steps": 0, "episodes": 10,
+                  "run_dir": str(tmp_path / "bc1")})  # direct imitation evaluated already: nothing to run
+    args = argparse.Namespace(task="reach_flag", episodes=10, steps=1000, test_phases=2, test_episodes=2,
+                              pretrain_updates=None, a3c_workers=2, action_repeat=None, a3c_lr=None, a3c_anchor=None,
+                              demo_repeat=5, imitation=str(imitation.path))
+    one_frame, repeat_5 = (tmp_path / run / "checkpoints" / "last.pt" for run in ("bc1", "bc5"))
+    inits, samples, row = demos_plus_rl.imitation_start(args, table)
+    assert inits == {None: one_frame, 5: repeat_5} and (samples, row) == (0, None)
+    a3c_init = inits[demos_plus_rl.a3c_options(args, "a3c_init_demos")["demo_repeat"]]
+    config = demos_plus_rl.method_config("a3c_init_demos", "reach_flag", str(a3c_init), "data", args)
+    assert config["init_checkpoint"] == str(repeat_5)
     assert config["demo_dir"] == "data/reach_flag-repeat=5" and "demo_repeat" not in config
-    assert demos_plus_rl.a3c_options(args, "a3c_init_demos")["demo_repeat"] == 5
-    assert demos_plus_rl.method_config("dqn_init", "reach_flag", init, "data", args)["init_checkpoint"] == init
+    assert inits[demos_plus_rl.a3c_options(args, "dqn_init")["demo_repeat"]] == one_frame
     default = argparse.Namespace(**{**vars(args), "demo_repeat": None})
-    config = demos_plus_rl.method_config("a3c_init_demos", "reach_flag", init, "data", default)
-    assert (config["init_checkpoint"], config["demo_dir"]) == (init, "data/reach_flag")
+    assert demos_plus_rl.imitation_start(default, table)[0] == {None: one_frame}
+    config = demos_plus_rl.method_config("a3c_init_demos", "reach_flag", str(one_frame), "data", default)
+    assert (config["init_checkpoint"], config["demo_dir"]) == (str(one_frame), "data/reach_flag")
     assert demos_plus_rl.method_label("a3c_init", {"demo_repeat": 5}) == "a3c_init (imitation at action repeat 5)"
 
 

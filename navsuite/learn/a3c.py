@@ -48,6 +48,7 @@ from navsuite.learn.compact_gradient import clip_coefficient
 from navsuite.learn.configs import A3CConfig
 from navsuite.learn.nets import PolicyNet
 from navsuite.learn.policy import test_phase
+from navsuite.learn.returns import n_step_returns
 from navsuite.learn.runs import (MetricsLog, PolicyCard, PolicyMismatch, checkpoint_to_resume, load_checkpoint,
                                  new_run_dir, read_config, save_checkpoint, write_config)
 from navsuite.learn.value_fit import VALUE_FIT_SHARE, fit_value_head
@@ -57,13 +58,13 @@ log = logging.getLogger(__name__)
 
 FIELDS = [
     "step", "epoch", "episode_return", "episode_success", "episode_length", "sps", "policy_loss", "value_loss",
-    "entropy", "demo_loss", "demo_coef", "test_return", "test_success", "test_score",
+    "entropy", "demo_loss", "demo_coef", "anchor_kl", "test_return", "test_success", "test_score",
 ]
 """metrics.csv columns, shared with DQN so experiment scripts plot both. Training rows fill the
 ``episode_*`` and loss columns; test rows fill ``epoch`` and ``test_*``."""
 TAGS = {
     "policy_loss": "losses/policy_loss", "value_loss": "losses/value_loss", "entropy": "losses/entropy",
-    "demo_loss": "losses/demo_loss",
+    "demo_loss": "losses/demo_loss", "anchor_kl": "losses/anchor_kl",
 }
 
 
@@ -129,25 +130,6 @@ def training_factory(config: A3CConfig) -> EnvFactory:
 # -- the pure pieces ----------------------------------------------------------------------------
 
 
-def n_step_returns(rewards: np.ndarray, terminated: np.ndarray, truncation_values: np.ndarray,
-                   next_values: np.ndarray, gamma: float) -> np.ndarray:
-    """Returns of a segment of ``T`` decisions in ``N`` envs (arrays ``(T, N)``), R_t = r_t + γ R_{t+1},
-    backwards from R_T = V(s_T) (``next_values``, ``(N,)``), restarting wherever an episode ended.
-
-    A terminated episode has no future, so its return restarts from 0. One cut by the time limit
-    still has one, so it restarts from V of its final observation (``truncation_values[t, i]``; NaN
-    where env ``i`` was not truncated at ``t``): the time limit is not part of the state, and
-    treating it as termination would teach the critic that the same frame is worth 0 near the limit
-    and more elsewhere. A segment cut by ``n_steps`` bootstraps from ``next_values`` the same way."""
-    future = np.asarray(next_values, dtype=np.float64).copy()
-    returns = np.zeros(np.shape(rewards), dtype=np.float64)
-    for t in reversed(range(len(rewards))):
-        future = np.where(terminated[t], 0.0, np.where(np.isnan(truncation_values[t]), future, truncation_values[t]))
-        future = rewards[t] + gamma * future
-        returns[t] = future
-    return returns
-
-
 def demo_weight(step: int, config: A3CConfig) -> float:
     """Weight of the demonstration loss after ``step`` env steps: ``demo_coef`` at 0, falling
     linearly to exactly 0 at ``demo_decay_steps`` and staying there, so the end of a run is pure
@@ -187,13 +169,14 @@ class Gradient:
     """What one actor-learner update sends to the weights: the gradient of the A3C loss over its
     envs' segments (None for a frozen parameter), the env frames the segments used, the episodes
     that ended in them ``(return, success, frames)``, the update's losses ``(policy, value,
-    entropy, demonstration, demonstration weight)`` and the factor gradient clipping multiplied
+    entropy, demonstration, demonstration weight, KL to the initial policy)`` (NaN for a term the
+    run does not have) and the factor gradient clipping multiplied
     the gradient by (1 when its norm was within ``max_grad_norm``)."""
 
     grads: list[torch.Tensor | None]
     frames: int
     episodes: list[tuple[float, bool, int]]
-    losses: tuple[float, float, float, float, float]
+    losses: tuple[float, float, float, float, float, float]
     clip: float = 1.0
 
 
@@ -211,6 +194,7 @@ class ActorLearner:
         factory = training_factory(config)
         self.envs = [factory.make(privileged=False) for _ in ranks]
         self.local = ActorCritic(PolicyNet(config.net, obs_shape, n_actions))
+        self.anchor = initial_policy(config, obs_shape, n_actions).requires_grad_(False) if config.anchor_coef else None
         # A resumed run draws new actions rather than replaying the first run's.
         seed = np.random.SeedSequence([config.seed, process, start_steps]).generate_state(1)[0]
         self.generator = torch.Generator().manual_seed(int(seed))
@@ -260,11 +244,18 @@ class ActorLearner:
             index = torch.randint(len(demo_actions), (config.demo_batch_size,), generator=self.generator)
             demo_loss = F.cross_entropy(local.policy(demo_frames[index]), demo_actions[index])
             loss = loss + weight * demo_loss
+        anchor_kl = torch.tensor(math.nan)
+        if self.anchor is not None:
+            with torch.no_grad():
+                anchor_log_probs = F.log_softmax(self.anchor(frames), dim=1)
+            anchor_kl = (anchor_log_probs.exp() * (anchor_log_probs - log_probs)).sum(dim=1).mean()
+            loss = loss + config.anchor_coef * anchor_kl
         local.zero_grad(set_to_none=True)
         loss.backward()
         norm = nn.utils.clip_grad_norm_(local.parameters(), config.max_grad_norm)
         return Gradient([param.grad for param in local.parameters()], segment.used, episodes,
-                        (policy_loss.item(), value_loss.item(), entropy.item(), demo_loss.item(), weight),
+                        (policy_loss.item(), value_loss.item(), entropy.item(), demo_loss.item(), weight,
+                         anchor_kl.item()),
                         clip_coefficient(norm, config.max_grad_norm).item())
 
     def close(self) -> None:
@@ -387,15 +378,18 @@ def _checkpoint_state(config: A3CConfig, model: ActorCritic, optimizer: SharedAd
             "actor_critic": model.state_dict(), "optimizer": optimizer.state_dict(), **progress}
 
 
-def _init_from_checkpoint(model: ActorCritic, config: A3CConfig) -> None:
-    """Copy an imitation checkpoint's PolicyNet into ``model.policy``; the value head stays fresh."""
+def initial_policy(config: A3CConfig, obs_shape: tuple[int, ...], n_actions: int) -> PolicyNet:
+    """The imitation checkpoint's PolicyNet (``init_checkpoint``): the actor's start and the
+    anchor's target; a run's value head stays fresh."""
     source = load_checkpoint(config.init_checkpoint)
     card = PolicyCard.from_state(source, config.init_checkpoint)
-    expected = (config.net, tuple(model.policy.obs_shape), model.policy.n_actions)
+    expected = (config.net, tuple(obs_shape), n_actions)
     found = (card.net, card.obs_shape, card.n_actions)
     if found != expected:
         raise PolicyMismatch(f"{config.init_checkpoint} holds a {found} (net, obs_shape, n_actions) policy; this run needs {expected}")
-    model.policy.load_state_dict(source["model"])
+    policy = PolicyNet(config.net, obs_shape, n_actions)
+    policy.load_state_dict(source["model"])
+    return policy.eval()
 
 
 def _load_demos(config: A3CConfig, obs_shape: tuple[int, ...], n_actions: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -420,10 +414,12 @@ def _summary(episodes: list[tuple[float, bool, int]], updates: list[tuple[float,
         returns, successes, lengths = np.array(episodes, dtype=float).T
         row.update(episode_return=returns.mean(), episode_success=successes.mean(), episode_length=lengths.mean())
     if updates:
-        policy_loss, value_loss, entropy, demo_loss, weight = np.array(updates, dtype=float).T
+        policy_loss, value_loss, entropy, demo_loss, weight, anchor_kl = np.array(updates, dtype=float).T
         row.update(policy_loss=policy_loss.mean(), value_loss=value_loss.mean(), entropy=entropy.mean())
         if not np.isnan(demo_loss).all():
             row.update(demo_loss=float(np.nanmean(demo_loss)), demo_coef=weight.mean())
+        if not np.isnan(anchor_kl).all():
+            row.update(anchor_kl=float(np.nanmean(anchor_kl)))
     return {key: float(value) for key, value in row.items()}
 
 
@@ -476,7 +472,7 @@ def train_a3c(config: A3CConfig, *, resume: str | Path | None = None, progress: 
         log.info("resuming %s at %d env steps (epoch %d)", run_dir, state["env_steps"], state["epoch"])
     else:  # a new run, or one stopped before its first checkpoint
         if config.init_checkpoint:
-            _init_from_checkpoint(model, config)
+            model.policy.load_state_dict(initial_policy(config, obs_shape, n_actions).state_dict())
         if resume is None:
             run_dir = new_run_dir(config.run_root, config.task, config.algo, config.seed)
         if config.init_checkpoint and config.value_fit_episodes:

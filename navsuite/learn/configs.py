@@ -300,6 +300,12 @@ class A3CConfig:
     """Env steps over which that weight falls linearly to 0 (one epoch of the paper's 3D runs)."""
     demo_batch_size: int = 32
     """Demonstration frames per worker update."""
+    anchor_coef: float = 0.0
+    """With ``init_checkpoint``: weight of KL(π_init ‖ π), the initial policy's action distribution
+    against the current one on each rollout's own frames, in every update and without decay (the
+    demonstration term decays to 0 by design). It holds the actor near the imitation where the
+    agent goes, which lr 1e-4 otherwise leaves for a wandering policy within ~25 000 frames
+    (issue #19), while the advantage term can still move it where that pays. 0: no anchor."""
     value_fit_episodes: int = 64
     """With ``init_checkpoint``: before the first update, the value head is fitted by least squares
     to the discounted returns of this many episodes of the initial policy, the trunk and the policy
@@ -333,7 +339,9 @@ class A3CConfig:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if not 0 <= self.gamma <= 1:
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
-        for name in ("entropy_coef", "demo_coef"):
+        if self.anchor_coef > 0 and not self.init_checkpoint:
+            raise ValueError("anchor_coef > 0 anchors to the initial policy: it needs init_checkpoint")
+        for name in ("entropy_coef", "demo_coef", "anchor_coef"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         for name in ("value_coef", "max_grad_norm"):

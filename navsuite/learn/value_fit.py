@@ -26,6 +26,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from navsuite.learn.returns import n_step_returns
 from navsuite.rollout import EnvFactory
 
 if TYPE_CHECKING:
@@ -61,6 +62,16 @@ class ValueFit:
         return {key: round(value, 4) if isinstance(value, float) else value for key, value in asdict(self).items()}
 
 
+def episode_returns(rewards: list[float], gamma: float) -> np.ndarray:
+    """Discounted return from each decision of one episode to its end: the episode is one
+    segment that ends terminal, also when the time limit cut it (the fit is of what the policy
+    gets within the limit)."""
+    column = np.asarray(rewards, dtype=np.float64)[:, None]
+    ended = np.zeros_like(column, dtype=bool)
+    ended[-1] = True
+    return n_step_returns(column, ended, np.full_like(column, np.nan), np.zeros(1), gamma)[:, 0]
+
+
 def play(model: ActorCritic, factory: EnvFactory, episodes: int, max_frames: int, gamma: float,
          seed: int) -> tuple[torch.Tensor, torch.Tensor, int, int]:
     """Episodes of ``model``'s policy, actions sampled as the actor-learners sample them: the
@@ -86,10 +97,7 @@ def play(model: ActorCritic, factory: EnvFactory, episodes: int, max_frames: int
                 rewards.append(float(reward))
                 frames += int(info["frames"])
                 done = terminated or truncated
-            episode_returns, future = [0.0] * len(rewards), 0.0
-            for t in reversed(range(len(rewards))):
-                future = episode_returns[t] = rewards[t] + gamma * future
-            returns.extend(episode_returns)
+            returns.extend(episode_returns(rewards, gamma))
             played += 1
             observation, _ = env.reset()
     finally:
