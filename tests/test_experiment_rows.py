@@ -154,6 +154,18 @@ def test_an_a3c_method_starts_from_and_learns_from_the_imitation_of_its_demo_rep
     assert demos_plus_rl.method_label("a3c_init", {"demo_repeat": 5}) == "a3c_init (imitation at action repeat 5)"
 
 
+def test_the_anchor_flag_is_refused_for_a3c_methods_without_a_start(monkeypatch, capsys) -> None:
+    """``--a3c-anchor`` holds a run near its initial policy: a3c and a3c_demos start from random
+    weights, so the driver stops before any row is trained."""
+    demos_plus_rl = driver("demos_plus_rl")
+    monkeypatch.setattr("sys.argv", ["demos_plus_rl.py", "--methods", "a3c_init", "a3c", "--a3c-anchor", "1"])
+    with pytest.raises(SystemExit):
+        demos_plus_rl.parse_args()
+    assert "only a3c_init and a3c_init_demos" in capsys.readouterr().err
+    monkeypatch.setattr("sys.argv", ["demos_plus_rl.py", "--methods", "a3c_init", "a3c_init_demos", "--a3c-anchor", "1"])
+    assert demos_plus_rl.parse_args().a3c_anchor == 1.0
+
+
 def test_greedy_actions_keeps_rows_only_for_the_same_frames(tmp_path: Path) -> None:
     results_table = driver("greedy_actions").results_table
     path = tmp_path / "greedy.json"
