@@ -50,11 +50,13 @@ def init_checkpoint(tmp_path_factory) -> str:
     return str(path)
 
 
-KEPT_AT_DEFAULT = {"a3c": {"demo_dir", "init_checkpoint"}, "a3c_demos": {"init_checkpoint"}, "a3c_init": {"demo_dir"},
+KEPT_AT_DEFAULT = {"a3c": {"demo_dir", "init_checkpoint", "anchor_coef"}, "a3c_demos": {"init_checkpoint", "anchor_coef"},
+                   "a3c_init": {"demo_dir"},
                    "dqn": {"init_checkpoint"}, "dqn_demos": {"init_checkpoint"}, "dqfd": {"init_checkpoint"},
                    "dqn_init": {"frame_stack"}}
 """Fields a valid config of that algorithm must leave alone (A3C from scratch refuses
-demonstrations; an imitation checkpoint sees single frames); the other algorithms set them."""
+demonstrations, and without a start it has no policy to anchor to; an imitation checkpoint sees
+single frames); the other algorithms set them."""
 
 
 @pytest.mark.parametrize("algo", ALGORITHMS)
