@@ -304,8 +304,9 @@ class A3CConfig:
     """With ``init_checkpoint``: weight of KL(π_init ‖ π), the initial policy's action distribution
     against the current one on each rollout's own frames, in every update and without decay (the
     demonstration term decays to 0 by design). It holds the actor near the imitation where the
-    agent goes, which lr 1e-4 otherwise leaves for a wandering policy within ~25 000 frames
-    (issue #19), while the advantage term can still move it where that pays. 0: no anchor."""
+    agent goes: at lr 1e-4 without it, 4 of 6 initialised runs on reach the flag lost the
+    imitation policy (README, issue #19). The advantage term can still move the actor where the
+    advantages agree. 0: no anchor."""
     value_fit_episodes: int = 64
     """With ``init_checkpoint``: before the first update, the value head is fitted by least squares
     to the discounted returns of this many episodes of the initial policy, the trunk and the policy
