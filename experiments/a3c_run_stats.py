@@ -31,13 +31,15 @@ EARLY_FRAMES = 25_000
 def run_stats(run_dir: Path) -> dict[str, Any]:
     """The training rows' story of one run: the first frame where the episodes' success fell
     under :data:`LOST`, the mean KL to the initial policy (anchored runs), the entropy of the
-    last training row and the mean value loss over the first :data:`EARLY_FRAMES`."""
+    last training row, the mean value loss over the first :data:`EARLY_FRAMES` and the mean env
+    steps per second of training (test phases left out, as in ``metrics.csv``)."""
     with (run_dir / "metrics.csv").open() as f:
         training = [row for row in csv.DictReader(f) if row.get("entropy")]
     lost = next((int(row["step"]) for row in training if row["episode_success"] and float(row["episode_success"]) < LOST), None)
     kl = [float(row["anchor_kl"]) for row in training if row.get("anchor_kl")]
     early = [float(row["value_loss"]) for row in training if int(row["step"]) <= EARLY_FRAMES]
-    return {"lost_at": lost, "anchor_kl": float(np.mean(kl)) if kl else None,
+    sps = [float(row["sps"]) for row in training if row.get("sps")]
+    return {"lost_at": lost, "anchor_kl": float(np.mean(kl)) if kl else None, "sps": float(np.mean(sps)) if sps else None,
             "final_entropy": float(training[-1]["entropy"]) if training else None,
             "early_value_loss": float(np.mean(early)) if early else None}
 
@@ -63,15 +65,16 @@ def main() -> int:
              f"{', '.join(f'{k} {v}' for k, v in library_versions().items())}). From each row's `metrics.csv`: "
              f"the first training row whose sampled episodes succeed under {LOST:.0%} (a dip, or the start of a loss: the test phases tell which), the mean "
              f"`anchor_kl`, the last training row's entropy, the mean value loss over the first {EARLY_FRAMES} frames, "
+             "the mean env steps/s of training (under whatever else ran on the machine then: not a benchmark), "
              "and the test phases' success (`curve` in the row).", "",
              "| method | options | seed | frames | code | success | first row under 30 % | mean KL to start | final entropy | "
-             "early value loss | test success per phase |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "early value loss | env steps/s | test success per phase |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in sorted(rows, key=lambda r: (r["method"], options_label(r), r["steps"], r["seed"], r.get("date", ""))):
         run_dir = Path(row["run_dir"])
         stats = run_stats(run_dir) if (run_dir / "metrics.csv").is_file() else None
         tests = " ".join(f"{point['test_success']:.1f}" for point in row.get("curve", []))
         cells = ([_cell(stats["lost_at"]), _cell(stats["anchor_kl"]), _cell(stats["final_entropy"], 2),
-                  _cell(stats["early_value_loss"], 1)] if stats else ["run not on disk"] + ["—"] * 3)
+                  _cell(stats["early_value_loss"], 1), _cell(stats["sps"], 0)] if stats else ["run not on disk"] + ["—"] * 4)
         lines.append(f"| {row['method']} | {options_label(row)} | {row['seed']} | {row['steps']} | {row.get('code', '—')} | "
                      f"{row['eval']['success_rate']:.1%} | " + " | ".join(cells) + f" | {tests} |")
     Path(args.out).write_text("\n".join(lines) + "\n")
