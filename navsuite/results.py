@@ -98,9 +98,24 @@ def code_fingerprint(script: Path | None = None) -> str:
     would keep a stale row. The syntax tree's form is Python's, so a new Python release can
     change every fingerprint once."""
     script = script if script is not None else _script()
+    return _digest(_package_files() + ([Path(script)] if script is not None else []))
+
+
+@cache
+def package_fingerprint() -> str:
+    """:func:`code_fingerprint` of the package alone, whichever script runs: what a run directory
+    records of the code that trained it (``navsuite.learn.runs``), since drivers of every name
+    take up each other's runs."""
+    return _digest(_package_files())
+
+
+def _package_files() -> list[Path]:
+    return sorted(path for path in PACKAGE.rglob("*") if path.is_file() and "__pycache__" not in path.parts)
+
+
+def _digest(files: list[Path]) -> str:
     digest = hashlib.sha256()
-    files = sorted(path for path in PACKAGE.rglob("*") if path.is_file() and "__pycache__" not in path.parts)
-    for path in files + ([Path(script)] if script is not None else []):
+    for path in files:
         name = path.relative_to(PACKAGE.parent) if path.is_relative_to(PACKAGE.parent) else path.name
         digest.update(f"{name}\0".encode())
         digest.update(code_content(path))

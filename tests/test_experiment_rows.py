@@ -225,7 +225,7 @@ def test_grid_imitation_trains_on_its_demonstrations_and_plays_a_greedy_episode(
 
 def test_a_driver_takes_up_a_killed_run_from_its_checkpoint_and_reuses_a_finished_one(tmp_path):
     """``experiment.train`` (every RL driver's entry, and a sweep job's after Ray reran it): the
-    same configuration under the run root is resumed, not started over."""
+    same configuration and code under the run root is resumed, not started over."""
     from navsuite.experiment import train
     from navsuite.learn.runs import earlier_run
     from navsuite.learn.configs import A3CConfig, DQNConfig
@@ -242,6 +242,12 @@ def test_a_driver_takes_up_a_killed_run_from_its_checkpoint_and_reuses_a_finishe
     assert earlier_run(A3CConfig(**{**a3c, "seed": 1}, steps=300)) == (None, False), "another config is another run"
     dqn = train("dqn", steps=100, learning_starts=50, **common)  # DQN stores its resolved config
     assert earlier_run(DQNConfig(**common, steps=100, learning_starts=50)) == (dqn, True)
+    (dqn / "code").write_text("0123456789abcdef\n")  # as if another package had trained it
+    assert earlier_run(DQNConfig(**common, steps=100, learning_starts=50)) == (None, False), \
+        "a run of other code is not taken up, though its config is the same"
+    (dqn / "code").unlink()
+    assert earlier_run(DQNConfig(**common, steps=100, learning_starts=50)) == (None, False), \
+        "nor one that predates the record of its code"
 
 
 def test_label_recall_names_each_frame_by_the_run_of_teacher_labels_it_sits_in() -> None:

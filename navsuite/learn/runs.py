@@ -1,7 +1,9 @@
 """Run directories, metrics and checkpoints shared by every learner.
 
 A run lives in ``runs/{task}/{algo}/{seed}-{timestamp}/`` with ``config.json``, ``metrics.csv``,
-TensorBoard event files and ``checkpoints/last.pt``. Checkpoints are written atomically (temp file
+TensorBoard event files, ``checkpoints/last.pt`` and ``code``: the fingerprint of the package that
+started it (:func:`navsuite.results.package_fingerprint`), so drivers take up only runs that the
+code running now trained (:func:`earlier_run`). Checkpoints are written atomically (temp file
 then rename), so an interrupted run always leaves a loadable one, and ``--resume`` continues it.
 
 Every checkpoint carries a :class:`PolicyCard` under ``"card"``: what the policy is (task,
@@ -31,6 +33,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 from navsuite.envs.registration import task_spec
 from navsuite.learn.nets import PolicyNet
+from navsuite.results import package_fingerprint
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +46,19 @@ def new_run_dir(root: str | Path, task: str, algo: str, seed: int) -> Path:
         suffix += 1
         path = Path(root) / task / algo / f"{seed}-{stamp}-{suffix}"
     (path / "checkpoints").mkdir(parents=True)
+    (path / CODE_FILE).write_text(package_fingerprint() + "\n")
     return path
+
+
+CODE_FILE = "code"
+"""The file of a run directory that holds the fingerprint of the package that started the run."""
+
+
+def trained_by_current_code(run_dir: Path) -> bool:
+    """Whether the package running now is the one that started ``run_dir`` (runs that predate
+    the record are not)."""
+    path = Path(run_dir) / CODE_FILE
+    return path.is_file() and path.read_text().strip() == package_fingerprint()
 
 
 def write_config(run_dir: Path, config: Any) -> None:
@@ -62,15 +77,19 @@ def read_config(run_dir: Path) -> dict[str, Any]:
 
 
 def earlier_run(config: Any) -> tuple[Path | None, bool]:
-    """The newest run under ``config.run_root`` whose stored configuration is ``config``'s, and
-    whether its last checkpoint reached ``config``'s budget (:func:`reached_budget`);
-    ``(None, False)`` when there is none. Drivers take such a run up instead of starting anew."""
+    """The newest run under ``config.run_root`` whose stored configuration is ``config``'s and
+    that the code running now started (:func:`trained_by_current_code`), and whether its last
+    checkpoint reached ``config``'s budget (:func:`reached_budget`); ``(None, False)`` when there
+    is none. Drivers take such a run up instead of starting anew. The code matters as much as the
+    configuration: a change that adds no config field (a fixed loss, another default inside a
+    trainer) must train again, or a row would stamp the new code's fingerprint on an old
+    training."""
     resolved = config.resolved() if hasattr(config, "resolved") else config  # what the trainer stores
     stored = json.loads(json.dumps(asdict(resolved), default=str))
     folder = Path(config.run_root) / config.task / config.algo
     for run in sorted(folder.glob(f"{config.seed}-*"), key=lambda path: path.stat().st_mtime, reverse=True):
         try:
-            if read_config(run) != stored:
+            if read_config(run) != stored or not trained_by_current_code(run):
                 continue
         except (FileNotFoundError, json.JSONDecodeError):
             continue
