@@ -42,6 +42,9 @@ from navsuite.experiment import (A3C_OPTIONS, GRID_IMITATION_DEMOS, VARIANT_DEFA
 from navsuite.results import PROVENANCE, ResultTable, Row, code_fingerprint, timed
 
 METHODS = ("dqn", "dqn_init", "dqn_demos", "dqfd", "a3c", "a3c_init", "a3c_demos", "a3c_init_demos")
+INITIALISED = ("dqn_init", "a3c_init", "a3c_init_demos")
+"""The methods that start from the imitation policy (``init_checkpoint``), the only ones with a
+policy to anchor to (``--a3c-anchor``)."""
 ALGO = {"a3c_init_demos": "a3c_demos"}
 """Methods that are another method's algo with an extra option: ``a3c_init_demos`` is ``a3c_demos``
 started from the imitation checkpoint."""
@@ -75,7 +78,7 @@ def method_config(method: str, task: str, init: str, data_root: str, args: argpa
     if method == "dqn_demos":
         config["alpha_steps"] = args.steps  # the default, written into the row
     options = a3c_options(args, method)
-    if method in ("dqn_init", "a3c_init", "a3c_init_demos"):
+    if method in INITIALISED:
         config["init_checkpoint"] = init
     if method in ("a3c_demos", "a3c_init_demos"):  # a dataset directory with train/
         variant = {**VARIANT_DEFAULTS, "action_repeat": options["demo_repeat"] or 1}
@@ -230,7 +233,8 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--force", action="store_true", help="rerun the methods' stored rows and replace them")
     args = parser.parse_args()
     args.episodes = args.episodes or (1 if task_spec(args.task).is_grid else 100)
-    if args.a3c_anchor is not None and {"a3c", "a3c_demos"} & set(args.methods):
+    uninitialised_a3c = [m for m in args.methods if algorithm(ALGO.get(m, m)).family == "a3c" and m not in INITIALISED]
+    if args.a3c_anchor is not None and uninitialised_a3c:
         parser.error("--a3c-anchor anchors to the initial policy: only a3c_init and a3c_init_demos have one")
     return args
 
@@ -241,25 +245,30 @@ def imitation_start(args: argparse.Namespace, table: ResultTable) -> tuple[dict[
     K``: the imitation of K frames per decision, for the A3C methods), the grid imitation's sample
     count (0 off the grid), and direct imitation's row when it is not stored yet. On a grid the
     imitation run is made here, unless a stored row's checkpoint is still on disk."""
+    grid = task_spec(args.task).is_grid
+    imitations = imitation_table(args.imitation) if not grid or args.demo_repeat is not None else None
     inits = {}
     if args.demo_repeat is not None:
-        inits[args.demo_repeat] = last_checkpoint(imitation_row(imitation_table(args.imitation), args.task, "fast",
+        inits[args.demo_repeat] = last_checkpoint(imitation_row(imitations, args.task, "fast",
                                                                 action_repeat=args.demo_repeat)["run_dir"])
     stored = table.find_current(task=args.task, method="imitation", seed=0, steps=0, episodes=args.episodes)
-    if task_spec(args.task).is_grid:
-        if stored and last_checkpoint(stored["run_dir"]).exists():
-            return {**inits, None: last_checkpoint(stored["run_dir"])}, stored["samples"], None
+    if grid and stored and last_checkpoint(stored["run_dir"]).exists():
+        run_dir, samples, row = Path(stored["run_dir"]), stored["samples"], None
+    elif grid:
         run_dir, samples = grid_imitation(args.task, Path(args.data_root) / args.task, 0, args.runs)
-        extra = {"demonstrations": GRID_IMITATION_DEMOS, "samples": samples}
+        row = imitation_method_row(args, run_dir, demonstrations=GRID_IMITATION_DEMOS, samples=samples)
     else:
-        run_dir = Path(imitation_row(imitation_table(args.imitation), args.task, "fast")["run_dir"])
-        samples, extra = 0, {}
-        if stored:
-            return {**inits, None: last_checkpoint(run_dir)}, samples, None
-    row = timed(lambda: {"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes,
-                         **extra, "run_dir": str(run_dir),
-                         "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes, args.workers)})
+        run_dir, samples = Path(imitation_row(imitations, args.task, "fast")["run_dir"]), 0
+        row = None if stored else imitation_method_row(args, run_dir)
     return {**inits, None: last_checkpoint(run_dir)}, samples, row
+
+
+def imitation_method_row(args: argparse.Namespace, run_dir: Path, **extra: Any) -> Row:
+    """Direct imitation's row: ``run_dir``'s final policy evaluated (``extra``: the grid's
+    demonstration counts)."""
+    return timed(lambda: {"task": args.task, "method": "imitation", "seed": 0, "steps": 0, "episodes": args.episodes,
+                          **extra, "run_dir": str(run_dir),
+                          "eval": final_evaluation(args.task, last_checkpoint(run_dir), args.episodes, args.workers)})
 
 
 def method_row(args: argparse.Namespace, table: ResultTable, method: str, seed: int, inits: dict[int | None, Path],

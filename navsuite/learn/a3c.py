@@ -248,7 +248,7 @@ class ActorLearner:
         if self.anchor is not None:
             with torch.no_grad():
                 anchor_log_probs = F.log_softmax(self.anchor(frames), dim=1)
-            anchor_kl = (anchor_log_probs.exp() * (anchor_log_probs - log_probs)).sum(dim=1).mean()
+            anchor_kl = F.kl_div(log_probs, anchor_log_probs, log_target=True, reduction="batchmean")  # KL(π₀‖π)
             loss = loss + config.anchor_coef * anchor_kl
         local.zero_grad(set_to_none=True)
         loss.backward()
