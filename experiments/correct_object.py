@@ -50,11 +50,17 @@ class Variant:
     motion and time limit come with the id."""
     auxiliary_targets: tuple[int, ...] = ()
     """Which of the task's auxiliary targets (:data:`AUXILIARY_NAMES`) it learns; empty: all."""
+    balance_target: int | None = None
+    """The auxiliary target whose classes share the action loss equally
+    (:attr:`BCConfig.balance_target`); None: every frame weighs the same."""
     dagger_rounds: int = 0
     """DAgger rounds after behavioural cloning (``navsuite.learn.active``, query ``dagger``), each
     labelling :data:`DAGGER_BUDGET` of the training set on the student's own states."""
 
 
+CLOSE_TARGET = 2
+"""The third auxiliary target: which object is in view within ``REVEAL_DISTANCE`` (classes
+:data:`CLOSE`)."""
 BEARINGS = (0, 1)
 """The two bearing targets: all there were before the third was added, so rows without
 ``auxiliary_targets`` learnt these."""
@@ -71,6 +77,7 @@ VARIANTS: dict[str, Variant] = {
     "reveal_aux_close": Variant({"teacher": "reveal"}, auxiliary_weight=1.0),
     "reveal_dagger": Variant({"teacher": "reveal"}, dagger_rounds=1),
     "mash_reveal_aux_close": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, task=f"{TASK}_mash"),
+    "reveal_aux_close_balanced": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, balance_target=CLOSE_TARGET),
 }
 """``mash_camera``: MASH's camera (1.75 m high, level) on the default profile's motion (0.15 m,
 10°), which separates what the mash profile's camera and its motion each do for the student.
@@ -81,7 +88,10 @@ in view within 2.5 m, where the revealing teacher decides. ``reveal_dagger``: th
 ``reveal`` student, then one DAgger round: the revealing teacher labels the states the student
 drives into, where it heads for the distractor, which its demonstrations rarely show.
 ``mash_reveal_aux_close``: ``reveal_aux_close`` on the mash profile (camera, motion, time limit),
-against that profile's goal."""
+against that profile's goal. ``reveal_aux_close_balanced``: ``reveal_aux_close`` with the frames of
+each answer to "which is within 2.5 m" (neither, the trophy, the distractor) carrying an equal share
+of the action loss: the teacher's turns away from a nearby distractor, 3 % of its frames, are where
+the students drive on."""
 PAPER_SUCCESS = 53.1
 RESULTS = Path(__file__).resolve().parent / "results" / "correct_object.json"
 PROBE = RESULTS.with_name("correct_object_probe.json")
@@ -161,7 +171,7 @@ def what_the_head_sees(predicted: np.ndarray, demos: Demos, targets: tuple[int, 
 
 
 CLOSE = {"trophy": 1, "distractor": 2}
-"""The third auxiliary target: which object is in view within ``REVEAL_DISTANCE`` (0: neither)."""
+"""The classes of :data:`CLOSE_TARGET` (0: neither)."""
 
 
 def what_the_student_does(chosen: np.ndarray, demos: Demos) -> dict[str, dict[str, float]]:
@@ -172,7 +182,7 @@ def what_the_student_does(chosen: np.ndarray, demos: Demos) -> dict[str, dict[st
     trophy drives on."""
     out = {}
     for name, code in CLOSE.items():
-        frames = demos.auxiliary[:, 2] == code
+        frames = demos.auxiliary[:, CLOSE_TARGET] == code
         if frames.any():
             out[name] = {"frames": int(frames.sum()),
                          "agreement": round(float((chosen[frames] == demos.actions[frames]).mean()), 4),
@@ -188,6 +198,8 @@ def additions(row: Row, *, errors: bool = False) -> list[str]:
         targets = ", ".join(AUXILIARY_NAMES[i] for i in row.get("auxiliary_targets", BEARINGS))
         parts.append(f"auxiliary loss × {weight:g} ({targets}"
                      + (f"; test error {row['test_auxiliary_error']:.1%})" if errors else ")"))
+    if row.get("balance_target") is not None:
+        parts.append(f"action loss balanced over \"{AUXILIARY_NAMES[row['balance_target']]}\"")
     if dagger:
         parts.append(f"{dagger['rounds']} DAgger round(s) of {dagger['budget']:.0%} extra labels")
     return parts
@@ -228,7 +240,7 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
                   test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers)
     config = BCConfig(task=task, net=args.net, epochs=args.epochs, seed=args.seed, threads=args.threads,
                       run_root=args.runs, auxiliary_weight=variant.auxiliary_weight,
-                      auxiliary_targets=variant.auxiliary_targets)
+                      auxiliary_targets=variant.auxiliary_targets, balance_target=variant.balance_target)
     run_dir = imitation_run(config, data, env_kwargs)
     if variant.dagger_rounds:
         dagger = ActiveConfig(task=task, init_checkpoint=str(last_checkpoint(run_dir)), data_dir=str(data),
@@ -247,7 +259,7 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
                        workers=args.workers)
     return {
         "variant": name, "task": task, "env_kwargs": env_kwargs, "auxiliary_weight": variant.auxiliary_weight,
-        "auxiliary_targets": list(learnt), "net": args.net,
+        "auxiliary_targets": list(learnt), "balance_target": variant.balance_target, "net": args.net,
         "dagger": {"rounds": variant.dagger_rounds, "budget": DAGGER_BUDGET} if variant.dagger_rounds else None,
         "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes, "seed": args.seed,
         "demo_seeds": {"train": TRAIN_SEED_BASE, "test": TEST_SEED_BASE}, "eval_seeds": [seeds.start, seeds.stop],

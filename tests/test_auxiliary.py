@@ -12,8 +12,8 @@ import torch
 
 from navsuite.data import DatasetError, SplitWriter, collect_demos, load_dataset, load_split, load_splits
 from navsuite.envs.registration import task_spec
-from navsuite.learn.imitation import (BCConfig, Split, auxiliary_head_from_checkpoint, predict_auxiliary, train_bc,
-                                     train_bc_on_dataset)
+from navsuite.learn.imitation import (BCConfig, Split, auxiliary_head_from_checkpoint, frame_weights, predict_auxiliary,
+                                     train_bc, train_bc_on_dataset, train_epoch)
 from navsuite.learn.nets import AuxiliaryHead, PolicyNet
 from navsuite.learn.runs import load_checkpoint, policy_from_checkpoint
 from navsuite.seeds import EVAL_SEED_BASE
@@ -162,6 +162,40 @@ def test_a_run_may_learn_some_of_the_targets(tmp_path):
     assert head.classes == (3,)
     with pytest.raises(ValueError, match=r"auxiliary_targets \[2\] out of range"):
         train_bc(BCConfig(**{**config.__dict__, "auxiliary_targets": (2,)}), two, two, progress=False)
+
+
+def test_balancing_a_target_gives_each_of_its_classes_an_equal_share_of_the_action_loss(tmp_path):
+    """``balance_target``: a frame of a class that holds n of the N frames weighs N / (K n), so the
+    rare frames (on reach the correct object, the teacher turning away from a nearby distractor)
+    count as much in sum as the common ones; the loss trained on is the weighted mean of the
+    frames' cross-entropies."""
+    rng = np.random.default_rng(0)
+    where = np.array([0] * 60 + [1] * 30 + [2] * 10)
+    split = Split.from_arrays(rng.integers(0, 255, size=(100, 30, 40, 1), dtype=np.uint8), rng.integers(3, size=100),
+                              np.stack([where, np.zeros(100, np.int64)], axis=1), (3, 2))
+    config = BCConfig(task=TASK, net="fast", epochs=1, threads=1, run_root=str(tmp_path), balance_target=0)
+    weights = frame_weights(config, split)
+    assert torch.allclose(weights[[0, 60, 90]], torch.tensor([100 / 180, 100 / 90, 100 / 30]))
+    for kind in range(3):  # each class's share of the total weight is a third
+        assert float(weights[torch.from_numpy(where == kind)].sum()) == pytest.approx(100 / 3)
+    assert frame_weights(BCConfig(task=TASK), split) is None, "no target named: every frame weighs the same"
+
+    torch.manual_seed(0)
+    net = PolicyNet("fast", (30, 40, 1), 3)
+    with torch.no_grad():
+        per_frame = torch.nn.functional.cross_entropy(net(split.frames), split.actions, reduction="none")
+    optimizer = torch.optim.SGD(net.parameters(), lr=0.0)
+    loss, _, _ = train_epoch(net, optimizer, split, 100, torch.Generator().manual_seed(0), frame_weights=weights)
+    assert loss == pytest.approx(float((per_frame * weights).sum() / weights.sum()), rel=1e-5)
+    assert loss != pytest.approx(float(per_frame.mean()), rel=1e-5)
+
+    with pytest.raises(ValueError, match="balance_target 2 out of range"):
+        train_bc(BCConfig(**{**config.__dict__, "balance_target": 2}), split, split, progress=False)
+    plain = Split.from_arrays(split.frames.numpy(), split.actions.numpy())
+    with pytest.raises(ValueError, match="needs auxiliary targets"):
+        train_bc(config, plain, plain, progress=False)
+    with pytest.raises(ValueError, match="balance_target must be"):
+        BCConfig(task=TASK, balance_target=-1)
 
 
 def test_a_bearing_slice_mirrors_to_the_slice_on_the_other_side() -> None:

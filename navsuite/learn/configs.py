@@ -64,6 +64,13 @@ class BCConfig:
     by a head used only in training. 0 (default) trains on the teacher's actions alone."""
     auxiliary_targets: tuple[int, ...] = ()
     """Which of the task's auxiliary targets the head learns, by index (empty: all of them)."""
+    balance_target: int | None = None
+    """Weight each frame's action cross-entropy by the inverse frequency of its class of this
+    auxiliary target (by index; the demonstrations must hold targets), so every class's frames
+    carry the same share of the loss. On reach the correct object target 2 says which object is
+    in view within recognition distance: the frames where the teacher turns away from a nearby
+    distractor are 3 % of the demonstrations, and the students drive on there (#20). None
+    (default): every frame weighs the same."""
     mirror: bool = False
     """Train on a random half of every batch mirrored left to right, with TURN_LEFT and
     TURN_RIGHT swapped (and auxiliary targets mirrored, ``Task.auxiliary_mirrors``): the physics
@@ -87,6 +94,8 @@ class BCConfig:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if not self.auxiliary_weight >= 0:
             raise ValueError(f"auxiliary_weight must be >= 0, got {self.auxiliary_weight}")
+        if self.balance_target is not None and self.balance_target < 0:
+            raise ValueError(f"balance_target must be an auxiliary target's index (>= 0), got {self.balance_target}")
         # From the command line or a JSON config the indices come as strings or a list.
         object.__setattr__(self, "auxiliary_targets", tuple(int(index) for index in self.auxiliary_targets))
 

@@ -77,6 +77,21 @@ def class_weights(actions: torch.Tensor, n_actions: int) -> torch.Tensor:
     return torch.where(counts > 0, len(actions) / (n_actions * counts.clamp_min(1)), torch.ones_like(counts))
 
 
+def frame_weights(config: BCConfig, split: Split) -> torch.Tensor | None:
+    """(N,) weights of each frame's action loss, N / (K · count_c) for a frame of class c of the
+    auxiliary target ``config.balance_target`` (K classes), or None when it names none."""
+    if config.balance_target is None:
+        return None
+    if split.auxiliary is None:
+        raise ValueError(f"balance_target={config.balance_target} needs auxiliary targets, and the demonstrations "
+                         f"of {config.task} hold none")
+    if config.balance_target >= len(split.auxiliary_classes):
+        raise ValueError(f"balance_target {config.balance_target} out of range: {config.task}'s data holds "
+                         f"{len(split.auxiliary_classes)} targets")
+    classes = split.auxiliary[:, config.balance_target]
+    return class_weights(classes, split.auxiliary_classes[config.balance_target])[classes]
+
+
 @torch.no_grad()
 def predict_auxiliary(net: PolicyNet, head: AuxiliaryHead, frames: torch.Tensor, batch_size: int = 512) -> torch.Tensor:
     """(N, K) the head's most probable class of each auxiliary target for each frame."""
@@ -152,11 +167,12 @@ class Mirror:
 def train_epoch(
     net: PolicyNet, optimizer: torch.optim.Optimizer, split: Split, batch_size: int, generator: torch.Generator,
     weights: torch.Tensor | None = None, auxiliary: AuxiliaryHead | None = None, auxiliary_weight: float = 0.0,
-    mirror: Mirror | None = None,
+    mirror: Mirror | None = None, frame_weights: torch.Tensor | None = None,
 ) -> tuple[float, float, float]:
     """One pass in a random order; returns (mean loss, training error, samples/s). With an
     ``auxiliary`` head, the loss adds ``auxiliary_weight`` times its targets' cross-entropy; with
-    a ``mirror``, a random half of each batch is mirrored."""
+    a ``mirror``, a random half of each batch is mirrored; ``frame_weights`` (N,) weigh each
+    frame's action cross-entropy (a weighted mean over the batch, as ``weights`` per action)."""
     net.train()
     order = torch.randperm(len(split), generator=generator)
     total_loss, wrong, start_time = 0.0, 0, time.perf_counter()
@@ -168,7 +184,11 @@ def train_epoch(
             frames, targets, facts = mirror.half(frames, targets, facts, generator)
         hidden = net.hidden(frames)
         logits = net.outputs(hidden)
-        loss = F.cross_entropy(logits, targets, weight=weights)
+        if frame_weights is None:
+            loss = F.cross_entropy(logits, targets, weight=weights)
+        else:
+            weight = frame_weights[index] * (weights[targets] if weights is not None else 1.0)
+            loss = (F.cross_entropy(logits, targets, reduction="none") * weight).sum() / weight.sum()
         if auxiliary is not None:
             assert facts is not None
             loss = loss + auxiliary_weight * _auxiliary_loss(auxiliary, hidden, facts)
@@ -276,6 +296,7 @@ def train_bc(
     obs_shape = tuple(train.frames.shape[1:])
     n_actions = max(len(config.action_names), int(train.actions.max()) + 1)
     weights = class_weights(train.actions, n_actions) if config.balance_classes else None
+    balance = frame_weights(config, train)
     mirror = Mirror.of(config) if config.mirror else None
     torch.manual_seed(config.seed)
     net = PolicyNet(config.net, obs_shape, n_actions)
@@ -325,7 +346,7 @@ def train_bc(
     for epoch in bar:
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
         loss, train_error, speed = train_epoch(net, optimizer, train, config.batch_size, generator, weights,
-                                               auxiliary, config.auxiliary_weight, mirror)
+                                               auxiliary, config.auxiliary_weight, mirror, balance)
         test_error = classification_error(net, test)
         metrics = {"train_loss": loss, "train_error": train_error, "test_error": test_error, "samples_per_s": speed}
         if auxiliary is not None:
