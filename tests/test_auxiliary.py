@@ -208,3 +208,36 @@ def test_a_bearing_slice_mirrors_to_the_slice_on_the_other_side() -> None:
     for angle in (np.arange(-60, 60) + 0.5) * 0.02 * half:  # none on a slice's edge
         assert table[task._bearing_bin(angle)] == task._bearing_bin(-angle), angle
     assert task.auxiliary_mirrors[2] == (0, 1, 2)  # which object is close does not change sides
+
+
+def test_active_rounds_record_the_targets_and_fine_tune_with_the_initial_loss(tmp_path, monkeypatch):
+    """A student trained with the auxiliary head (and balanced frames) is fine-tuned by each
+    active round with the same loss: the queried frames carry their targets, the round's config
+    inherits the loss options, and the head starts from the initial policy's (a vanishing
+    learning rate leaves it as it was)."""
+    import navsuite.learn.active as active
+    from navsuite.learn.active import ActiveConfig, train_active
+
+    data = tmp_path / "data"
+    collect_demos(TASK, data, samples=150, test_samples=50, env_kwargs=SMALL, workers=1, progress=False)
+    config = BCConfig(task=TASK, net="fast", epochs=1, threads=1, run_root=str(tmp_path / "runs"), env_kwargs=SMALL,
+                      auxiliary_weight=0.5, balance_target=2)
+    init = train_bc_on_dataset(config, data) / "checkpoints" / "last.pt"
+    seen = {}
+    original = active.train_bc
+
+    def spy(bc, train, test, **kwargs):
+        seen["config"], seen["train"] = bc, train
+        return original(bc, train, test, **kwargs)
+
+    monkeypatch.setattr(active, "train_bc", spy)
+    run = train_active(ActiveConfig(task=TASK, init_checkpoint=str(init), data_dir=str(data), budget=0.1, query="dagger",
+                                    epochs=1, lr=1e-12, workers=1, run_root=str(tmp_path / "active"), env_kwargs=SMALL))
+    samples = load_split(run / "round_1" / "samples")
+    assert samples.auxiliary is not None and samples.auxiliary.shape == (len(samples), 3)
+    assert (seen["config"].auxiliary_weight, seen["config"].balance_target) == (0.5, 2)
+    assert seen["train"].auxiliary is not None and len(seen["train"]) == 150 + len(samples)
+    before = load_checkpoint(init)["auxiliary_head"]
+    after = load_checkpoint(run / "round_1" / "train" / "checkpoints" / "last.pt")["auxiliary_head"]
+    for key in before:
+        torch.testing.assert_close(before[key], after[key], atol=1e-6, rtol=0)

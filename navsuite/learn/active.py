@@ -29,7 +29,7 @@ import itertools
 import logging
 import shutil
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 from navsuite.data import SplitWriter, load_dataset, load_splits
+from navsuite.envs.registration import task_spec
 from navsuite.learn.configs import ActiveConfig, BCConfig
 from navsuite.learn.imitation import Split, classification_error, train_bc
 from navsuite.learn.nets import entropy_bits
@@ -126,18 +127,21 @@ class ActivePolicy(SeededPolicy):
         return {"labelled": np.asarray(episode["labelled"], bool), "entropies": np.asarray(episode["entropies"])}
 
 
-def active_samples(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
-    """The (frame, teacher action) pairs an active episode labelled."""
+def active_samples(episode: Episode) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The frames an active episode labelled, their teacher actions, and their auxiliary targets
+    (None on a task without any)."""
     assert episode.observations is not None and episode.teacher_actions is not None, "record a privileged episode"
     labelled = episode.extras["labelled"]
-    return episode.observations[:-1][labelled], episode.teacher_actions[:-1][labelled]
+    auxiliary = episode.auxiliary_targets[:-1][labelled] if episode.auxiliary_targets is not None else None
+    return episode.observations[:-1][labelled], episode.teacher_actions[:-1][labelled], auxiliary
 
 
 def collect_round(config: ActiveConfig, directory: Path, checkpoint: str, rule: Rule, target: int, first_seed: int,
                   card: PolicyCard) -> dict[str, float]:
     """Fill ``directory`` with ``target`` labelled samples (resumes a partial round)."""
     writer = SplitWriter(directory, task=config.task, split="active", seed_base=first_seed, target_samples=target,
-                         env_kwargs=config.env_kwargs, image_shape=card.obs_shape, action_names=card.action_names)
+                         env_kwargs=config.env_kwargs, image_shape=card.obs_shape, action_names=card.action_names,
+                         auxiliary_classes=task_spec(config.task).auxiliary_classes)
     writer.update_extra(query=rule.query, beta=rule.beta, rate=rule.rate, teacher_control=rule.teacher_control)
     extra = writer.manifest.get("extra", {})
     stats = extra.get("stats", {"steps": 0, "queries": 0, "entropy_sum": 0.0, "episodes": 0})
@@ -151,14 +155,15 @@ def collect_round(config: ActiveConfig, directory: Path, checkpoint: str, rule: 
     bar = tqdm(total=target, initial=writer.samples, desc=f"active {config.query} {config.task}", unit="sample")
     try:
         for episode in episodes:
-            frames, actions = active_samples(episode)
+            frames, actions, auxiliary = active_samples(episode)
             stats = {**stats, "steps": stats["steps"] + episode.steps, "queries": stats["queries"] + len(actions),
                      "entropy_sum": stats["entropy_sum"] + float(episode.extras["entropies"].sum()),
                      "episodes": stats["episodes"] + 1}
             seed = episode.seed
             keep = min(len(actions), target - writer.samples)
             if keep:
-                writer.add_episode(seed, frames[:keep], actions[:keep], partial=keep < len(actions))
+                writer.add_episode(seed, frames[:keep], actions[:keep], partial=keep < len(actions),
+                                   auxiliary=None if auxiliary is None else auxiliary[:keep])
                 bar.update(keep)
             writer.update_extra(stats=stats, next_seed=seed + 1)
             if writer.samples >= target:
@@ -168,6 +173,19 @@ def collect_round(config: ActiveConfig, directory: Path, checkpoint: str, rule: 
         bar.close()
     writer.finish()
     return stats
+
+
+INHERITED_LOSS = ("balance_classes", "mirror", "auxiliary_weight", "auxiliary_targets", "balance_target")
+"""The :class:`BCConfig` fields of the initial policy's training that each round's fine-tuning
+keeps: it goes on minimising the loss the policy was trained with (the auxiliary head and its
+targets included; the rounds record the queried frames' targets), not a plainer one."""
+
+
+def inherited_loss(trained: dict[str, Any]) -> dict[str, Any]:
+    """The :data:`INHERITED_LOSS` fields of a checkpoint's stored training config (defaults for
+    those it lacks, as checkpoints of other learners do)."""
+    defaults = {item.name: item.default for item in fields(BCConfig) if item.name in INHERITED_LOSS}
+    return {name: trained.get(name, defaults[name]) for name in INHERITED_LOSS}
 
 
 def default_beta(checkpoint: str, test_frames: np.ndarray, percentile: float) -> tuple[float, np.ndarray]:
@@ -191,8 +209,7 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
     demos, test = load_dataset(data, config.task, config.env_kwargs)
     if not card.action_names:
         card = replace(card, action_names=tuple(demos.manifest["action_names"]))
-    balance_classes = bool(state.get("config", {}).get("balance_classes", False))
-    mirror = bool(state.get("config", {}).get("mirror", False))
+    loss = inherited_loss(state.get("config", {}))
     if resume is not None:
         run_dir = Path(resume)
         read_config(run_dir)
@@ -208,7 +225,8 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
         logged = {int(row["round"]) for row in csv.DictReader(rows)}
     target = max(1, round(config.budget * len(demos)))
     checkpoint = config.init_checkpoint
-    test_split = Split.from_arrays(test.frames, test.actions)
+    with_targets = loss.get("auxiliary_weight", 0.0) > 0 or loss.get("balance_target") is not None
+    test_split = Split.from_demos(test) if with_targets else Split.from_arrays(test.frames, test.actions)
     for round_index in range(1, config.rounds + 1):
         rule = Rule(config.query, beta=beta, rate=rate, teacher_control=0.5**round_index)
         round_dir = run_dir / f"round_{round_index}"
@@ -217,8 +235,9 @@ def train_active(config: ActiveConfig, *, resume: str | Path | None = None) -> P
         union = load_splits([data / "train", *(run_dir / f"round_{k}" / "samples" for k in range(1, round_index + 1))])
         bc = BCConfig(task=config.task, net=card.net, epochs=config.epochs, lr=config.lr, seed=config.seed,
                       algo="active", init_checkpoint=checkpoint, env_kwargs=config.env_kwargs, threads=config.threads,
-                      balance_classes=balance_classes, mirror=mirror, action_names=card.action_names)
-        train_dir = train_bc(bc, Split.from_arrays(union.frames, union.actions), test_split,
+                      action_names=card.action_names, **loss)
+        train_split = Split.from_demos(union) if with_targets else Split.from_arrays(union.frames, union.actions)
+        train_dir = train_bc(bc, train_split, test_split,
                              run_dir=round_dir / "train", progress=True)
         checkpoint = str(train_dir / "checkpoints" / "last.pt")
         if round_index in logged:

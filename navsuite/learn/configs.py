@@ -54,7 +54,8 @@ class BCConfig:
     algo: str = "bc"
     """Run directory component; active learning reuses this trainer under its own name."""
     init_checkpoint: str | None = None
-    """Start from these weights (fine-tuning, as active learning does) instead of random ones."""
+    """Start from these weights (fine-tuning, as active learning does) instead of random ones; its
+    auxiliary head too, when it has one for the same targets."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Env options the data was collected with, stored so evaluation rebuilds the same env."""
     action_names: tuple[str, ...] = ()

@@ -327,7 +327,10 @@ def train_bc(
         log.info("resuming %s at epoch %d", run_dir, first_epoch)
     else:  # a new run, or one stopped before its first checkpoint
         if config.init_checkpoint:
-            net.load_state_dict(load_checkpoint(config.init_checkpoint)["model"])
+            start = load_checkpoint(config.init_checkpoint)
+            net.load_state_dict(start["model"])
+            if auxiliary is not None and list(auxiliary.classes) == start.get("auxiliary_classes"):
+                auxiliary.load_state_dict(start["auxiliary_head"])  # fine-tuning keeps the head it trained
         if run_dir is None:
             run_dir = new_run_dir(config.run_root, config.task, config.algo, config.seed)
         else:
