@@ -78,6 +78,8 @@ VARIANTS: dict[str, Variant] = {
     "reveal_dagger": Variant({"teacher": "reveal"}, dagger_rounds=1),
     "mash_reveal_aux_close": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, task=f"{TASK}_mash"),
     "reveal_aux_close_balanced": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, balance_target=CLOSE_TARGET),
+    "reveal_aux_close_balanced_dagger": Variant({"teacher": "reveal"}, auxiliary_weight=1.0,
+                                                balance_target=CLOSE_TARGET, dagger_rounds=1),
 }
 """``mash_camera``: MASH's camera (1.75 m high, level) on the default profile's motion (0.15 m,
 10°), which separates what the mash profile's camera and its motion each do for the student.
@@ -91,7 +93,8 @@ drives into, where it heads for the distractor, which its demonstrations rarely 
 against that profile's goal. ``reveal_aux_close_balanced``: ``reveal_aux_close`` with the frames of
 each answer to "which is within 2.5 m" (neither, the trophy, the distractor) carrying an equal share
 of the action loss: the teacher's turns away from a nearby distractor, 3 % of its frames, are where
-the students drive on."""
+the students drive on. ``reveal_aux_close_balanced_dagger``: and one DAgger round, fine-tuned with
+the same loss (``navsuite.learn.active.INHERITED_LOSS``)."""
 PAPER_SUCCESS = 53.1
 RESULTS = Path(__file__).resolve().parent / "results" / "correct_object.json"
 PROBE = RESULTS.with_name("correct_object_probe.json")
