@@ -80,6 +80,8 @@ VARIANTS: dict[str, Variant] = {
     "reveal_aux_close_balanced": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, balance_target=CLOSE_TARGET),
     "reveal_aux_close_balanced_dagger": Variant({"teacher": "reveal"}, auxiliary_weight=1.0,
                                                 balance_target=CLOSE_TARGET, dagger_rounds=1),
+    "mash_reveal_aux_close_balanced": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, task=f"{TASK}_mash",
+                                              balance_target=CLOSE_TARGET),
 }
 """``mash_camera``: MASH's camera (1.75 m high, level) on the default profile's motion (0.15 m,
 10°), which separates what the mash profile's camera and its motion each do for the student.
@@ -94,7 +96,8 @@ against that profile's goal. ``reveal_aux_close_balanced``: ``reveal_aux_close``
 each answer to "which is within 2.5 m" (neither, the trophy, the distractor) carrying an equal share
 of the action loss: the teacher's turns away from a nearby distractor, 3 % of its frames, are where
 the students drive on. ``reveal_aux_close_balanced_dagger``: and one DAgger round, fine-tuned with
-the same loss (``navsuite.learn.active.INHERITED_LOSS``)."""
+the same loss (``navsuite.learn.active.INHERITED_LOSS``). ``mash_reveal_aux_close_balanced``:
+``reveal_aux_close_balanced`` on the mash profile."""
 PAPER_SUCCESS = 53.1
 RESULTS = Path(__file__).resolve().parent / "results" / "correct_object.json"
 PROBE = RESULTS.with_name("correct_object_probe.json")
