@@ -53,6 +53,8 @@ class Variant:
     balance_target: int | None = None
     """The auxiliary target whose classes share the action loss equally
     (:attr:`BCConfig.balance_target`); None: every frame weighs the same."""
+    mirror: bool = False
+    """Train on mirrored frames too (:attr:`BCConfig.mirror`)."""
     dagger_rounds: int = 0
     """DAgger rounds after behavioural cloning (``navsuite.learn.active``, query ``dagger``), each
     labelling :data:`DAGGER_BUDGET` of the training set on the student's own states."""
@@ -80,6 +82,8 @@ VARIANTS: dict[str, Variant] = {
     "reveal_aux_close_balanced": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, balance_target=CLOSE_TARGET),
     "reveal_aux_close_balanced_dagger": Variant({"teacher": "reveal"}, auxiliary_weight=1.0,
                                                 balance_target=CLOSE_TARGET, dagger_rounds=1),
+    "reveal_aux_close_balanced_mirror": Variant({"teacher": "reveal"}, auxiliary_weight=1.0,
+                                                balance_target=CLOSE_TARGET, mirror=True),
     "mash_reveal_aux_close_balanced": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, task=f"{TASK}_mash",
                                               balance_target=CLOSE_TARGET),
 }
@@ -97,7 +101,8 @@ each answer to "which is within 2.5 m" (neither, the trophy, the distractor) car
 of the action loss: the teacher's turns away from a nearby distractor, 3 % of its frames, are where
 the students drive on. ``reveal_aux_close_balanced_dagger``: and one DAgger round, fine-tuned with
 the same loss (``navsuite.learn.active.INHERITED_LOSS``). ``mash_reveal_aux_close_balanced``:
-``reveal_aux_close_balanced`` on the mash profile."""
+``reveal_aux_close_balanced`` on the mash profile. ``reveal_aux_close_balanced_mirror``: and half
+of each batch mirrored, which doubles the rare turns away from a distractor."""
 PAPER_SUCCESS = 53.1
 RESULTS = Path(__file__).resolve().parent / "results" / "correct_object.json"
 PROBE = RESULTS.with_name("correct_object_probe.json")
@@ -206,6 +211,8 @@ def additions(row: Row, *, errors: bool = False) -> list[str]:
                      + (f"; test error {row['test_auxiliary_error']:.1%})" if errors else ")"))
     if row.get("balance_target") is not None:
         parts.append(f"action loss balanced over \"{AUXILIARY_NAMES[row['balance_target']]}\"")
+    if row.get("mirror"):
+        parts.append("mirrored frames")
     if dagger:
         parts.append(f"{dagger['rounds']} DAgger round(s) of {dagger['budget']:.0%} extra labels")
     return parts
@@ -246,7 +253,7 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
                   test_seed=TEST_SEED_BASE, env_kwargs=env_kwargs, workers=args.workers)
     config = BCConfig(task=task, net=args.net, epochs=args.epochs, seed=args.seed, threads=args.threads,
                       run_root=args.runs, auxiliary_weight=variant.auxiliary_weight,
-                      auxiliary_targets=variant.auxiliary_targets, balance_target=variant.balance_target)
+                      auxiliary_targets=variant.auxiliary_targets, balance_target=variant.balance_target, mirror=variant.mirror)
     run_dir = imitation_run(config, data, env_kwargs)
     if variant.dagger_rounds:
         dagger = ActiveConfig(task=task, init_checkpoint=str(last_checkpoint(run_dir)), data_dir=str(data),
@@ -265,7 +272,8 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
                        workers=args.workers)
     return {
         "variant": name, "task": task, "env_kwargs": env_kwargs, "auxiliary_weight": variant.auxiliary_weight,
-        "auxiliary_targets": list(learnt), "balance_target": variant.balance_target, "net": args.net,
+        "auxiliary_targets": list(learnt), "balance_target": variant.balance_target, "mirror": variant.mirror,
+        "net": args.net,
         "dagger": {"rounds": variant.dagger_rounds, "budget": DAGGER_BUDGET} if variant.dagger_rounds else None,
         "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes, "seed": args.seed,
         "demo_seeds": {"train": TRAIN_SEED_BASE, "test": TEST_SEED_BASE}, "eval_seeds": [seeds.start, seeds.stop],
