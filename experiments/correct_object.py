@@ -55,9 +55,12 @@ class Variant:
     (:attr:`BCConfig.balance_target`); None: every frame weighs the same."""
     mirror: bool = False
     """Train on mirrored frames too (:attr:`BCConfig.mirror`)."""
-    dagger_rounds: int = 0
-    """DAgger rounds after behavioural cloning (``navsuite.learn.active``, query ``dagger``), each
-    labelling :data:`DAGGER_BUDGET` of the training set on the student's own states."""
+    active_rounds: int = 0
+    """Active-learning rounds after behavioural cloning (``navsuite.learn.active``), each labelling
+    :data:`ACTIVE_BUDGET` of the training set on the student's own states by rule :attr:`query`."""
+    query: str = "dagger"
+    """The rounds' query rule (``navsuite.learn.configs.QUERIES``): ``dagger`` labels every state
+    the student drives into, ``entropy`` the paper's uncertain ones."""
 
 
 CLOSE_TARGET = 2
@@ -66,8 +69,8 @@ CLOSE_TARGET = 2
 BEARINGS = (0, 1)
 """The two bearing targets: all there were before the third was added, so rows without
 ``auxiliary_targets`` learnt these."""
-DAGGER_BUDGET = 0.10
-"""Extra labels per DAgger round, as a fraction of the demonstrations (the issue's ≤ 10 %)."""
+ACTIVE_BUDGET = 0.10
+"""Extra labels per active round, as a fraction of the demonstrations (the issue's ≤ 10 %)."""
 
 
 VARIANTS: dict[str, Variant] = {
@@ -77,11 +80,13 @@ VARIANTS: dict[str, Variant] = {
     "avoid_aux": Variant(auxiliary_weight=1.0, auxiliary_targets=BEARINGS),
     "reveal_aux": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, auxiliary_targets=BEARINGS),
     "reveal_aux_close": Variant({"teacher": "reveal"}, auxiliary_weight=1.0),
-    "reveal_dagger": Variant({"teacher": "reveal"}, dagger_rounds=1),
+    "reveal_dagger": Variant({"teacher": "reveal"}, active_rounds=1),
     "mash_reveal_aux_close": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, task=f"{TASK}_mash"),
     "reveal_aux_close_balanced": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, balance_target=CLOSE_TARGET),
     "reveal_aux_close_balanced_dagger": Variant({"teacher": "reveal"}, auxiliary_weight=1.0,
-                                                balance_target=CLOSE_TARGET, dagger_rounds=1),
+                                                balance_target=CLOSE_TARGET, active_rounds=1),
+    "reveal_aux_close_balanced_entropy": Variant({"teacher": "reveal"}, auxiliary_weight=1.0,
+                                                 balance_target=CLOSE_TARGET, active_rounds=1, query="entropy"),
     "reveal_aux_close_balanced_mirror": Variant({"teacher": "reveal"}, auxiliary_weight=1.0,
                                                 balance_target=CLOSE_TARGET, mirror=True),
     "mash_reveal_aux_close_balanced": Variant({"teacher": "reveal"}, auxiliary_weight=1.0, task=f"{TASK}_mash",
@@ -100,7 +105,8 @@ against that profile's goal. ``reveal_aux_close_balanced``: ``reveal_aux_close``
 each answer to "which is within 2.5 m" (neither, the trophy, the distractor) carrying an equal share
 of the action loss: the teacher's turns away from a nearby distractor, 3 % of its frames, are where
 the students drive on. ``reveal_aux_close_balanced_dagger``: and one DAgger round, fine-tuned with
-the same loss (``navsuite.learn.active.INHERITED_LOSS``). ``mash_reveal_aux_close_balanced``:
+the same loss (``navsuite.learn.active.INHERITED_LOSS``); ``..._entropy``: a round of the paper's
+entropy rule instead. ``mash_reveal_aux_close_balanced``:
 ``reveal_aux_close_balanced`` on the mash profile. ``reveal_aux_close_balanced_mirror``: and half
 of each batch mirrored, which doubles the rare turns away from a distractor."""
 PAPER_SUCCESS = 53.1
@@ -204,7 +210,7 @@ def what_the_student_does(chosen: np.ndarray, demos: Demos) -> dict[str, dict[st
 
 def additions(row: Row, *, errors: bool = False) -> list[str]:
     """What the row's learner adds to behavioural cloning (with the auxiliary head's test error)."""
-    weight, dagger, parts = row.get("auxiliary_weight", 0.0), row.get("dagger"), []
+    weight, active, parts = row.get("auxiliary_weight", 0.0), row.get("active"), []
     if weight:
         targets = ", ".join(AUXILIARY_NAMES[i] for i in row.get("auxiliary_targets", BEARINGS))
         parts.append(f"auxiliary loss × {weight:g} ({targets}"
@@ -213,8 +219,9 @@ def additions(row: Row, *, errors: bool = False) -> list[str]:
         parts.append(f"action loss balanced over \"{AUXILIARY_NAMES[row['balance_target']]}\"")
     if row.get("mirror"):
         parts.append("mirrored frames")
-    if dagger:
-        parts.append(f"{dagger['rounds']} DAgger round(s) of {dagger['budget']:.0%} extra labels")
+    if active:
+        rule = "DAgger" if active["query"] == "dagger" else f"{active['query']}-rule"
+        parts.append(f"{active['rounds']} {rule} round(s) of {active['budget']:.0%} extra labels")
     return parts
 
 
@@ -255,11 +262,11 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
                       run_root=args.runs, auxiliary_weight=variant.auxiliary_weight,
                       auxiliary_targets=variant.auxiliary_targets, balance_target=variant.balance_target, mirror=variant.mirror)
     run_dir = imitation_run(config, data, env_kwargs)
-    if variant.dagger_rounds:
-        dagger = ActiveConfig(task=task, init_checkpoint=str(last_checkpoint(run_dir)), data_dir=str(data),
-                              budget=DAGGER_BUDGET, rounds=variant.dagger_rounds, query="dagger", seed=args.seed,
+    if variant.active_rounds:
+        active = ActiveConfig(task=task, init_checkpoint=str(last_checkpoint(run_dir)), data_dir=str(data),
+                              budget=ACTIVE_BUDGET, rounds=variant.active_rounds, query=variant.query, seed=args.seed,
                               workers=args.workers, threads=args.threads, run_root=args.runs, env_kwargs=env_kwargs)
-        run_dir = train_active(dagger)
+        run_dir = train_active(active)
     checkpoint = last_checkpoint(run_dir)
     metrics = load_checkpoint(checkpoint)["metrics"]
     learnt = variant.auxiliary_targets or tuple(range(len(AUXILIARY_NAMES)))
@@ -274,7 +281,8 @@ def run_variant(name: str, args: argparse.Namespace) -> Row:
         "variant": name, "task": task, "env_kwargs": env_kwargs, "auxiliary_weight": variant.auxiliary_weight,
         "auxiliary_targets": list(learnt), "balance_target": variant.balance_target, "mirror": variant.mirror,
         "net": args.net,
-        "dagger": {"rounds": variant.dagger_rounds, "budget": DAGGER_BUDGET} if variant.dagger_rounds else None,
+        "active": {"query": variant.query, "rounds": variant.active_rounds, "budget": ACTIVE_BUDGET}
+        if variant.active_rounds else None,
         "samples": args.samples, "epochs": args.epochs, "episodes": args.episodes, "seed": args.seed,
         "demo_seeds": {"train": TRAIN_SEED_BASE, "test": TEST_SEED_BASE}, "eval_seeds": [seeds.start, seeds.stop],
         "run_dir": str(run_dir), "test_error": metrics["test_error"],
