@@ -103,8 +103,8 @@ drives into, where it heads for the distractor, which its demonstrations rarely 
 ``mash_reveal_aux_close``: ``reveal_aux_close`` on the mash profile (camera, motion, time limit),
 against that profile's goal. ``reveal_aux_close_balanced``: ``reveal_aux_close`` with the frames of
 each answer to "which is within 2.5 m" (neither, the trophy, the distractor) carrying an equal share
-of the action loss: the teacher's turns away from a nearby distractor, 3 % of its frames, are where
-the students drive on. ``reveal_aux_close_balanced_dagger``: and one DAgger round, fine-tuned with
+of the action loss: the teacher's turns away from a nearby distractor, 2.6 % of the held-out frames
+(521 of 20 000, in correct_object.md), are where the students drive on. ``reveal_aux_close_balanced_dagger``: and one DAgger round, fine-tuned with
 the same loss (``navsuite.learn.active.INHERITED_LOSS``); ``..._entropy``: a round of the paper's
 entropy rule instead. ``mash_reveal_aux_close_balanced``:
 ``reveal_aux_close_balanced`` on the mash profile. ``reveal_aux_close_balanced_mirror``: and half
@@ -340,8 +340,8 @@ def write_markdown(record: dict, path: Path) -> None:
             "Behavioural cloning on the variant's teacher demonstrations (train seeds from "
             f"{TRAIN_SEED_BASE}, test from {TEST_SEED_BASE}); evaluation on seeds from {EVAL_SEED_BASE}. "
             f"Paper (direct imitation): {PAPER_SUCCESS} %.", "",
-            "| variant | env options | net | added to cloning | samples | epochs | test error | student success (95 % CI) | student failure (at the distractor) | teacher success | rounds | wall time |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "| variant | env options | net | added to cloning | samples | epochs | test error | student success (95 % CI) | student failure (at the distractor) | student timed out | teacher success | rounds | wall time |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for row in rows:
             student, teacher = row["student"], row["teacher"]
@@ -350,6 +350,7 @@ def write_markdown(record: dict, path: Path) -> None:
                 f"{row['epochs']} | "
                 f"{row['test_error']:.2%} | {student['success_rate']:.1%} ({student['success_rate_ci95'][0]:.1%}–"
                 f"{student['success_rate_ci95'][1]:.1%}) | {student['failure_rate']:.1%} | "
+                f"{1 - student['success_rate'] - student['failure_rate']:.1%} | "  # neither end: the time limit
                 f"{teacher['success_rate']:.1%} | {row['episodes']} | {row['wall_time_s'] / 60:.0f} min |")
         seeing = [row for row in rows if row.get("auxiliary_seen")]
         if seeing:

@@ -70,7 +70,8 @@ class BCConfig:
     auxiliary target (by index; the demonstrations must hold targets), so every class's frames
     carry the same share of the loss. On reach the correct object target 2 says which object is
     in view within recognition distance: the frames where the teacher turns away from a nearby
-    distractor are 3 % of the demonstrations, and the students drive on there (#20). None
+    distractor are 2.6 % of the held-out demonstrations (``experiments/results/correct_object.md``),
+    and the students drive on there (#20). None
     (default): every frame weighs the same."""
     mirror: bool = False
     """Train on a random half of every batch mirrored left to right, with TURN_LEFT and
